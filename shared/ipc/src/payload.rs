@@ -1,0 +1,449 @@
+//! `#[repr(C)]` payload types shared by every process (and by foreign-language clients).
+//!
+//! Every type:
+//! * is `#[repr(C)]` (or `#[repr(transparent)]` over a `#[repr(C)]` type), has no implicit
+//!   padding (explicit `_reserved` fields instead) and a compile-time size check;
+//! * implements [`ZeroCopySend`] with an explicit, versioned `type_name` (`wheretomap::...::v1`),
+//!   which iceoryx2 stores in the service's static config and compares when a port opens
+//!   the service, so a client with a different layout cannot connect;
+//! * carries a `version` field equal to its `VERSION` constant (except [`IpcCell`]) so a reader
+//!   can reject a sample written by a different build, and a zero version (the all-zero
+//!   pattern a freshly zeroed sample has) is never valid.
+//!
+//! The byte-by-byte layouts are documented in `docs/ipc-layout.md`; `tests/layout.rs` checks
+//! that documentation against `offset_of!`.
+
+use core::mem::{MaybeUninit, align_of, size_of};
+
+use iceoryx2::prelude::ZeroCopySend;
+use wtm_belief::BeliefCell;
+
+/// Capacity of [`CopterMeasurement::cells`]: a 20 m x 20 m footprint at 0.2 m resolution is
+/// 10,000 cells; rounded up to the next power of two.
+pub const MAX_CELLS_PER_MEASUREMENT: usize = 16384;
+/// Capacity of [`RoverPath::cells`] (grid cell indices along the path).
+pub const MAX_PATH_CELLS: usize = 8192;
+/// Capacity of [`CopterPlan::observations`].
+pub const MAX_IMAGES: usize = 16;
+/// Capacity of [`CopterPlan::flight_path`]: take-off, one waypoint per image, landing.
+pub const MAX_FLIGHT_POINTS: usize = MAX_IMAGES + 2;
+
+/// Marker for payloads whose all-zero bit pattern is a valid value (only integers, floats and
+/// arrays of them). Used to initialise large loaned samples in place without building them on
+/// the stack (see [`crate::loan_zeroed`]).
+///
+/// # Safety
+/// Implement only for `#[repr(C)]` types made exclusively of integer and float fields (or
+/// arrays / `#[repr(C)]` structs of those), for which all-zero bytes are a valid value.
+pub unsafe trait ZeroInit: Sized {}
+
+/// A versioned payload: the reader checks [`Versioned::payload_version`] against
+/// [`Versioned::VERSION`] before trusting the rest of the payload.
+pub trait Versioned {
+    /// The layout version this build writes and accepts.
+    const VERSION: u32;
+    /// The version stored in this instance.
+    fn payload_version(&self) -> u32;
+    /// True when the stored version is the one this build understands.
+    fn is_current_version(&self) -> bool {
+        self.payload_version() == Self::VERSION
+    }
+}
+
+macro_rules! versioned {
+    ($t:ty, $v:expr) => {
+        impl $t {
+            /// The layout version of this type; bumped (together with the `type_name`) on any
+            /// layout change.
+            pub const VERSION: u32 = $v;
+        }
+        impl Versioned for $t {
+            const VERSION: u32 = $v;
+            fn payload_version(&self) -> u32 {
+                self.version
+            }
+        }
+    };
+}
+
+// ---------------------------------------------------------------------------------------------
+// belief
+// ---------------------------------------------------------------------------------------------
+
+/// One belief grid cell as it travels in shared memory: `#[repr(transparent)]` over
+/// [`wtm_belief::BeliefCell`] (`{ mean: f32, var: f32 }`, 8 bytes, align 4), so a received
+/// `&[IpcCell]` can be viewed as `&[BeliefCell]` without copying ([`cells_as_belief`]).
+#[repr(transparent)]
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+pub struct IpcCell(pub BeliefCell);
+
+// SAFETY: `IpcCell` is `#[repr(transparent)]` over `BeliefCell`, which is `#[repr(C)]` with two
+// `f32` fields: no pointers, no padding, valid for any bit pattern that is two f32s. The derive
+// macro cannot be used because it insists on `#[repr(C)]` and on `BeliefCell: ZeroCopySend`
+// (wtm-belief does not depend on iceoryx2).
+unsafe impl ZeroCopySend for IpcCell {
+    unsafe fn type_name() -> &'static str {
+        "wheretomap::belief::Cell::v1"
+    }
+}
+// SAFETY: two f32 fields; all-zero is (0.0, 0.0).
+unsafe impl ZeroInit for IpcCell {}
+
+/// Views received cells as the belief crate's cell type (zero-copy).
+pub fn cells_as_belief(cells: &[IpcCell]) -> &[BeliefCell] {
+    // SAFETY: IpcCell is #[repr(transparent)] over BeliefCell: same size, alignment and
+    // validity, so a slice of one is a slice of the other with the same length.
+    unsafe { core::slice::from_raw_parts(cells.as_ptr().cast::<BeliefCell>(), cells.len()) }
+}
+
+/// Views belief cells as IPC cells (zero-copy), e.g. to `write_from_slice` them into a sample.
+pub fn belief_as_cells(cells: &[BeliefCell]) -> &[IpcCell] {
+    // SAFETY: see `cells_as_belief`.
+    unsafe { core::slice::from_raw_parts(cells.as_ptr().cast::<IpcCell>(), cells.len()) }
+}
+
+/// Writes `src` into a loaned, uninitialised cell slice in place. Returns `false` (writing
+/// nothing) when the lengths differ; on `true` every element of `dst` is initialised.
+pub fn write_cells(dst: &mut [MaybeUninit<IpcCell>], src: &[BeliefCell]) -> bool {
+    if dst.len() != src.len() {
+        return false;
+    }
+    for (d, s) in dst.iter_mut().zip(src) {
+        d.write(IpcCell(*s));
+    }
+    true
+}
+
+/// Fills a loaned, uninitialised cell slice in place from `f(index)`; afterwards every element
+/// of `dst` is initialised.
+pub fn fill_cells(dst: &mut [MaybeUninit<IpcCell>], mut f: impl FnMut(usize) -> BeliefCell) {
+    for (i, d) in dst.iter_mut().enumerate() {
+        d.write(IpcCell(f(i)));
+    }
+}
+
+/// User header of the belief slice services (`wheretomap/belief`,
+/// `wheretomap/predicted_belief`). The payload is `[IpcCell]` of `width * height` cells,
+/// row-major (`index = row * width + col`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::belief::BeliefHeader::v1")]
+pub struct BeliefHeader {
+    /// Must equal [`BeliefHeader::VERSION`].
+    pub version: u32,
+    /// 1 when this is a predicted belief (answer to a copter plan), 0 for a fused belief.
+    pub predicted: u32,
+    /// Sequence number of this belief, strictly increasing per publisher, starting at 1.
+    pub seq: u64,
+    /// Sequence of the last copter measurement fused into it (0: prior only).
+    pub source_measurement_seq: u64,
+    /// Sequence of the copter plan it was predicted from (0 if not predicted).
+    pub plan_seq: u64,
+    /// Grid width in cells (columns).
+    pub width: u32,
+    /// Grid height in cells (rows).
+    pub height: u32,
+    /// Cell side in metres.
+    pub resolution_m: f32,
+    /// World x of the grid origin (corner of cell 0) in metres.
+    pub origin_x_m: f32,
+    /// World y of the grid origin in metres.
+    pub origin_y_m: f32,
+    /// Always 0; keeps the size a multiple of 8 without implicit padding.
+    pub _reserved: u32,
+}
+versioned!(BeliefHeader, 1);
+
+impl BeliefHeader {
+    /// Number of cells the payload slice must have.
+    pub fn cell_count(&self) -> usize {
+        self.width as usize * self.height as usize
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// measurements
+// ---------------------------------------------------------------------------------------------
+
+/// One measured grid cell of a copter image.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::measurement::MeasuredCell::v1")]
+pub struct MeasuredCell {
+    /// Row-major grid index of the cell.
+    pub index: u32,
+    /// Measured localizability index of the cell.
+    pub reading: f32,
+    /// Measurement noise variance of this reading.
+    pub noise_var: f32,
+}
+// SAFETY: integers and floats only.
+unsafe impl ZeroInit for MeasuredCell {}
+
+/// One copter image reduced to per-cell readings (service `wheretomap/measurements`).
+/// About 192 KiB: loan it uninitialised ([`crate::loan_zeroed`]) and write it in place.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("wheretomap::measurement::CopterMeasurement::v1")]
+pub struct CopterMeasurement {
+    /// Must equal [`CopterMeasurement::VERSION`].
+    pub version: u32,
+    /// Camera preset identifier.
+    pub camera_id: u32,
+    /// Measurement sequence, strictly increasing per injector, starting at 1.
+    pub seq: u64,
+    /// Camera position x in metres.
+    pub x_m: f32,
+    /// Camera position y in metres.
+    pub y_m: f32,
+    /// Camera altitude z in metres.
+    pub z_m: f32,
+    /// Camera yaw in radians.
+    pub yaw_rad: f32,
+    /// Noise variance `w` at the reference altitude.
+    pub noise_var: f32,
+    /// Number of valid entries in `cells` (`<= MAX_CELLS_PER_MEASUREMENT`).
+    pub cell_count: u32,
+    /// Per-cell readings; only the first `cell_count` are meaningful.
+    pub cells: [MeasuredCell; MAX_CELLS_PER_MEASUREMENT],
+}
+versioned!(CopterMeasurement, 1);
+// SAFETY: integers, floats and an array of a ZeroInit struct.
+unsafe impl ZeroInit for CopterMeasurement {}
+
+impl CopterMeasurement {
+    /// The valid cells (`cells[..cell_count]`, clamped to the capacity).
+    pub fn valid_cells(&self) -> &[MeasuredCell] {
+        let n = (self.cell_count as usize).min(MAX_CELLS_PER_MEASUREMENT);
+        &self.cells[..n]
+    }
+}
+
+/// Reasons in [`MeasurementAck::reason`].
+pub mod ack_reason {
+    /// Fused.
+    pub const OK: u32 = 0;
+    /// Wrong payload version.
+    pub const BAD_VERSION: u32 = 1;
+    /// Sequence not newer than the last fused one (duplicate or out of order).
+    pub const OUT_OF_ORDER: u32 = 2;
+    /// A cell index outside the grid or `cell_count` above the capacity.
+    pub const OUT_OF_BOUNDS: u32 = 3;
+    /// Non-finite or non-positive noise.
+    pub const BAD_NOISE: u32 = 4;
+}
+
+/// Answer of map-fusion to one measurement (service `wheretomap/measurement_ack`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::measurement::MeasurementAck::v1")]
+pub struct MeasurementAck {
+    /// Must equal [`MeasurementAck::VERSION`].
+    pub version: u32,
+    /// 1 when fused, 0 when rejected.
+    pub accepted: u32,
+    /// Sequence of the acknowledged measurement.
+    pub seq: u64,
+    /// One of [`ack_reason`].
+    pub reason: u32,
+    /// Always 0.
+    pub _reserved: u32,
+}
+versioned!(MeasurementAck, 1);
+
+// ---------------------------------------------------------------------------------------------
+// plans
+// ---------------------------------------------------------------------------------------------
+
+/// Values of [`RoverPath::status`] and [`CopterPlan::status`].
+pub mod plan_status {
+    /// A valid plan.
+    pub const OK: u32 = 0;
+    /// No feasible path / plan exists.
+    pub const INFEASIBLE: u32 = 1;
+    /// The result exceeded the fixed capacity and was truncated.
+    pub const TRUNCATED: u32 = 2;
+    /// The planner failed (bad input).
+    pub const ERROR: u32 = 3;
+}
+
+/// The rover path planned on one belief (service `wheretomap/rover_path`). About 32 KiB.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, ZeroCopySend)]
+#[type_name("wheretomap::plan::RoverPath::v1")]
+pub struct RoverPath {
+    /// Must equal [`RoverPath::VERSION`].
+    pub version: u32,
+    /// 1 when planned on a predicted belief.
+    pub predicted: u32,
+    /// Path sequence, strictly increasing per publisher.
+    pub seq: u64,
+    /// `seq` of the belief it was planned on.
+    pub belief_seq: u64,
+    /// `plan_seq` of that belief (copter plan of the predicted belief, 0 if none).
+    pub belief_plan_seq: u64,
+    /// M: mean cost of the path.
+    pub mean_m: f64,
+    /// V: variance of the path cost.
+    pub var: f64,
+    /// J: the hyper-belief cost that was minimised.
+    pub j: f64,
+    /// Planner surrogate objective if one is used (else equal to `j`).
+    pub surrogate_j: f64,
+    /// Always 0; room for one more 8-byte figure.
+    pub _reserved: u64,
+    /// One of [`plan_status`].
+    pub status: u32,
+    /// Number of valid entries in `cells`.
+    pub len: u32,
+    /// Row-major grid indices from start to goal; only `cells[..len]` is meaningful.
+    pub cells: [u32; MAX_PATH_CELLS],
+}
+versioned!(RoverPath, 1);
+// SAFETY: integers and floats only.
+unsafe impl ZeroInit for RoverPath {}
+
+impl RoverPath {
+    /// The valid path cells (`cells[..len]`, clamped to the capacity).
+    pub fn path(&self) -> &[u32] {
+        &self.cells[..(self.len as usize).min(MAX_PATH_CELLS)]
+    }
+}
+
+/// One planned copter image.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::plan::Observation::v1")]
+pub struct Observation {
+    /// Camera x in metres.
+    pub x_m: f32,
+    /// Camera y in metres.
+    pub y_m: f32,
+    /// Camera altitude in metres.
+    pub z_m: f32,
+    /// Side of the square ground footprint in metres.
+    pub footprint_side_m: f32,
+    /// Noise variance of the image at this altitude.
+    pub noise_var: f32,
+}
+// SAFETY: floats only.
+unsafe impl ZeroInit for Observation {}
+
+/// The copter's observation plan for one rover path (service `wheretomap/copter_plan`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
+#[type_name("wheretomap::plan::CopterPlan::v1")]
+pub struct CopterPlan {
+    /// Must equal [`CopterPlan::VERSION`].
+    pub version: u32,
+    /// Number of valid `observations`.
+    pub count: u32,
+    /// Plan sequence, strictly increasing per publisher.
+    pub seq: u64,
+    /// `seq` of the rover path it was planned for.
+    pub rover_path_seq: u64,
+    /// `seq` of the belief that rover path used.
+    pub belief_seq: u64,
+    /// Value of the plan (expected reduction of J).
+    pub value: f64,
+    /// Planned images; only `observations[..count]` is meaningful.
+    pub observations: [Observation; MAX_IMAGES],
+    /// Number of valid `flight_path` points.
+    pub flight_len: u32,
+    /// Length of the flight path in metres.
+    pub flight_length_m: f32,
+    /// Flight path waypoints `[x, y, z]` in metres; only `flight_path[..flight_len]`.
+    pub flight_path: [[f32; 3]; MAX_FLIGHT_POINTS],
+    /// One of [`plan_status`].
+    pub status: u32,
+    /// Always 0.
+    pub _reserved: u32,
+}
+versioned!(CopterPlan, 1);
+// SAFETY: integers and floats only.
+unsafe impl ZeroInit for CopterPlan {}
+
+impl CopterPlan {
+    /// The valid observations.
+    pub fn planned(&self) -> &[Observation] {
+        &self.observations[..(self.count as usize).min(MAX_IMAGES)]
+    }
+    /// The valid flight path points.
+    pub fn flight(&self) -> &[[f32; 3]] {
+        &self.flight_path[..(self.flight_len as usize).min(MAX_FLIGHT_POINTS)]
+    }
+}
+
+// ---------------------------------------------------------------------------------------------
+// heartbeat
+// ---------------------------------------------------------------------------------------------
+
+/// Values of [`Heartbeat::process_id`].
+pub mod process_id {
+    /// The supervisor.
+    pub const SUPERVISOR: u32 = 0;
+    /// map-fusion.
+    pub const MAP_FUSION: u32 = 1;
+    /// rover-nav.
+    pub const ROVER_NAV: u32 = 2;
+    /// copter-sched.
+    pub const COPTER_SCHED: u32 = 3;
+}
+
+/// Values of [`Heartbeat::state`].
+pub mod process_state {
+    /// Initialising (building buffers, opening services).
+    pub const STARTING: u32 = 0;
+    /// Waiting for input.
+    pub const IDLE: u32 = 1;
+    /// Working on a cycle.
+    pub const BUSY: u32 = 2;
+    /// Shutting down.
+    pub const STOPPING: u32 = 3;
+    /// An unrecoverable error; about to exit.
+    pub const FAULT: u32 = 4;
+}
+
+/// Liveness and load figures of one process (service `wheretomap/heartbeat`).
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::health::Heartbeat::v1")]
+pub struct Heartbeat {
+    /// Must equal [`Heartbeat::VERSION`].
+    pub version: u32,
+    /// One of [`process_id`].
+    pub process_id: u32,
+    /// OS process id.
+    pub pid: u32,
+    /// One of [`process_state`].
+    pub state: u32,
+    /// Completed work cycles since start.
+    pub cycle_count: u64,
+    /// Longest cycle since start, nanoseconds.
+    pub worst_cycle_ns: u64,
+    /// Last cycle, nanoseconds.
+    pub last_cycle_ns: u64,
+    /// Heap allocations since start-up finished (should stay 0 in steady state).
+    pub allocations_since_startup: u64,
+    /// Measurements fused (map-fusion; 0 elsewhere).
+    pub measurements_fused: u64,
+    /// Measurements rejected (map-fusion; 0 elsewhere).
+    pub measurements_rejected: u64,
+}
+versioned!(Heartbeat, 1);
+
+// ---------------------------------------------------------------------------------------------
+// layout checks
+// ---------------------------------------------------------------------------------------------
+
+const _: () = assert!(size_of::<IpcCell>() == 8 && align_of::<IpcCell>() == 4);
+const _: () = assert!(size_of::<BeliefCell>() == size_of::<IpcCell>());
+const _: () = assert!(size_of::<BeliefHeader>() == 56 && align_of::<BeliefHeader>() == 8);
+const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell>() == 4);
+const _: () =
+    assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
+const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<MeasurementAck>() == 8);
+const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
+const _: () = assert!(size_of::<Observation>() == 20 && align_of::<Observation>() == 4);
+const _: () = assert!(size_of::<CopterPlan>() == 592 && align_of::<CopterPlan>() == 8);
+const _: () = assert!(size_of::<Heartbeat>() == 64 && align_of::<Heartbeat>() == 8);
