@@ -35,7 +35,9 @@ pub enum CameraError {
         fov_deg: f64,
     },
     /// Zero pixels, or non-positive reference figures.
-    #[error("camera `{name}`: pixels ({pixels}), w_ref ({w_ref}) and gsd_ref_m ({gsd_ref_m}) must be positive")]
+    #[error(
+        "camera `{name}`: pixels ({pixels}), w_ref ({w_ref}) and gsd_ref_m ({gsd_ref_m}) must be positive"
+    )]
     BadParameters {
         /// Camera name.
         name: String,

@@ -82,7 +82,9 @@ pub enum BeliefError {
     #[error("measurement has no readings")]
     EmptyMeasurement,
     /// A belief cell is not a valid Gaussian (mean or variance not finite, variance <= 0).
-    #[error("belief cell {index}: mean {mean}, var {var} is not a valid Gaussian (finite mean, finite var > 0)")]
+    #[error(
+        "belief cell {index}: mean {mean}, var {var} is not a valid Gaussian (finite mean, finite var > 0)"
+    )]
     InvalidCell {
         /// Cell index.
         index: usize,
@@ -154,7 +156,9 @@ pub fn fuse_readings(cells: &mut [BeliefCell], readings: &[CellReading]) -> Resu
 /// Checks that every cell is a valid Gaussian: finite mean, finite variance > 0.
 pub fn validate_cells(cells: &[BeliefCell]) -> Result<(), BeliefError> {
     match cells.iter().position(|c| !(c.mean.is_finite() && c.var.is_finite() && c.var > 0.0)) {
-        Some(index) => Err(BeliefError::InvalidCell { index, mean: cells[index].mean, var: cells[index].var }),
+        Some(index) => {
+            Err(BeliefError::InvalidCell { index, mean: cells[index].mean, var: cells[index].var })
+        }
         None => Ok(()),
     }
 }

@@ -82,10 +82,7 @@ pub fn exp_se3(xi: &Vec6) -> Matrix4<f64> {
         let a = angle.sin() / angle;
         let b = (1.0 - angle.cos()) / (angle * angle);
         let c = (angle - angle.sin()) / (angle * angle * angle);
-        (
-            Matrix3::identity() + a * px + b * px * px,
-            Matrix3::identity() + b * px + c * px * px,
-        )
+        (Matrix3::identity() + a * px + b * px * px, Matrix3::identity() + b * px + c * px * px)
     };
     let mut m = Matrix4::identity();
     m.fixed_view_mut::<3, 3>(0, 0).copy_from(&r);

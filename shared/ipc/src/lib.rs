@@ -1,1 +1,367 @@
-//! placeholder
+//! # wtm-ipc
+//!
+//! The iceoryx2 (0.10.0) foundation of the wheretomap process set: `#[repr(C)]` payload types
+//! with explicit type names ([`payload`]), service names and QoS ([`services`]), and helpers
+//! for nodes, domains, WaitSets and dead-node cleanup.
+//!
+//! * Every test and every launch uses its own **domain**: [`config_for_domain`] returns an
+//!   iceoryx2 [`Config`] whose `global.prefix` is the domain name, so all shared-memory
+//!   segments and files of that run carry the prefix and never meet another run's.
+//! * Large payloads are loaned uninitialised and written in place ([`send_belief_with`],
+//!   [`loan_zeroed`]); nothing of grid size is built on the stack.
+//! * Crashed processes are cleaned up with iceoryx2's dead-node API ([`cleanup_dead_nodes`]),
+//!   never by deleting files under `/dev/shm`.
+//!
+//! See `docs/iceoryx2-notes.md` (the verified API) and `docs/ipc-layout.md` (the layouts).
+#![deny(missing_docs)]
+
+pub mod payload;
+pub mod services;
+
+use core::sync::atomic::{AtomicU64, Ordering};
+use core::time::Duration;
+
+pub use iceoryx2;
+pub use iceoryx2::config::Config;
+use iceoryx2::node::NodeView;
+use iceoryx2::prelude::*;
+
+pub use payload::*;
+pub use services::*;
+
+/// The iceoryx2 service variant used everywhere (inter-process, not thread-safe ports).
+pub type IpcService = ipc::Service;
+/// A node of [`IpcService`].
+pub type IpcNode = Node<IpcService>;
+/// A WaitSet of [`IpcService`].
+pub type IpcWaitSet = WaitSet<IpcService>;
+
+/// Errors of this crate; iceoryx2's own error enums are kept as sources.
+#[derive(Debug, thiserror::Error)]
+pub enum IpcError {
+    /// A domain name that is empty, too long or has characters other than `[A-Za-z0-9_-]`.
+    #[error("invalid domain name {0:?}: use 1..=64 characters of [A-Za-z0-9_-]")]
+    InvalidDomain(String),
+    /// A service or node name iceoryx2 rejected.
+    #[error("invalid iceoryx2 name {name:?}: {detail}")]
+    InvalidName {
+        /// The name.
+        name: String,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// Node creation failed.
+    #[error("cannot create iceoryx2 node: {0}")]
+    CreateNode(#[source] iceoryx2::node::NodeCreationFailure),
+    /// Opening or creating a publish-subscribe service failed (e.g. incompatible type or QoS).
+    #[error("cannot open or create service {service}: {source:?}")]
+    OpenService {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
+    },
+    /// Opening or creating an event service failed.
+    #[error("cannot open or create event service {service}: {source:?}")]
+    OpenEvent {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::service::builder::event::EventOpenOrCreateError,
+    },
+    /// Publisher creation failed.
+    #[error("cannot create publisher on {service}: {source:?}")]
+    CreatePublisher {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::publisher::PublisherCreateError,
+    },
+    /// Subscriber creation failed.
+    #[error("cannot create subscriber on {service}: {source:?}")]
+    CreateSubscriber {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::subscriber::SubscriberCreateError,
+    },
+    /// Notifier creation failed.
+    #[error("cannot create notifier on {service}: {source:?}")]
+    CreateNotifier {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::notifier::NotifierCreateError,
+    },
+    /// Listener creation failed.
+    #[error("cannot create listener on {service}: {source:?}")]
+    CreateListener {
+        /// Service name.
+        service: &'static str,
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::listener::ListenerCreateError,
+    },
+    /// Loaning a sample failed (out of samples, or slice longer than the publisher's maximum).
+    #[error("cannot loan sample: {source:?}")]
+    Loan {
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::LoanError,
+    },
+    /// Sending a sample failed.
+    #[error("cannot send sample: {source:?}")]
+    Send {
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::SendError,
+    },
+    /// Receiving a sample failed.
+    #[error("cannot receive sample: {source:?}")]
+    Receive {
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::ReceiveError,
+    },
+    /// Notifying failed.
+    #[error("cannot notify: {source:?}")]
+    Notify {
+        /// iceoryx2 error.
+        #[source]
+        source: iceoryx2::port::notifier::NotifierNotifyError,
+    },
+    /// Waiting on a listener failed.
+    #[error("listener wait failed: {detail}")]
+    ListenerWait {
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// WaitSet creation, attachment or run failed.
+    #[error("waitset: {detail}")]
+    WaitSet {
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// Listing nodes or services of a domain failed.
+    #[error("cannot list the domain's {what}: {detail}")]
+    List {
+        /// `nodes` or `services`.
+        what: &'static str,
+        /// iceoryx2's reason.
+        detail: String,
+    },
+    /// A payload written by a different layout version.
+    #[error("payload version {actual}, expected {expected}")]
+    VersionMismatch {
+        /// Version this build understands.
+        expected: u32,
+        /// Version found in the sample.
+        actual: u32,
+    },
+    /// A slice whose length does not match its header.
+    #[error("slice length {actual}, expected {expected}")]
+    LengthMismatch {
+        /// Length the header implies.
+        expected: usize,
+        /// Length found.
+        actual: usize,
+    },
+    /// The domain still has live nodes, so its services cannot be removed.
+    #[error("domain still has {alive} live node(s)")]
+    DomainInUse {
+        /// Live nodes found.
+        alive: usize,
+    },
+}
+
+/// The longest domain name accepted (the prefix must stay a short file-name component).
+pub const MAX_DOMAIN_LEN: usize = 64;
+
+/// Checks a domain name: 1..=64 characters of `[A-Za-z0-9_-]`.
+pub fn validate_domain(domain: &str) -> Result<(), IpcError> {
+    let ok = !domain.is_empty()
+        && domain.len() <= MAX_DOMAIN_LEN
+        && domain.bytes().all(|b| b.is_ascii_alphanumeric() || b == b'_' || b == b'-');
+    if ok { Ok(()) } else { Err(IpcError::InvalidDomain(domain.to_string())) }
+}
+
+/// An iceoryx2 config isolated to `domain`: the defaults (not the global config, so a stray
+/// `config/iceoryx2.toml` in the working directory changes nothing) with
+/// `global.prefix = "<domain>_"`. All segments and files of the domain carry that prefix.
+pub fn config_for_domain(domain: &str) -> Result<Config, IpcError> {
+    validate_domain(domain)?;
+    let mut config = Config::default();
+    let prefix = format!("{domain}_");
+    config.global.prefix = FileName::new(prefix.as_bytes())
+        .map_err(|e| IpcError::InvalidName { name: prefix.clone(), detail: format!("{e:?}") })?;
+    Ok(config)
+}
+
+/// A domain name unique on this machine for this process: `wtm_<pid>_<nanos>_<counter>`.
+pub fn unique_domain_name() -> String {
+    static COUNTER: AtomicU64 = AtomicU64::new(0);
+    let n = COUNTER.fetch_add(1, Ordering::Relaxed);
+    let nanos = std::time::SystemTime::now()
+        .duration_since(std::time::UNIX_EPOCH)
+        .map(|d| d.as_nanos() as u64)
+        .unwrap_or(0);
+    format!("wtm_{}_{:x}_{}", std::process::id(), nanos, n)
+}
+
+/// Creates a node named `name` in the domain of `config`. With
+/// `SignalHandlingMode::HandleTerminationRequests` (iceoryx2's default) `Node::wait` and
+/// `WaitSet::wait_and_process` return on SIGINT/SIGTERM; pass `Disabled` when the process
+/// installs its own handlers.
+pub fn create_node(config: &Config, name: &str, signals: SignalHandlingMode) -> Result<IpcNode, IpcError> {
+    let node_name = NodeName::new(name)
+        .map_err(|e| IpcError::InvalidName { name: name.to_string(), detail: format!("{e:?}") })?;
+    NodeBuilder::new()
+        .name(&node_name)
+        .config(config)
+        .signal_handling_mode(signals)
+        .create::<IpcService>()
+        .map_err(IpcError::CreateNode)
+}
+
+/// Creates a WaitSet.
+pub fn create_waitset(signals: SignalHandlingMode) -> Result<IpcWaitSet, IpcError> {
+    WaitSetBuilder::new()
+        .signal_handling_mode(signals)
+        .create::<IpcService>()
+        .map_err(|e| IpcError::WaitSet { detail: format!("{e:?}") })
+}
+
+/// State of one node of a domain, as seen by [`list_nodes`].
+#[derive(Debug, Clone, PartialEq, Eq)]
+pub struct NodeInfo {
+    /// iceoryx2's unique node id (decimal).
+    pub id: String,
+    /// Node name ("" when unknown).
+    pub name: String,
+    /// Owner process id (0 when unknown).
+    pub pid: i32,
+    /// `alive`, `dead`, `inaccessible` or `undefined`.
+    pub state: &'static str,
+}
+
+/// Lists the nodes of a domain.
+pub fn list_nodes(config: &Config) -> Result<Vec<NodeInfo>, IpcError> {
+    let mut out = Vec::new();
+    Node::<IpcService>::list(config, |state| {
+        let (view_details, state_name) = match &state {
+            NodeState::Alive(v) => (v.details().clone(), "alive"),
+            NodeState::Dead(v) => (v.details().clone(), "dead"),
+            NodeState::Inaccessible(_) => (None, "inaccessible"),
+            NodeState::Undefined(_) => (None, "undefined"),
+        };
+        let (name, pid) =
+            view_details.map(|d| (d.name().as_str().to_string(), d.process_id().value())).unwrap_or_default();
+        out.push(NodeInfo { id: state.node_id().value().to_string(), name, pid, state: state_name });
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List { what: "nodes", detail: format!("{e:?}") })?;
+    Ok(out)
+}
+
+/// Removes the stale resources of every dead node of the domain through iceoryx2
+/// (`NodeState::Dead(view) -> view.try_remove_stale_resources()`); returns how many dead
+/// nodes were cleaned. Also removes the dead nodes from their services, and a service whose
+/// last owner was the dead node disappears with it.
+pub fn cleanup_dead_nodes(config: &Config) -> Result<usize, IpcError> {
+    let mut cleaned = 0;
+    Node::<IpcService>::list(config, |state| {
+        if let NodeState::Dead(view) = state
+            && view.try_remove_stale_resources().is_ok()
+        {
+            cleaned += 1;
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List { what: "nodes", detail: format!("{e:?}") })?;
+    Ok(cleaned)
+}
+
+/// Names (and messaging pattern: `pubsub`, `event`, other) of the services of a domain.
+pub fn list_services(config: &Config) -> Result<Vec<(String, &'static str)>, IpcError> {
+    let mut out = Vec::new();
+    IpcService::list(config, |s| {
+        let pattern = match s.static_details.messaging_pattern() {
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_) => {
+                "pubsub"
+            }
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::Event(_) => "event",
+            _ => "other",
+        };
+        out.push((s.static_details.name().as_str().to_string(), pattern));
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List { what: "services", detail: format!("{e:?}") })?;
+    Ok(out)
+}
+
+/// What [`remove_domain_resources`] did.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct DomainCleanup {
+    /// Dead nodes whose resources were removed.
+    pub dead_nodes_cleaned: usize,
+    /// Services left without any node that were force-removed.
+    pub services_removed: usize,
+}
+
+/// Shutdown cleanup of a domain, through iceoryx2 only. A clean shutdown needs nothing
+/// (dropping the last port/node of a service removes it); this handles the remains of crashes:
+/// 1. cleans every dead node ([`cleanup_dead_nodes`]);
+/// 2. if no live node is left, force-removes the services that still exist (orphans);
+///    if a live node remains it returns [`IpcError::DomainInUse`] and touches nothing.
+///
+/// Call it after every process of the domain has exited.
+pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcError> {
+    let dead_nodes_cleaned = cleanup_dead_nodes(config)?;
+    let alive = list_nodes(config)?.iter().filter(|n| n.state != "dead").count();
+    if alive > 0 {
+        return Err(IpcError::DomainInUse { alive });
+    }
+    let mut services = Vec::new();
+    IpcService::list(config, |s| {
+        let pattern = match s.static_details.messaging_pattern() {
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::PublishSubscribe(_) => {
+                Some(MessagingPattern::PublishSubscribe)
+            }
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::Event(_) => {
+                Some(MessagingPattern::Event)
+            }
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::RequestResponse(_) => {
+                Some(MessagingPattern::RequestResponse)
+            }
+            iceoryx2::service::static_config::messaging_pattern::MessagingPattern::Blackboard(_) => {
+                Some(MessagingPattern::Blackboard)
+            }
+            _ => None,
+        };
+        if let Some(p) = pattern {
+            services.push((s.static_details.name().clone(), p));
+        }
+        CallbackProgression::Continue
+    })
+    .map_err(|e| IpcError::List { what: "services", detail: format!("{e:?}") })?;
+    let mut services_removed = 0;
+    if !services.is_empty() {
+        let node = create_node(config, "wtm-domain-cleanup", SignalHandlingMode::Disabled)?;
+        for (name, pattern) in &services {
+            // SAFETY: no live node is left in this domain (checked above), so no process uses
+            // these services; they are orphans of crashed runs.
+            if let Ok(true) = unsafe { node.force_remove_service(name, *pattern) } {
+                services_removed += 1;
+            }
+        }
+    }
+    Ok(DomainCleanup { dead_nodes_cleaned, services_removed })
+}
+
+/// Default time to wait for a dead node that another process is cleaning up.
+pub const CLEANUP_TIMEOUT: Duration = Duration::from_millis(500);

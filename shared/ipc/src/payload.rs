@@ -440,8 +440,7 @@ const _: () = assert!(size_of::<IpcCell>() == 8 && align_of::<IpcCell>() == 4);
 const _: () = assert!(size_of::<BeliefCell>() == size_of::<IpcCell>());
 const _: () = assert!(size_of::<BeliefHeader>() == 56 && align_of::<BeliefHeader>() == 8);
 const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell>() == 4);
-const _: () =
-    assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
+const _: () = assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
 const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<MeasurementAck>() == 8);
 const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
 const _: () = assert!(size_of::<Observation>() == 20 && align_of::<Observation>() == 4);

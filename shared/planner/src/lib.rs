@@ -6,6 +6,8 @@
 //! allocates nothing.
 #![deny(missing_docs)]
 
+pub mod copter;
 pub mod cost;
+pub mod rover;
 
 pub use cost::{CostModel, CostModelError, MOVES, PathCost, normal_quantile};

@@ -1,0 +1,401 @@
+//! Service names, QoS and open-or-create helpers.
+//!
+//! Every data service `wheretomap/X` is paired with an event service of the same name: the
+//! writer publishes a sample and then notifies; readers sleep in a WaitSet on the listener.
+
+use core::fmt::Debug;
+use core::mem::MaybeUninit;
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::port::publisher::Publisher;
+use iceoryx2::port::subscriber::Subscriber;
+use iceoryx2::prelude::*;
+use iceoryx2::sample::Sample;
+use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
+use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
+use wtm_belief::BeliefCell;
+
+use crate::payload::{BeliefHeader, IpcCell, Versioned, ZeroInit, write_cells};
+use crate::{IpcError, IpcNode, IpcService};
+
+/// Quality of service of one publish-subscribe service. When a service already exists these
+/// are minimum requirements: opening fails if the existing service offers less.
+///
+/// Shared memory per live publisher is
+/// `samples * chunk`, with `samples = max_subscribers * (subscriber_max_buffer_size +
+/// subscriber_max_borrowed_samples) + history_size + publisher_max_loaned_samples`
+/// (iceoryx2 0.10 `required_amount_of_samples_per_data_segment`) and
+/// `chunk = 48 (iceoryx2 header) + user header + payload` rounded to the alignment.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct PubSubQos {
+    /// Samples a late-joining subscriber can get from the publisher's history.
+    pub history_size: usize,
+    /// Per-subscriber receive buffer.
+    pub subscriber_max_buffer_size: usize,
+    /// Samples a subscriber may hold at once.
+    pub subscriber_max_borrowed_samples: usize,
+    /// Samples a publisher may have loaned at once.
+    pub publisher_max_loaned_samples: usize,
+    /// Maximum publishers (a restarted process needs a slot until its dead predecessor is
+    /// cleaned up).
+    pub max_publishers: usize,
+    /// Maximum subscribers.
+    pub max_subscribers: usize,
+    /// Maximum nodes that may open the service.
+    pub max_nodes: usize,
+    /// When a subscriber's buffer is full: `true` replaces its oldest sample, `false` applies
+    /// the publisher's backpressure (retry until delivered: nothing is lost).
+    pub enable_safe_overflow: bool,
+}
+
+impl PubSubQos {
+    /// Worst-case number of samples one publisher preallocates.
+    pub const fn samples_per_publisher(&self) -> usize {
+        self.max_subscribers * (self.subscriber_max_buffer_size + self.subscriber_max_borrowed_samples)
+            + self.history_size
+            + self.publisher_max_loaned_samples
+    }
+}
+
+/// Quality of service of the event service paired with each data service.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct EventQos {
+    /// Maximum notifiers.
+    pub max_notifiers: usize,
+    /// Maximum listeners.
+    pub max_listeners: usize,
+    /// Maximum nodes.
+    pub max_nodes: usize,
+}
+
+/// A data service: its name (also the name of its event service) and QoS.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct ServiceSpec {
+    /// Service name, e.g. `wheretomap/belief`.
+    pub name: &'static str,
+    /// Publish-subscribe QoS.
+    pub qos: PubSubQos,
+}
+
+/// QoS of every paired event service.
+pub const EVENT_QOS: EventQos = EventQos { max_notifiers: 8, max_listeners: 8, max_nodes: 16 };
+
+const MAX_NODES: usize = 16;
+
+/// Fused belief: map-fusion -> rover-nav, copter-sched, tools. Payload `[IpcCell]`, header
+/// [`BeliefHeader`]. History 1 so a (re)started reader gets the current belief at once.
+/// 10 samples per publisher (5.12 MB each for 800x800).
+pub const BELIEF: ServiceSpec = ServiceSpec {
+    name: "wheretomap/belief",
+    qos: PubSubQos {
+        history_size: 1,
+        subscriber_max_buffer_size: 1,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// Predicted belief: map-fusion -> rover-nav (+1 observer). No history: it answers a plan the
+/// reader is already waiting for. 5 samples per publisher.
+pub const PREDICTED_BELIEF: ServiceSpec = ServiceSpec {
+    name: "wheretomap/predicted_belief",
+    qos: PubSubQos {
+        history_size: 0,
+        subscriber_max_buffer_size: 1,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 2,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// Copter measurements: injector / copter -> map-fusion (+1 recorder). No safe overflow: a
+/// full buffer blocks the injector instead of dropping a measurement (each one is fused
+/// exactly once, in order). 35 samples per publisher (192 KiB each).
+pub const MEASUREMENTS: ServiceSpec = ServiceSpec {
+    name: "wheretomap/measurements",
+    qos: PubSubQos {
+        history_size: 0,
+        subscriber_max_buffer_size: 16,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 2,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: false,
+    },
+};
+
+/// Measurement acknowledgements: map-fusion -> injectors, tools.
+pub const MEASUREMENT_ACK: ServiceSpec = ServiceSpec {
+    name: "wheretomap/measurement_ack",
+    qos: PubSubQos {
+        history_size: 0,
+        subscriber_max_buffer_size: 32,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// Rover path: rover-nav -> copter-sched, tools. 14 samples per publisher (32 KiB each).
+pub const ROVER_PATH: ServiceSpec = ServiceSpec {
+    name: "wheretomap/rover_path",
+    qos: PubSubQos {
+        history_size: 1,
+        subscriber_max_buffer_size: 2,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// Copter plan: copter-sched -> map-fusion, tools.
+pub const COPTER_PLAN: ServiceSpec = ServiceSpec {
+    name: "wheretomap/copter_plan",
+    qos: PubSubQos {
+        history_size: 1,
+        subscriber_max_buffer_size: 2,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// Heartbeats: every process -> supervisor, status tool.
+pub const HEARTBEAT: ServiceSpec = ServiceSpec {
+    name: "wheretomap/heartbeat",
+    qos: PubSubQos {
+        history_size: 1,
+        subscriber_max_buffer_size: 16,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 8,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
+/// All data services (each has an event service of the same name).
+pub const ALL_SERVICES: [ServiceSpec; 7] =
+    [BELIEF, PREDICTED_BELIEF, MEASUREMENTS, MEASUREMENT_ACK, ROVER_PATH, COPTER_PLAN, HEARTBEAT];
+
+/// Port factory of a belief slice service.
+pub type BeliefService = PubSubFactory<IpcService, [IpcCell], BeliefHeader>;
+/// Publisher of a belief slice service.
+pub type BeliefPublisher = Publisher<IpcService, [IpcCell], BeliefHeader>;
+/// Subscriber of a belief slice service.
+pub type BeliefSubscriber = Subscriber<IpcService, [IpcCell], BeliefHeader>;
+/// A received belief sample (the cells stay in shared memory while it is held).
+pub type BeliefSample = Sample<IpcService, [IpcCell], BeliefHeader>;
+/// Port factory of a fixed-size service with payload `T`.
+pub type TypedService<T> = PubSubFactory<IpcService, T, ()>;
+/// Publisher of a fixed-size payload `T`.
+pub type TypedPublisher<T> = Publisher<IpcService, T, ()>;
+/// Subscriber of a fixed-size payload `T`.
+pub type TypedSubscriber<T> = Subscriber<IpcService, T, ()>;
+/// Port factory of an event service.
+pub type EventService = EventFactory<IpcService>;
+
+pub(crate) fn service_name(name: &str) -> Result<ServiceName, IpcError> {
+    ServiceName::new(name)
+        .map_err(|e| IpcError::InvalidName { name: name.to_string(), detail: format!("{e:?}") })
+}
+
+macro_rules! apply_qos {
+    ($b:expr, $q:expr) => {
+        $b.history_size($q.history_size)
+            .subscriber_max_buffer_size($q.subscriber_max_buffer_size)
+            .subscriber_max_borrowed_samples($q.subscriber_max_borrowed_samples)
+            .max_publishers($q.max_publishers)
+            .max_subscribers($q.max_subscribers)
+            .max_nodes($q.max_nodes)
+            .enable_safe_overflow($q.enable_safe_overflow)
+    };
+}
+
+/// Opens or creates a belief slice service (`BELIEF` or `PREDICTED_BELIEF`).
+pub fn open_belief_service(node: &IpcNode, spec: &ServiceSpec) -> Result<BeliefService, IpcError> {
+    let b = node
+        .service_builder(&service_name(spec.name)?)
+        .publish_subscribe::<[IpcCell]>()
+        .user_header::<BeliefHeader>();
+    apply_qos!(b, spec.qos)
+        .open_or_create()
+        .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
+}
+
+/// Creates a belief publisher whose samples hold exactly `cell_count` cells (the grid size),
+/// with static allocation: loaning more fails instead of reallocating.
+pub fn belief_publisher(
+    service: &BeliefService,
+    spec: &ServiceSpec,
+    cell_count: usize,
+) -> Result<BeliefPublisher, IpcError> {
+    service
+        .publisher_builder()
+        .initial_max_slice_len(cell_count)
+        .allocation_strategy(AllocationStrategy::Static)
+        .max_loaned_samples(spec.qos.publisher_max_loaned_samples)
+        .create()
+        .map_err(|e| IpcError::CreatePublisher { service: spec.name, source: e })
+}
+
+/// Creates a belief subscriber (history request = the service's history size).
+pub fn belief_subscriber(service: &BeliefService, spec: &ServiceSpec) -> Result<BeliefSubscriber, IpcError> {
+    service
+        .subscriber_builder()
+        .buffer_size(spec.qos.subscriber_max_buffer_size)
+        .history_request(spec.qos.history_size)
+        .create()
+        .map_err(|e| IpcError::CreateSubscriber { service: spec.name, source: e })
+}
+
+/// Loans a belief sample of `header.cell_count()` cells, sets the header, lets `fill` write
+/// every cell in place and sends it. `fill` must initialise every element (use
+/// [`crate::fill_cells`] / [`crate::write_cells`]); it returns `false` to abort (nothing sent).
+pub fn send_belief_with(
+    publisher: &BeliefPublisher,
+    header: &BeliefHeader,
+    fill: impl FnOnce(&mut [MaybeUninit<IpcCell>]) -> bool,
+) -> Result<bool, IpcError> {
+    let n = header.cell_count();
+    let mut sample = publisher.loan_slice_uninit(n).map_err(|e| IpcError::Loan { source: e })?;
+    *sample.user_header_mut() = *header;
+    let cells = sample.payload_mut();
+    if cells.len() != n || !fill(cells) {
+        return Ok(false);
+    }
+    // SAFETY: `fill` returned true, which by contract means it initialised every element.
+    let sample = unsafe { sample.assume_init() };
+    sample.send().map_err(|e| IpcError::Send { source: e })?;
+    Ok(true)
+}
+
+/// Copies `cells` (must be `header.cell_count()` long) into a loaned sample and sends it.
+pub fn send_belief(
+    publisher: &BeliefPublisher,
+    header: &BeliefHeader,
+    cells: &[BeliefCell],
+) -> Result<(), IpcError> {
+    if cells.len() != header.cell_count() {
+        return Err(IpcError::LengthMismatch { expected: header.cell_count(), actual: cells.len() });
+    }
+    send_belief_with(publisher, header, |dst| write_cells(dst, cells)).map(|_| ())
+}
+
+/// Checks a received belief: header version and that the slice has `width * height` cells.
+pub fn check_belief(sample: &BeliefSample) -> Result<(), IpcError> {
+    let h = sample.user_header();
+    if !h.is_current_version() {
+        return Err(IpcError::VersionMismatch { expected: BeliefHeader::VERSION, actual: h.version });
+    }
+    if sample.payload().len() != h.cell_count() {
+        return Err(IpcError::LengthMismatch { expected: h.cell_count(), actual: sample.payload().len() });
+    }
+    Ok(())
+}
+
+/// Opens or creates a fixed-size service with payload `T` and no user header.
+pub fn open_service<T: Debug + ZeroCopySend>(
+    node: &IpcNode,
+    spec: &ServiceSpec,
+) -> Result<TypedService<T>, IpcError> {
+    let b = node.service_builder(&service_name(spec.name)?).publish_subscribe::<T>();
+    apply_qos!(b, spec.qos)
+        .open_or_create()
+        .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
+}
+
+/// Creates a publisher on a fixed-size service.
+pub fn publisher<T: Debug + ZeroCopySend>(
+    service: &TypedService<T>,
+    spec: &ServiceSpec,
+) -> Result<TypedPublisher<T>, IpcError> {
+    service
+        .publisher_builder()
+        .max_loaned_samples(spec.qos.publisher_max_loaned_samples)
+        .create()
+        .map_err(|e| IpcError::CreatePublisher { service: spec.name, source: e })
+}
+
+/// Creates a subscriber on a fixed-size service.
+pub fn subscriber<T: Debug + ZeroCopySend>(
+    service: &TypedService<T>,
+    spec: &ServiceSpec,
+) -> Result<TypedSubscriber<T>, IpcError> {
+    service
+        .subscriber_builder()
+        .buffer_size(spec.qos.subscriber_max_buffer_size)
+        .history_request(spec.qos.history_size)
+        .create()
+        .map_err(|e| IpcError::CreateSubscriber { service: spec.name, source: e })
+}
+
+/// Loans a sample of a (possibly large) fixed-size payload and zero-fills it in place, never
+/// building a `T` on the stack. Write the fields through `payload_mut()`, then `send()`.
+pub fn loan_zeroed<T: Debug + ZeroCopySend + ZeroInit>(
+    publisher: &TypedPublisher<T>,
+) -> Result<SampleMut<IpcService, T, ()>, IpcError> {
+    let mut sample = publisher.loan_uninit().map_err(|e| IpcError::Loan { source: e })?;
+    let slot: &mut MaybeUninit<T> = sample.payload_mut();
+    // SAFETY: writes size_of::<T>() zero bytes into memory owned by the loaned sample.
+    unsafe { core::ptr::write_bytes(slot.as_mut_ptr(), 0, 1) };
+    // SAFETY: T: ZeroInit guarantees that all-zero bytes are a valid T.
+    Ok(unsafe { sample.assume_init() })
+}
+
+/// Opens or creates the event service paired with a data service (same name).
+pub fn open_event(node: &IpcNode, name: &'static str) -> Result<EventService, IpcError> {
+    node.service_builder(&service_name(name)?)
+        .event()
+        .max_notifiers(EVENT_QOS.max_notifiers)
+        .max_listeners(EVENT_QOS.max_listeners)
+        .max_nodes(EVENT_QOS.max_nodes)
+        .open_or_create()
+        .map_err(|e| IpcError::OpenEvent { service: name, source: e })
+}
+
+/// Creates a notifier on an event service.
+pub fn notifier(event: &EventService, name: &'static str) -> Result<Notifier<IpcService>, IpcError> {
+    event.notifier_builder().create().map_err(|e| IpcError::CreateNotifier { service: name, source: e })
+}
+
+/// Creates a listener on an event service.
+pub fn listener(event: &EventService, name: &'static str) -> Result<Listener<IpcService>, IpcError> {
+    event.listener_builder().create().map_err(|e| IpcError::CreateListener { service: name, source: e })
+}
+
+/// Opens the event service `name` and creates a notifier and a listener on it (mainly for
+/// tests and single-process tools; a process usually needs only one side).
+pub fn event_pair(
+    node: &IpcNode,
+    name: &'static str,
+) -> Result<(Notifier<IpcService>, Listener<IpcService>), IpcError> {
+    let event = open_event(node, name)?;
+    Ok((notifier(&event, name)?, listener(&event, name)?))
+}
+
+/// Drains all pending notifications of a listener without blocking; returns how many
+/// activations were collected.
+pub fn drain_listener(listener: &Listener<IpcService>) -> Result<u64, IpcError> {
+    listener.try_wait(|_| {}).map_err(|e| IpcError::ListenerWait { detail: format!("{e:?}") })
+}

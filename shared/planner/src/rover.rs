@@ -1,0 +1,1 @@
+//! The rover planner: graph search on the grid (MODEL.md, "Rover planning").
