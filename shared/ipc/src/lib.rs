@@ -19,7 +19,6 @@ pub mod payload;
 pub mod services;
 
 use core::sync::atomic::{AtomicU64, Ordering};
-use core::time::Duration;
 
 pub use iceoryx2;
 pub use iceoryx2::config::Config;
@@ -311,15 +310,21 @@ pub struct DomainCleanup {
     pub dead_nodes_cleaned: usize,
     /// Services left without any node that were force-removed.
     pub services_removed: usize,
+    /// Whether the domain's persistent node-counter segment was removed.
+    pub global_mgmt_removed: bool,
 }
 
 /// Shutdown cleanup of a domain, through iceoryx2 only. A clean shutdown needs nothing
 /// (dropping the last port/node of a service removes it); this handles the remains of crashes:
 /// 1. cleans every dead node ([`cleanup_dead_nodes`]);
 /// 2. if no live node is left, force-removes the services that still exist (orphans);
-///    if a live node remains it returns [`IpcError::DomainInUse`] and touches nothing.
+///    if a live node remains it returns [`IpcError::DomainInUse`] and touches nothing;
+/// 3. removes the domain's persistent 16-byte node-counter segment (`*.global_mgmt`), which
+///    iceoryx2 0.10 otherwise leaves in `/dev/shm` even after a clean shutdown.
 ///
-/// Call it after every process of the domain has exited.
+/// Call it after every process of the domain has exited (the supervisor, last thing before
+/// it exits; tests, at their end). After it the domain has no file in `/dev/shm` or under
+/// `/tmp/iceoryx2`.
 pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcError> {
     let dead_nodes_cleaned = cleanup_dead_nodes(config)?;
     let alive = list_nodes(config)?.iter().filter(|n| n.state != "dead").count();
@@ -360,8 +365,49 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
             }
         }
     }
-    Ok(DomainCleanup { dead_nodes_cleaned, services_removed })
+    // iceoryx2 0.10 keeps a 16-byte persistent segment per domain
+    // (`<prefix>..._node.0_10_0.global_mgmt`, the node counter) after the last node is gone.
+    // Its only removal call is the `#[doc(hidden)]` `iceoryx2::testing::remove_global_mgmt_segment`.
+    // SAFETY: no live node is left in this domain (checked above) and our cleanup node is
+    // dropped; callers promise that no process of the domain starts concurrently.
+    let global_mgmt_removed =
+        unsafe { iceoryx2::testing::remove_global_mgmt_segment::<IpcService>(config) }.unwrap_or(false);
+    Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed })
 }
 
-/// Default time to wait for a dead node that another process is cleaning up.
-pub const CLEANUP_TIMEOUT: Duration = Duration::from_millis(500);
+/// An owned domain: its config, and on drop [`remove_domain_resources`] (errors ignored).
+/// Declare it before (so it drops after) every node of the domain.
+#[derive(Debug)]
+pub struct DomainGuard {
+    name: String,
+    config: Config,
+}
+
+impl DomainGuard {
+    /// Takes ownership of domain `name`.
+    pub fn new(name: &str) -> Result<Self, IpcError> {
+        Ok(Self { name: name.to_string(), config: config_for_domain(name)? })
+    }
+    /// A fresh [`unique_domain_name`] domain.
+    pub fn unique() -> Result<Self, IpcError> {
+        Self::new(&unique_domain_name())
+    }
+    /// The domain name.
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The domain's config.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+    /// The file prefix of every resource of the domain (`"<name>_"`).
+    pub fn prefix(&self) -> String {
+        format!("{}_", self.name)
+    }
+}
+
+impl Drop for DomainGuard {
+    fn drop(&mut self) {
+        let _ = remove_domain_resources(&self.config);
+    }
+}

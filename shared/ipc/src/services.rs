@@ -326,7 +326,7 @@ pub fn open_service<T: Debug + ZeroCopySend>(
 }
 
 /// Creates a publisher on a fixed-size service.
-pub fn publisher<T: Debug + ZeroCopySend>(
+pub fn create_publisher<T: Debug + ZeroCopySend>(
     service: &TypedService<T>,
     spec: &ServiceSpec,
 ) -> Result<TypedPublisher<T>, IpcError> {
@@ -338,7 +338,7 @@ pub fn publisher<T: Debug + ZeroCopySend>(
 }
 
 /// Creates a subscriber on a fixed-size service.
-pub fn subscriber<T: Debug + ZeroCopySend>(
+pub fn create_subscriber<T: Debug + ZeroCopySend>(
     service: &TypedService<T>,
     spec: &ServiceSpec,
 ) -> Result<TypedSubscriber<T>, IpcError> {
@@ -375,12 +375,12 @@ pub fn open_event(node: &IpcNode, name: &'static str) -> Result<EventService, Ip
 }
 
 /// Creates a notifier on an event service.
-pub fn notifier(event: &EventService, name: &'static str) -> Result<Notifier<IpcService>, IpcError> {
+pub fn create_notifier(event: &EventService, name: &'static str) -> Result<Notifier<IpcService>, IpcError> {
     event.notifier_builder().create().map_err(|e| IpcError::CreateNotifier { service: name, source: e })
 }
 
 /// Creates a listener on an event service.
-pub fn listener(event: &EventService, name: &'static str) -> Result<Listener<IpcService>, IpcError> {
+pub fn create_listener(event: &EventService, name: &'static str) -> Result<Listener<IpcService>, IpcError> {
     event.listener_builder().create().map_err(|e| IpcError::CreateListener { service: name, source: e })
 }
 
@@ -391,7 +391,7 @@ pub fn event_pair(
     name: &'static str,
 ) -> Result<(Notifier<IpcService>, Listener<IpcService>), IpcError> {
     let event = open_event(node, name)?;
-    Ok((notifier(&event, name)?, listener(&event, name)?))
+    Ok((create_notifier(&event, name)?, create_listener(&event, name)?))
 }
 
 /// Drains all pending notifications of a listener without blocking; returns how many

@@ -1,0 +1,84 @@
+//! The payload layouts documented in docs/ipc-layout.md, checked field by field.
+
+use core::mem::{align_of, offset_of, size_of};
+
+use wtm_ipc::iceoryx2::prelude::ZeroCopySend;
+use wtm_ipc::*;
+
+macro_rules! layout {
+    ($t:ty, size $size:expr, align $align:expr, [$($f:ident @ $off:expr),* $(,)?]) => {{
+        assert_eq!(size_of::<$t>(), $size, "size of {}", stringify!($t));
+        assert_eq!(align_of::<$t>(), $align, "align of {}", stringify!($t));
+        $( assert_eq!(offset_of!($t, $f), $off, "{}::{}", stringify!($t), stringify!($f)); )*
+    }};
+}
+
+#[test]
+fn layouts_match_the_documentation() {
+    layout!(IpcCell, size 8, align 4, []);
+    layout!(wtm_belief::BeliefCell, size 8, align 4, [mean @ 0, var @ 4]);
+    layout!(BeliefHeader, size 56, align 8, [
+        version @ 0, predicted @ 4, seq @ 8, source_measurement_seq @ 16, plan_seq @ 24,
+        width @ 32, height @ 36, resolution_m @ 40, origin_x_m @ 44, origin_y_m @ 48, _reserved @ 52,
+    ]);
+    layout!(MeasuredCell, size 12, align 4, [index @ 0, reading @ 4, noise_var @ 8]);
+    layout!(CopterMeasurement, size 196_648, align 8, [
+        version @ 0, camera_id @ 4, seq @ 8, x_m @ 16, y_m @ 20, z_m @ 24, yaw_rad @ 28,
+        noise_var @ 32, cell_count @ 36, cells @ 40,
+    ]);
+    layout!(MeasurementAck, size 24, align 8, [version @ 0, accepted @ 4, seq @ 8, reason @ 16, _reserved @ 20]);
+    layout!(RoverPath, size 32_848, align 8, [
+        version @ 0, predicted @ 4, seq @ 8, belief_seq @ 16, belief_plan_seq @ 24, mean_m @ 32,
+        var @ 40, j @ 48, surrogate_j @ 56, _reserved @ 64, status @ 72, len @ 76, cells @ 80,
+    ]);
+    layout!(Observation, size 20, align 4, [x_m @ 0, y_m @ 4, z_m @ 8, footprint_side_m @ 12, noise_var @ 16]);
+    layout!(CopterPlan, size 592, align 8, [
+        version @ 0, count @ 4, seq @ 8, rover_path_seq @ 16, belief_seq @ 24, value @ 32,
+        observations @ 40, flight_len @ 360, flight_length_m @ 364, flight_path @ 368, status @ 584,
+        _reserved @ 588,
+    ]);
+    layout!(Heartbeat, size 64, align 8, [
+        version @ 0, process_id @ 4, pid @ 8, state @ 12, cycle_count @ 16, worst_cycle_ns @ 24,
+        last_cycle_ns @ 32, allocations_since_startup @ 40, measurements_fused @ 48,
+        measurements_rejected @ 56,
+    ]);
+    assert_eq!(MAX_CELLS_PER_MEASUREMENT, 16384);
+    assert_eq!(MAX_PATH_CELLS, 8192);
+    assert_eq!(MAX_IMAGES, 16);
+    assert_eq!(MAX_FLIGHT_POINTS, 18);
+}
+
+#[test]
+fn type_names_are_explicit_and_versioned() {
+    let names = unsafe {
+        [
+            <IpcCell as ZeroCopySend>::type_name(),
+            <BeliefHeader as ZeroCopySend>::type_name(),
+            <MeasuredCell as ZeroCopySend>::type_name(),
+            <CopterMeasurement as ZeroCopySend>::type_name(),
+            <MeasurementAck as ZeroCopySend>::type_name(),
+            <RoverPath as ZeroCopySend>::type_name(),
+            <Observation as ZeroCopySend>::type_name(),
+            <CopterPlan as ZeroCopySend>::type_name(),
+            <Heartbeat as ZeroCopySend>::type_name(),
+        ]
+    };
+    assert_eq!(names[0], "wheretomap::belief::Cell::v1");
+    assert_eq!(names[1], "wheretomap::belief::BeliefHeader::v1");
+    for n in names {
+        assert!(n.starts_with("wheretomap::") && n.ends_with("::v1"), "{n}");
+    }
+    assert_eq!(BeliefHeader::VERSION, 1);
+    assert!(!BeliefHeader::default().is_current_version(), "a zeroed header must be rejected");
+}
+
+#[test]
+fn cell_views_are_zero_copy() {
+    let cells = [wtm_belief::BeliefCell { mean: 1.0, var: 2.0 }, wtm_belief::BeliefCell { mean: 3.0, var: 4.0 }];
+    let ipc = belief_as_cells(&cells);
+    assert_eq!(ipc.as_ptr() as usize, cells.as_ptr() as usize);
+    assert_eq!(cells_as_belief(ipc), &cells);
+    let mut dst = [core::mem::MaybeUninit::<IpcCell>::uninit(); 2];
+    assert!(write_cells(&mut dst, &cells));
+    assert!(!write_cells(&mut dst[..1], &cells));
+}

@@ -1,0 +1,5 @@
+//! The `wheretomap` command's library: everything the subcommands do, so integration tests
+//! can call it without a shell.
+#![deny(missing_docs)]
+
+pub mod render;
