@@ -349,7 +349,7 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
             _ => None,
         };
         if let Some(p) = pattern {
-            services.push((s.static_details.name().clone(), p));
+            services.push((*s.static_details.name(), p));
         }
         CallbackProgression::Continue
     })

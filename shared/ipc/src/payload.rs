@@ -433,6 +433,87 @@ pub struct Heartbeat {
 versioned!(Heartbeat, 1);
 
 // ---------------------------------------------------------------------------------------------
+// supervisor status
+// ---------------------------------------------------------------------------------------------
+
+/// Capacity of [`SupervisorStatus::processes`].
+pub const MAX_SUPERVISED: usize = 8;
+/// Capacity of [`SupervisedProcess::name`] (bytes, UTF-8, not NUL-terminated).
+pub const MAX_PROCESS_NAME: usize = 32;
+
+/// Values of [`SupervisedProcess::state`].
+pub mod supervised_state {
+    /// Not running and not to be restarted (stopped by the supervisor).
+    pub const STOPPED: u32 = 0;
+    /// Spawned, no heartbeat yet.
+    pub const STARTING: u32 = 1;
+    /// Heartbeating within its deadline.
+    pub const RUNNING: u32 = 2;
+    /// Died (crash, hang, exit); waiting for its restart backoff.
+    pub const BACKOFF: u32 = 3;
+    /// Restart limit reached; given up.
+    pub const FAILED: u32 = 4;
+    /// Being stopped (SIGTERM sent).
+    pub const STOPPING: u32 = 5;
+}
+
+/// One supervised process in [`SupervisorStatus`].
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::health::SupervisedProcess::v1")]
+pub struct SupervisedProcess {
+    /// Index in the configured process list.
+    pub index: u32,
+    /// One of [`supervised_state`].
+    pub state: u32,
+    /// OS pid of the current instance (0 when none).
+    pub pid: u32,
+    /// Restarts so far.
+    pub restarts: u32,
+    /// Exit code of the last death (-1 when none or killed by a signal).
+    pub last_exit_code: i32,
+    /// Signal that ended the last instance (0 when none).
+    pub last_exit_signal: i32,
+    /// Time since the last heartbeat, ns (`u64::MAX` when none received yet).
+    pub since_heartbeat_ns: u64,
+    /// Time until the pending restart, ns (0 unless `BACKOFF`).
+    pub restart_in_ns: u64,
+    /// 1 when `heartbeat` holds a received heartbeat.
+    pub has_heartbeat: u32,
+    /// Valid bytes of `name`.
+    pub name_len: u32,
+    /// Process name, UTF-8, first `name_len` bytes valid.
+    pub name: [u8; MAX_PROCESS_NAME],
+    /// The last heartbeat of the current or last instance.
+    pub heartbeat: Heartbeat,
+}
+
+/// The supervisor's view of the set (service `wheretomap/supervisor_status`), published
+/// periodically and on every state change.
+#[repr(C)]
+#[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
+#[type_name("wheretomap::health::SupervisorStatus::v1")]
+pub struct SupervisorStatus {
+    /// Must equal [`SupervisorStatus::VERSION`].
+    pub version: u32,
+    /// Valid entries of `processes`.
+    pub count: u32,
+    /// Status sequence (from 1).
+    pub seq: u64,
+    /// Time since the supervisor started, ns.
+    pub uptime_ns: u64,
+    /// OS pid of the supervisor.
+    pub supervisor_pid: u32,
+    /// 1 while the supervisor is shutting the set down.
+    pub stopping: u32,
+    /// Restarts of all processes.
+    pub total_restarts: u64,
+    /// First `count` entries valid.
+    pub processes: [SupervisedProcess; MAX_SUPERVISED],
+}
+versioned!(SupervisorStatus, 1);
+
+// ---------------------------------------------------------------------------------------------
 // layout checks
 // ---------------------------------------------------------------------------------------------
 
@@ -446,3 +527,7 @@ const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>(
 const _: () = assert!(size_of::<Observation>() == 20 && align_of::<Observation>() == 4);
 const _: () = assert!(size_of::<CopterPlan>() == 592 && align_of::<CopterPlan>() == 8);
 const _: () = assert!(size_of::<Heartbeat>() == 64 && align_of::<Heartbeat>() == 8);
+const _: () = assert!(size_of::<SupervisedProcess>() == 144 && align_of::<SupervisedProcess>() == 8);
+const _: () = assert!(
+    size_of::<SupervisorStatus>() == 40 + 144 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
+);

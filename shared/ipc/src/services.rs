@@ -194,6 +194,23 @@ pub const HEARTBEAT: ServiceSpec = ServiceSpec {
     },
 };
 
+/// Supervisor status: supervisor -> `wheretomap status`, tools. History 1 so a reader that
+/// opens late gets the latest status at the supervisor's next publish. Not in
+/// [`ALL_SERVICES`] (its type is [`crate::SupervisorStatus`]); the supervisor creates it.
+pub const SUPERVISOR_STATUS: ServiceSpec = ServiceSpec {
+    name: "wheretomap/supervisor_status",
+    qos: PubSubQos {
+        history_size: 1,
+        subscriber_max_buffer_size: 1,
+        subscriber_max_borrowed_samples: 1,
+        publisher_max_loaned_samples: 1,
+        max_publishers: 2,
+        max_subscribers: 4,
+        max_nodes: MAX_NODES,
+        enable_safe_overflow: true,
+    },
+};
+
 /// All data services (each has an event service of the same name).
 pub const ALL_SERVICES: [ServiceSpec; 7] =
     [BELIEF, PREDICTED_BELIEF, MEASUREMENTS, MEASUREMENT_ACK, ROVER_PATH, COPTER_PLAN, HEARTBEAT];

@@ -19,7 +19,8 @@ fn child_creates_services_then_aborts() {
     let service = open_belief_service(&node, &BELIEF).expect("service");
     let publisher = belief_publisher(&service, &BELIEF, 1024).expect("publisher");
     let (_n, _l) = event_pair(&node, BELIEF.name).expect("event");
-    let header = BeliefHeader { version: BeliefHeader::VERSION, seq: 1, width: 32, height: 32, ..Default::default() };
+    let header =
+        BeliefHeader { version: BeliefHeader::VERSION, seq: 1, width: 32, height: 32, ..Default::default() };
     send_belief_with(&publisher, &header, |d| {
         fill_cells(d, |_| wtm_belief::BeliefCell { mean: 1.0, var: 1.0 });
         true

@@ -245,3 +245,41 @@ fn domains_are_isolated() {
     assert!(config_for_domain("bad/name").is_err());
     assert!(config_for_domain("").is_err());
 }
+
+#[test]
+fn whole_set_shared_memory_footprint() {
+    let domain = DomainGuard::unique().expect("domain");
+    let prefix = domain.prefix();
+    {
+        let node = create_node(domain.config(), "footprint", SignalHandlingMode::Disabled).expect("node");
+        let n = (W * H) as usize;
+        let b = open_belief_service(&node, &BELIEF).expect("belief");
+        let _bp = belief_publisher(&b, &BELIEF, n).expect("pub");
+        let p = open_belief_service(&node, &PREDICTED_BELIEF).expect("predicted");
+        let _pp = belief_publisher(&p, &PREDICTED_BELIEF, n).expect("pub");
+        let m = open_service::<CopterMeasurement>(&node, &MEASUREMENTS).expect("m");
+        let _mp = create_publisher(&m, &MEASUREMENTS).expect("pub");
+        let a = open_service::<MeasurementAck>(&node, &MEASUREMENT_ACK).expect("a");
+        let _ap = create_publisher(&a, &MEASUREMENT_ACK).expect("pub");
+        let r = open_service::<RoverPath>(&node, &ROVER_PATH).expect("r");
+        let _rp = create_publisher(&r, &ROVER_PATH).expect("pub");
+        let c = open_service::<CopterPlan>(&node, &COPTER_PLAN).expect("c");
+        let _cp = create_publisher(&c, &COPTER_PLAN).expect("pub");
+        let h = open_service::<Heartbeat>(&node, &HEARTBEAT).expect("h");
+        let hps: Vec<_> = (0..4).map(|_| create_publisher(&h, &HEARTBEAT).expect("pub")).collect();
+        let events: Vec<_> = ALL_SERVICES.iter().map(|s| open_event(&node, s.name).expect("event")).collect();
+        let total = common::shm_bytes(&prefix);
+        let mut per: Vec<_> =
+            common::domain_files(&prefix).into_iter().filter(|(p, _)| p.starts_with("/dev/shm")).collect();
+        per.sort_by_key(|(_, s)| std::cmp::Reverse(*s));
+        for (p, s) in per.iter().take(8) {
+            eprintln!("  {s:>10}  {p}");
+        }
+        eprintln!(
+            "whole set, one publisher each (+4 heartbeat publishers): {total} bytes = {:.1} MiB in /dev/shm",
+            total as f64 / 1048576.0
+        );
+        assert!(total < 96 << 20);
+        drop((hps, events));
+    }
+}

@@ -8,6 +8,7 @@
 
 pub mod copter;
 pub mod cost;
+pub mod iteration;
 pub mod rover;
 
 pub use cost::{CostModel, CostModelError, MOVES, PathCost, normal_quantile};

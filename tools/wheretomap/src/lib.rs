@@ -3,3 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod render;
+pub mod supervisor;
+pub mod plan;
+pub mod report;
+pub mod tables;

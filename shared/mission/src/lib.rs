@@ -1,0 +1,228 @@
+//! Binds a scenario to the planners.
+//!
+//! `wheretomap plan`, `wheretomap tables` and the three onboard processes all start the same
+//! way: read a scenario file, apply the command line's overrides, build the site (prior,
+//! hidden truth, passability, texture) and derive the planners' inputs. [`MissionSetup`] does
+//! that once, in one place, so every entry point plans on exactly the same inputs.
+#![deny(missing_docs)]
+
+use std::path::{Path, PathBuf};
+
+use wtm_belief::{BeliefCell, CameraModel, Grid, GridError};
+use wtm_planner::copter::{CandidateLattice, CopterCapacities, CopterSolverKind, FlightConstraints, SolverOptions};
+use wtm_planner::iteration::{IterationError, IterationSettings, MissionCapacities, MissionInputs};
+use wtm_planner::rover::RoverObjective;
+use wtm_planner::CostModel;
+use wtm_scenario::{Scenario, ScenarioError, Site};
+
+/// The default scenario file, relative to the repository root.
+pub const DEFAULT_SCENARIO: &str = "config/jezero.toml";
+
+/// The default scenario, built into every binary so it runs from any directory (its site is
+/// synthetic: it needs no raster files).
+pub const DEFAULT_SCENARIO_TOML: &str = include_str!("../../../config/jezero.toml");
+
+/// Command-line overrides of a scenario; `None` keeps the scenario's value.
+#[derive(Debug, Clone, Default, PartialEq, serde::Serialize, serde::Deserialize)]
+pub struct Overrides {
+    /// `--seed`: the site generator's seed.
+    pub seed: Option<u64>,
+    /// `--images`: images per flight (n).
+    pub images: Option<usize>,
+    /// `--camera`: camera preset name.
+    pub camera: Option<String>,
+    /// `--copter-solver`.
+    pub solver: Option<CopterSolverKind>,
+    /// `--rover-objective`.
+    pub objective: Option<RoverObjective>,
+    /// `--rover-start X,Y` metres.
+    pub rover_start: Option<[f64; 2]>,
+    /// `--rover-goal X,Y` metres.
+    pub rover_goal: Option<[f64; 2]>,
+    /// `--copter-start X,Y,Z` metres.
+    pub copter_start: Option<[f64; 3]>,
+    /// `--copter-goal X,Y,Z` metres.
+    pub copter_goal: Option<[f64; 3]>,
+}
+
+/// Why a mission could not be set up.
+#[derive(Debug, thiserror::Error)]
+pub enum MissionError {
+    /// The scenario file or its rasters are invalid.
+    #[error("{0}")]
+    Scenario(#[from] ScenarioError),
+    /// A start or goal lies outside the map.
+    #[error("{what}: {source}")]
+    Position {
+        /// Which position (`rover start`, `rover goal`).
+        what: &'static str,
+        /// The grid's complaint.
+        source: GridError,
+    },
+    /// The planners refused the setup.
+    #[error("{0}")]
+    Iteration(#[from] IterationError),
+}
+
+/// A scenario with its site built and every planner input derived.
+pub struct MissionSetup {
+    /// The scenario, overrides applied.
+    pub scenario: Scenario,
+    /// The file it came from.
+    pub scenario_path: PathBuf,
+    /// The built site: prior, hidden truth, passability, texture.
+    pub site: Site,
+    /// The hyper-belief cost model.
+    pub cost: CostModel,
+    /// The camera in use.
+    pub camera: CameraModel,
+    /// The flight constraints (with n images).
+    pub constraints: FlightConstraints,
+    /// The copter candidate lattice.
+    pub lattice: CandidateLattice,
+    /// Copter solver tuning.
+    pub options: SolverOptions,
+    /// Iteration settings (objective, solver, seed, cap).
+    pub settings: IterationSettings,
+    /// Rover start cell.
+    pub rover_start: u32,
+    /// Rover goal cell.
+    pub rover_goal: u32,
+    /// Capacities the planners are built with.
+    pub capacities: MissionCapacities,
+}
+
+/// Applies overrides to a scenario and validates the result.
+pub fn apply_overrides(mut scenario: Scenario, o: &Overrides) -> Result<Scenario, ScenarioError> {
+    if let Some(seed) = o.seed {
+        scenario = scenario.with_seed(seed);
+    }
+    if let Some(n) = o.images {
+        scenario.copter.max_images = n;
+    }
+    if let Some(c) = &o.camera {
+        scenario.copter.camera = c.clone();
+    }
+    if let Some(s) = o.solver {
+        scenario.planner.solver = s;
+    }
+    if let Some(p) = o.rover_start {
+        scenario.rover.start_m = p;
+    }
+    if let Some(p) = o.rover_goal {
+        scenario.rover.goal_m = p;
+    }
+    if let Some(p) = o.copter_start {
+        scenario.copter.start_m = p;
+    }
+    if let Some(p) = o.copter_goal {
+        scenario.copter.goal_m = p;
+    }
+    scenario.validate()?;
+    Ok(scenario)
+}
+
+impl MissionSetup {
+    /// Reads `path`, applies `overrides`, builds the site and derives the inputs.
+    pub fn load(path: &Path, overrides: &Overrides) -> Result<Self, MissionError> {
+        let scenario = apply_overrides(Scenario::load(path)?, overrides)?;
+        let site = Site::build(&scenario, Scenario::base_dir(path))?;
+        Self::from_parts(scenario, path.to_path_buf(), site, overrides.objective)
+    }
+
+    /// The same from scenario text; `origin` names it in errors and relative raster paths
+    /// start at `base_dir`.
+    pub fn from_toml(text: &str, origin: &str, base_dir: &Path, overrides: &Overrides) -> Result<Self, MissionError> {
+        let scenario = apply_overrides(Scenario::from_toml_str(text, origin)?, overrides)?;
+        let site = Site::build(&scenario, base_dir)?;
+        Self::from_parts(scenario, PathBuf::from(origin), site, overrides.objective)
+    }
+
+    /// Loads `path`, or the built-in default scenario when `path` is `None`.
+    pub fn load_or_default(path: Option<&Path>, overrides: &Overrides) -> Result<Self, MissionError> {
+        match path {
+            Some(p) => Self::load(p, overrides),
+            None => Self::from_toml(DEFAULT_SCENARIO_TOML, DEFAULT_SCENARIO, Path::new("."), overrides),
+        }
+    }
+
+    /// Derives the inputs from a validated scenario and its built site (for callers that
+    /// build many setups from one site, such as the Table II sweep).
+    pub fn from_parts(
+        scenario: Scenario,
+        scenario_path: PathBuf,
+        site: Site,
+        objective: Option<RoverObjective>,
+    ) -> Result<Self, MissionError> {
+        let grid = site.grid;
+        let cost = scenario.cost_model()?;
+        let camera = scenario.camera(&scenario.copter.camera)?;
+        let constraints = scenario.flight_constraints(scenario.copter.max_images)?;
+        let lattice = scenario.lattice();
+        let cell = |what, p: [f64; 2]| grid.index_at(p[0], p[1]).map_err(|source| MissionError::Position { what, source });
+        let rover_start = cell("rover start", scenario.rover.start_m)?;
+        let rover_goal = cell("rover goal", scenario.rover.goal_m)?;
+        let options = SolverOptions {
+            sampling_iterations: scenario.planner.sampling_iterations as usize,
+            ..SolverOptions::default()
+        };
+        let settings = IterationSettings {
+            objective: objective.unwrap_or(match scenario.planner.rover_objective {
+                wtm_scenario::RoverObjective::Quantile => RoverObjective::Quantile,
+                wtm_scenario::RoverObjective::Surrogate => RoverObjective::Surrogate,
+            }),
+            solver: scenario.planner.solver,
+            seed: scenario.site.seed,
+            iteration_cap: scenario.planner.iteration_cap as usize,
+        };
+        let caps = &scenario.capacities;
+        let copter = CopterCapacities {
+            max_candidates: caps.max_candidates as usize,
+            max_images: caps.max_images,
+            max_path_cells: caps.max_path_cells as usize,
+            ..CopterCapacities::default()
+        };
+        let capacities = MissionCapacities { max_path_cells: caps.max_path_cells as usize, copter };
+        Ok(Self {
+            scenario,
+            scenario_path,
+            site,
+            cost,
+            camera,
+            constraints,
+            lattice,
+            options,
+            settings,
+            rover_start,
+            rover_goal,
+            capacities,
+        })
+    }
+
+    /// The grid.
+    pub fn grid(&self) -> &Grid {
+        &self.site.grid
+    }
+
+    /// The iteration's inputs, starting from the satellite prior.
+    pub fn inputs(&self) -> MissionInputs<'_> {
+        self.inputs_on(self.site.prior.cells())
+    }
+
+    /// The iteration's inputs, starting from another belief on the same grid (a fused one).
+    pub fn inputs_on<'a>(&'a self, belief: &'a [BeliefCell]) -> MissionInputs<'a> {
+        MissionInputs {
+            grid: &self.site.grid,
+            prior: belief,
+            texture: Some(&self.site.texture),
+            passable: &self.site.passable,
+            cost: &self.cost,
+            camera: &self.camera,
+            constraints: &self.constraints,
+            lattice: &self.lattice,
+            options: self.options,
+            rover_start: self.rover_start,
+            rover_goal: self.rover_goal,
+        }
+    }
+}

@@ -1,1 +1,0 @@
-//! The rover planner: graph search on the grid (MODEL.md, "Rover planning").

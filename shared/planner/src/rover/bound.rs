@@ -1,0 +1,156 @@
+//! The goal-directed lower bound `h` of the A* search, exact (admissible and consistent),
+//! so the first time the goal is settled its weight is the optimum, as in plain Dijkstra.
+//!
+//! Every step weight is `c (alpha_v + beta_v c)` with `c = d_k a_k(t_v) >= 0`, and
+//! `alpha_v >= A`, `beta_v >= B >= 0` over the passable cells, so a step entering `v` by
+//! move `k` weighs at least `f(d_k a_k(t_v))` with `f(c) = A c + B c^2`, increasing.
+//! `a_k(t) = tr(W Ad S Ad^T) = |L^T (A0 + tx Ex + ty Ey) K|_F^2` (W = L L^T, S = K K^T) is a
+//! convex quadratic in `t`, so its least value over any box of cells is computed exactly.
+//!
+//! Two consistent bounds, combined by `max` (which stays consistent):
+//! - **Rings around the goal.** The `j`-th step before the goal enters a cell within
+//!   Chebyshev distance `j` of the goal. With `g(r)` the least step weight over the box of
+//!   Chebyshev radius `r` around the goal, a cell at Chebyshev distance `n` needs at least
+//!   `G(n) = g(0) + ... + g(n-1)`. Consistency: a neighbour `v` of `u` has
+//!   `n_u <= n_v + 1`, so `G(n_u) <= G(n_v) + g(n_v) <= G(n_v) + w(u, v)`. This is the
+//!   bound that sees the growth of `a` with the distance from the start.
+//! - **Octile.** With `L_o`, `L_d` the least orthogonal and diagonal step weights over the
+//!   whole grid, any path covering `(dx, dy)` has `n_o + n_d >= max` and
+//!   `n_o + 2 n_d >= dx + dy`; the least of `L_o n_o + L_d n_d` over that region is at one
+//!   of its three vertices, and one step changes the constraints by at most one step's worth.
+//!
+//! Rounding: the bound is scaled by `1 - 1e-6`, which keeps it consistent and leaves a
+//! slack of `1e-6` of a step weight to absorb the rounding of the sums (about `1e-16` of
+//! the bound), so the search stays exact.
+
+use wtm_belief::Grid;
+use wtm_geometry::TraceQuadratic;
+
+use crate::cost::{CostModel, is_diagonal};
+
+/// Safety factor against rounding (see the module docs).
+const SCALE: f64 = 1.0 - 1e-6;
+
+/// Least value of the convex quadratic `q` over the box `[x0, x1] x [y0, y1]` (metres).
+///
+/// The least value is at the interior stationary point, if there is one inside, or on an
+/// edge, where the quadratic is a 1-D convex parabola minimised in closed form.
+pub(crate) fn box_min(q: &TraceQuadratic, x0: f64, x1: f64, y0: f64, y1: f64) -> f64 {
+    let [_, c1, c2, c3, c4, c5] = q.c;
+    let mut best = f64::INFINITY;
+    // Edges x = const: q = (c0 + c1 x + c3 x^2) + (c2 + c4 x) y + c5 y^2.
+    for x in [x0, x1] {
+        for y in [y0, y1] {
+            best = best.min(q.eval(x, y));
+        }
+        if c5 > 0.0 {
+            let y = (-(c2 + c4 * x) / (2.0 * c5)).clamp(y0, y1);
+            best = best.min(q.eval(x, y));
+        }
+    }
+    // Edges y = const.
+    for y in [y0, y1] {
+        if c3 > 0.0 {
+            let x = (-(c1 + c4 * y) / (2.0 * c3)).clamp(x0, x1);
+            best = best.min(q.eval(x, y));
+        }
+    }
+    // Interior stationary point: [2 c3, c4; c4, 2 c5] (x, y) = -(c1, c2).
+    let det = 4.0 * c3 * c5 - c4 * c4;
+    if det > 0.0 {
+        let x = (c4 * c2 - 2.0 * c5 * c1) / det;
+        let y = (c4 * c1 - 2.0 * c3 * c2) / det;
+        if (x0..=x1).contains(&x) && (y0..=y1).contains(&y) {
+            best = best.min(q.eval(x, y));
+        }
+    }
+    best.max(0.0)
+}
+
+/// The goal bound: per-plan tables (least `d_k a_k` per ring around the goal) and per-probe
+/// sums. Sized for the grid once; `prepare_plan` and `prepare_probe` only overwrite.
+#[derive(Debug, Clone)]
+pub(crate) struct GoalBound {
+    /// `least_c[r * 8 + k]`: least `d_k a_k(t)` over the cells within Chebyshev radius `r`
+    /// of the goal (the whole grid for the last ring).
+    least_c: Vec<f64>,
+    /// Number of rings in use for the current plan.
+    rings: usize,
+    /// `prefix[n] = SCALE * (g(0) + ... + g(n-1))`.
+    prefix: Vec<f64>,
+    /// Least orthogonal and diagonal step weights over the grid (scaled).
+    step_orth: f64,
+    step_diag: f64,
+}
+
+impl GoalBound {
+    pub(crate) fn new(grid: &Grid) -> Self {
+        let rings = grid.width.max(grid.height) as usize;
+        Self {
+            least_c: vec![0.0; rings * 8],
+            rings,
+            prefix: vec![0.0; rings + 1],
+            step_orth: 0.0,
+            step_diag: 0.0,
+        }
+    }
+
+    /// Fills the ring tables for a start and goal (independent of the probe's weights).
+    pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32, goal: u32) {
+        let (w, h) = (grid.width as i64, grid.height as i64);
+        let res = grid.resolution_m;
+        let (sx, sy) = grid.coords(start);
+        let (gx, gy) = grid.coords(goal);
+        let (sx, sy, gx, gy) = (sx as i64, sy as i64, gx as i64, gy as i64);
+        // Rings beyond the farthest corner are never needed: n = max Chebyshev distance.
+        let max_r = (gx.max(w - 1 - gx)).max(gy.max(h - 1 - gy)) as usize;
+        self.rings = max_r + 1;
+        for r in 0..self.rings {
+            let ri = r as i64;
+            let (x0, x1) = ((gx - ri).max(0), (gx + ri).min(w - 1));
+            let (y0, y1) = ((gy - ri).max(0), (gy + ri).min(h - 1));
+            let t = |i: i64, s: i64| (i as f64 - s as f64) * res;
+            for k in 0..8 {
+                let d = if is_diagonal(k) { res * std::f64::consts::SQRT_2 } else { res };
+                let a = box_min(model.quadratic(k), t(x0, sx), t(x1, sx), t(y0, sy), t(y1, sy));
+                self.least_c[r * 8 + k] = d * a;
+            }
+        }
+    }
+
+    /// Fills the per-probe sums for weights bounded below by `A c + B c^2`.
+    pub(crate) fn prepare_probe(&mut self, lower: (f64, f64)) {
+        let (a, b) = lower;
+        let f = |c: f64| c * (a + b * c);
+        let mut sum = 0.0;
+        self.prefix[0] = 0.0;
+        for r in 0..self.rings {
+            let g = self.least_c[r * 8..r * 8 + 8].iter().fold(f64::INFINITY, |m, &c| m.min(f(c)));
+            sum += g;
+            self.prefix[r + 1] = SCALE * sum;
+        }
+        let last = &self.least_c[(self.rings - 1) * 8..self.rings * 8];
+        let (mut o, mut d) = (f64::INFINITY, f64::INFINITY);
+        for (k, &c) in last.iter().enumerate() {
+            if is_diagonal(k) {
+                d = d.min(f(c));
+            } else {
+                o = o.min(f(c));
+            }
+        }
+        self.step_orth = SCALE * o;
+        self.step_diag = SCALE * d;
+    }
+
+    /// The bound at cell `(x, y)` for the goal `(gx, gy)`.
+    #[inline(always)]
+    pub(crate) fn eval(&self, x: u32, y: u32, gx: u32, gy: u32) -> f64 {
+        let dx = x.abs_diff(gx);
+        let dy = y.abs_diff(gy);
+        let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
+        let (hi_f, lo_f) = (hi as f64, lo as f64);
+        let (o, d) = (self.step_orth, self.step_diag);
+        let octile = (o * (hi_f + lo_f)).min(o * (hi_f - lo_f) + d * lo_f).min(d * hi_f);
+        octile.max(self.prefix[hi as usize])
+    }
+}

@@ -1,0 +1,523 @@
+//! The rover planner: graph search on the grid (MODEL.md, "Rover planning").
+//!
+//! The rover drives an 8-connected path of cells, start first. Diagonal moves may not cut
+//! the corner of an impassable cell: a diagonal is allowed only when both orthogonal
+//! neighbours it passes are passable. The step that enters cell `v` by move `k` contributes
+//! `c = d_v a_v` ([`CostModel::step_coefficient`]) to the cost, and the planner minimises one
+//! of two objectives ([`RoverObjective`]):
+//!
+//! - [`RoverObjective::Surrogate`], the paper's method: Dijkstra on the additive weight
+//!   `c (mu_v + z_p sqrt(var_v))`, an upper bound of `J - tr(W P0)`.
+//! - [`RoverObjective::Quantile`], the exact p-quantile path. `J = M + z_p sqrt(V)` is
+//!   concave in `(M, V)`, so the optimum is a vertex of the lower-left convex hull of the
+//!   achievable `(M, V)` pairs, and each vertex minimises `M + lambda V` for some
+//!   `lambda >= 0`, an additive weight `c mu_v + lambda c^2 var_v`. The hull is searched
+//!   dichotomically: probes at `lambda = 0` (least `M`) and `lambda = infinity` (least `V`)
+//!   give its two ends; between hull points `a` and `b` the probe
+//!   `lambda = (M_b - M_a) / (V_a - V_b)` either finds a point strictly below the segment
+//!   (a new vertex, which splits it) or proves the segment a hull edge. No path between `a`
+//!   and `b` has `J` below `M_a + z_p sqrt(V_b)`, so segments are visited best bound first
+//!   and the search stops when the best bound reaches the best `J` found. The surrogate
+//!   path is probed first and kept as the incumbent, so `J(quantile) <= J(surrogate)`
+//!   holds even if the probe budget runs out.
+//!
+//! Each probe is an exact A* search ([`RoverPlanner`] docs): a 4-ary indexed heap on `f64`
+//! keys, a consistent goal bound, lazily reset arrays and a stop when the goal is settled.
+//! The reported cost is always recomputed from the path with [`CostModel::evaluate_path`].
+//!
+//! Allocation: [`RoverPlanner::new`] allocates every buffer; [`RoverPlanner::plan`]
+//! allocates nothing.
+
+mod bound;
+mod search;
+
+use wtm_belief::{BeliefCell, Grid};
+
+use crate::cost::{CostModel, MOVES, PathCost};
+use bound::GoalBound;
+use search::{LeastBelief, Query, Search, Weighting};
+
+/// Default cap on the `lambda` probes of one hull search (besides its two end probes and
+/// the surrogate probe). Realistic maps need a handful; the cap bounds the worst case.
+pub const DEFAULT_MAX_HULL_PROBES: usize = 64;
+
+/// Which objective the rover planner minimises.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RoverObjective {
+    /// The paper's additive surrogate `sum d_i a_i (mu_i + z_p sqrt(var_i))` (one Dijkstra).
+    Surrogate,
+    /// The exact p-quantile path: least `J = M + z_p sqrt(V)` (convex-hull search over
+    /// `lambda`).
+    Quantile,
+}
+
+/// A planned rover path, borrowed from the planner's path buffer.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct RoverSolution<'a> {
+    /// Cell indices (`iy * width + ix`), start first, goal last, 8-connected.
+    pub path: &'a [u32],
+    /// `M`, `V`, `J` of `path`, recomputed exactly with [`CostModel::evaluate_path`].
+    pub cost: PathCost,
+    /// Number of graph searches (Dijkstra / A* probes) the plan took.
+    pub probes: u32,
+    /// For [`RoverObjective::Quantile`]: the cost of the surrogate (paper's) path on the same
+    /// belief, so both methods' `J` can be reported. `None` for the surrogate objective.
+    pub surrogate_cost: Option<PathCost>,
+    /// Whether the result is proven optimal for its objective: always for the surrogate; for
+    /// the quantile, unless the hull-probe budget ran out before the bound closed.
+    pub proven_optimal: bool,
+    /// Cells settled over all probes (a measure of the search effort).
+    pub settled_cells: u64,
+}
+
+/// Why a rover plan was refused.
+#[derive(Debug, Clone, PartialEq, thiserror::Error)]
+pub enum RoverError {
+    /// The belief slice does not have one cell per grid cell.
+    #[error("belief has {got} cells, the {width} x {height} grid needs {expected}")]
+    BeliefSize {
+        /// Cells expected.
+        expected: usize,
+        /// Cells given.
+        got: usize,
+        /// Grid width.
+        width: u32,
+        /// Grid height.
+        height: u32,
+    },
+    /// The passability mask does not have one entry per grid cell.
+    #[error("passability mask has {got} entries, the {width} x {height} grid needs {expected}")]
+    MaskSize {
+        /// Entries expected.
+        expected: usize,
+        /// Entries given.
+        got: usize,
+        /// Grid width.
+        width: u32,
+        /// Grid height.
+        height: u32,
+    },
+    /// The start index is outside the grid.
+    #[error("start cell index {index} is outside the {width} x {height} map")]
+    StartOutOfMap {
+        /// The index given.
+        index: u32,
+        /// Grid width.
+        width: u32,
+        /// Grid height.
+        height: u32,
+    },
+    /// The goal index is outside the grid.
+    #[error("goal cell index {index} is outside the {width} x {height} map")]
+    GoalOutOfMap {
+        /// The index given.
+        index: u32,
+        /// Grid width.
+        width: u32,
+        /// Grid height.
+        height: u32,
+    },
+    /// The start cell is keep-out or a hazard.
+    #[error("start cell ({ix}, {iy}) at ({x:.2} m, {y:.2} m) is keep-out (impassable)")]
+    StartKeepOut {
+        /// Column.
+        ix: u32,
+        /// Row.
+        iy: u32,
+        /// Centre x, metres.
+        x: f64,
+        /// Centre y, metres.
+        y: f64,
+    },
+    /// The goal cell is keep-out or a hazard.
+    #[error("goal cell ({ix}, {iy}) at ({x:.2} m, {y:.2} m) is keep-out (impassable)")]
+    GoalKeepOut {
+        /// Column.
+        ix: u32,
+        /// Row.
+        iy: u32,
+        /// Centre x, metres.
+        x: f64,
+        /// Centre y, metres.
+        y: f64,
+    },
+    /// No passable 8-connected path (without corner cutting) joins start and goal.
+    #[error(
+        "goal cell ({goal_ix}, {goal_iy}) is unreachable from start cell ({start_ix}, {start_iy}) \
+         through passable cells without cutting corners"
+    )]
+    Unreachable {
+        /// Start column.
+        start_ix: u32,
+        /// Start row.
+        start_iy: u32,
+        /// Goal column.
+        goal_ix: u32,
+        /// Goal row.
+        goal_iy: u32,
+    },
+    /// A path found has more cells than the planner's path capacity.
+    #[error(
+        "path to goal cell ({goal_ix}, {goal_iy}) has {cells} cells, more than the planner's \
+         capacity of {max} path cells"
+    )]
+    PathTooLong {
+        /// Cells of the path found.
+        cells: usize,
+        /// The capacity (`max_path_cells`).
+        max: usize,
+        /// Goal column.
+        goal_ix: u32,
+        /// Goal row.
+        goal_iy: u32,
+    },
+    /// A passable cell's belief cannot give a valid, non-negative step weight.
+    #[error(
+        "belief cell ({ix}, {iy}): mean {mean}, var {var} is invalid for planning \
+         (need finite mean >= 0 and finite var >= 0)"
+    )]
+    InvalidBelief {
+        /// Column.
+        ix: u32,
+        /// Row.
+        iy: u32,
+        /// Mean.
+        mean: f32,
+        /// Variance.
+        var: f32,
+    },
+    /// `p < 0.5` gives `z_p < 0`: the surrogate weights can be negative and `J` is no longer
+    /// concave in `(M, V)`, so neither method applies.
+    #[error("quantile p = {p} is below 0.5 (z_p = {z_p}); the rover planner needs p >= 0.5")]
+    QuantileBelowHalf {
+        /// The model's `p`.
+        p: f64,
+        /// Its `z_p`.
+        z_p: f64,
+    },
+}
+
+/// A point of the `(M, V)` plane: one probe's path.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct HullPoint {
+    mean: f64,
+    var: f64,
+}
+
+/// A hull segment still to be searched: `a` has the smaller `M`, `b` the smaller `V`.
+#[derive(Debug, Clone, Copy, PartialEq, Default)]
+struct Segment {
+    a: HullPoint,
+    b: HullPoint,
+    /// `M_a + z_p sqrt(V_b)`: no path between `a` and `b` has a smaller `J`.
+    bound: f64,
+}
+
+/// The rover planner. Build it once per grid; each [`plan`](RoverPlanner::plan) reuses
+/// its buffers and allocates nothing.
+///
+/// Memory: about 34 bytes per grid cell (an `f64` weight, a stamp and a heap position per
+/// cell, a `u8` entering move, a 16-byte heap entry), `max(width, height)` ring tables for
+/// the goal bound, two path buffers of `max_path_cells` and the hull bookkeeping.
+///
+/// Design of one probe (the hot loop):
+/// - **Queue:** an indexed 4-ary min-heap with decrease-key, fixed capacity = cells (each
+///   cell is in it at most once, so it can never overflow); four children are one cache
+///   line.
+/// - **Keys:** `f64`. The weights are summed in `f64` from the `f32` belief, so the found
+///   weight is optimal up to `f64` rounding and the hull arithmetic (slopes, "strictly
+///   below the segment" tests) works on the exact `evaluate_path` values.
+/// - **Goal bound:** an exact consistent A* bound (see the `bound` module): the least step
+///   weight per Chebyshev ring around the goal (it sees that the cost per metre grows away
+///   from the start), maxed with an octile bound; computed once per probe in
+///   `O(max(width, height))`.
+/// - **Reset:** generation stamps, so a probe touches only the cells it reaches.
+/// - **Determinism:** moves are relaxed in the fixed order of [`MOVES`], weights improve
+///   only on a strict `<`, and the heap breaks ties by its deterministic structure, so the
+///   same inputs give the same path bit for bit.
+#[derive(Debug, Clone)]
+pub struct RoverPlanner {
+    grid: Grid,
+    max_path_cells: usize,
+    max_hull_probes: usize,
+    search: Search,
+    bound: GoalBound,
+    /// The path of the last probe.
+    scratch: Vec<u32>,
+    /// The best path so far (what the solution borrows).
+    best: Vec<u32>,
+    /// Hull segments still open; capacity `max_hull_probes + 1`.
+    segments: Vec<Segment>,
+}
+
+impl RoverPlanner {
+    /// Builds a planner for `grid`, allocating every buffer: search arrays and heap sized to
+    /// the grid, path buffers of `max_path_cells` cells, and hull bookkeeping for
+    /// [`DEFAULT_MAX_HULL_PROBES`] probes.
+    pub fn new(grid: Grid, max_path_cells: usize) -> Self {
+        Self {
+            grid,
+            max_path_cells,
+            max_hull_probes: DEFAULT_MAX_HULL_PROBES,
+            search: Search::new(grid),
+            bound: GoalBound::new(&grid),
+            scratch: Vec::with_capacity(max_path_cells),
+            best: Vec::with_capacity(max_path_cells),
+            segments: Vec::with_capacity(DEFAULT_MAX_HULL_PROBES + 1),
+        }
+    }
+
+    /// Sets the cap on the `lambda` probes of one hull search (at build time: reallocates
+    /// the hull bookkeeping). A search that hits it reports `proven_optimal = false`.
+    pub fn with_max_hull_probes(mut self, max_hull_probes: usize) -> Self {
+        self.max_hull_probes = max_hull_probes;
+        self.segments = Vec::with_capacity(max_hull_probes + 1);
+        self
+    }
+
+    /// The grid this planner was built for.
+    pub fn grid(&self) -> &Grid {
+        &self.grid
+    }
+
+    /// The path capacity, cells.
+    pub fn max_path_cells(&self) -> usize {
+        self.max_path_cells
+    }
+
+    /// The cap on `lambda` probes per hull search.
+    pub fn max_hull_probes(&self) -> usize {
+        self.max_hull_probes
+    }
+
+    /// Plans a rover path from cell `start` to cell `goal` (indices `iy * width + ix`).
+    ///
+    /// `cells` is the map belief and `passable` the mask (`0` = keep-out or hazard, any
+    /// other value = passable), both one entry per grid cell. Every passable cell's belief
+    /// must have a finite mean >= 0 and a finite variance >= 0 (checked up front: a negative
+    /// step weight would break Dijkstra). Allocates nothing.
+    pub fn plan(
+        &mut self,
+        model: &CostModel,
+        cells: &[BeliefCell],
+        passable: &[u8],
+        start: u32,
+        goal: u32,
+        objective: RoverObjective,
+    ) -> Result<RoverSolution<'_>, RoverError> {
+        let least = self.validate(model, cells, passable, start, goal)?;
+        let q = Query { model, cells, passable, start, goal };
+        self.bound.prepare_plan(&self.grid, model, start, goal);
+        let mut probes = 0u32;
+        let mut settled = 0u64;
+
+        // The surrogate path: the answer for the surrogate objective, the incumbent (and the
+        // reported baseline) for the quantile objective.
+        let surrogate = self.probe(&q, Weighting::Surrogate { z: model.z_p() }, &least)?;
+        probes += 1;
+        settled += self.search.settled;
+        std::mem::swap(&mut self.scratch, &mut self.best);
+        if objective == RoverObjective::Surrogate {
+            return Ok(RoverSolution {
+                path: &self.best,
+                cost: surrogate,
+                probes,
+                surrogate_cost: None,
+                proven_optimal: true,
+                settled_cells: settled,
+            });
+        }
+
+        let mut best = surrogate;
+        let z = model.z_p();
+        let a = self.probe(&q, Weighting::Lambda(0.0), &least)?;
+        probes += 1;
+        settled += self.search.settled;
+        self.keep_if_better(a, &mut best);
+        let b = self.probe(&q, Weighting::VarianceOnly, &least)?;
+        probes += 1;
+        settled += self.search.settled;
+        self.keep_if_better(b, &mut best);
+
+        self.segments.clear();
+        let (pa, pb) = (HullPoint { mean: a.mean, var: a.var }, HullPoint { mean: b.mean, var: b.var });
+        // If the least-M path also has the least V (up to rounding), it is optimal.
+        if pa.var > pb.var && pb.mean > pa.mean {
+            self.segments.push(Segment { a: pa, b: pb, bound: pa.mean + z * pb.var.sqrt() });
+        }
+        let mut proven = true;
+        let mut hull_probes = 0usize;
+        // Best bound first: a linear scan of a handful of segments beats a heap here.
+        while let Some((i, seg)) =
+            self.segments.iter().copied().enumerate().fold(None, |acc: Option<(usize, Segment)>, (i, s)| {
+                match acc {
+                    Some((_, t)) if t.bound <= s.bound => acc,
+                    _ => Some((i, s)),
+                }
+            })
+        {
+            // Stop when no open segment can beat the best J (a relative tolerance, so
+            // rounding noise of the bound cannot keep the search going).
+            if seg.bound >= best.j - 1e-12 * best.j.abs() {
+                break;
+            }
+            if hull_probes >= self.max_hull_probes {
+                proven = false;
+                break;
+            }
+            self.segments.swap_remove(i);
+            let lambda = (seg.b.mean - seg.a.mean) / (seg.a.var - seg.b.var);
+            let c = self.probe(&q, Weighting::Lambda(lambda), &least)?;
+            probes += 1;
+            hull_probes += 1;
+            settled += self.search.settled;
+            self.keep_if_better(c, &mut best);
+            // A new vertex lies strictly below the segment's line (and so strictly between
+            // its ends); otherwise the segment is a hull edge and is done.
+            let line = seg.a.mean + lambda * seg.a.var;
+            let tol = 1e-12 * line.abs().max(seg.b.mean + lambda * seg.b.var);
+            let pc = HullPoint { mean: c.mean, var: c.var };
+            let below = pc.mean + lambda * pc.var < line - tol;
+            let between =
+                pc.mean > seg.a.mean && pc.mean < seg.b.mean && pc.var < seg.a.var && pc.var > seg.b.var;
+            if below && between {
+                // At most one segment is removed and two added per probe; the capacity is
+                // max_hull_probes + 1, and it is checked so the push never reallocates.
+                for s in [
+                    Segment { a: seg.a, b: pc, bound: seg.a.mean + z * pc.var.sqrt() },
+                    Segment { a: pc, b: seg.b, bound: pc.mean + z * seg.b.var.sqrt() },
+                ] {
+                    if s.bound < best.j && self.segments.len() <= self.max_hull_probes {
+                        self.segments.push(s);
+                    } else if s.bound < best.j {
+                        proven = false;
+                    }
+                }
+            }
+        }
+        Ok(RoverSolution {
+            path: &self.best,
+            cost: best,
+            probes,
+            surrogate_cost: Some(surrogate),
+            proven_optimal: proven,
+            settled_cells: settled,
+        })
+    }
+
+    /// Keeps the last probe's path if its `J` is strictly the least so far (the first found
+    /// wins ties, which is deterministic). Swapping the buffers copies nothing.
+    fn keep_if_better(&mut self, cost: PathCost, best: &mut PathCost) {
+        if cost.j < best.j {
+            *best = cost;
+            std::mem::swap(&mut self.scratch, &mut self.best);
+        }
+    }
+
+    /// Checks sizes, start and goal, and every passable cell's belief; returns the least
+    /// belief values over the passable cells (for the goal bound).
+    fn validate(
+        &self,
+        model: &CostModel,
+        cells: &[BeliefCell],
+        passable: &[u8],
+        start: u32,
+        goal: u32,
+    ) -> Result<LeastBelief, RoverError> {
+        let g = &self.grid;
+        let (width, height) = (g.width, g.height);
+        let expected = g.cells();
+        if cells.len() != expected {
+            return Err(RoverError::BeliefSize { expected, got: cells.len(), width, height });
+        }
+        if passable.len() != expected {
+            return Err(RoverError::MaskSize { expected, got: passable.len(), width, height });
+        }
+        let z = model.z_p();
+        if z.is_nan() || z < 0.0 {
+            return Err(RoverError::QuantileBelowHalf { p: model.quantile_p(), z_p: z });
+        }
+        if start as usize >= expected {
+            return Err(RoverError::StartOutOfMap { index: start, width, height });
+        }
+        if goal as usize >= expected {
+            return Err(RoverError::GoalOutOfMap { index: goal, width, height });
+        }
+        if passable[start as usize] == 0 {
+            let (ix, iy) = g.coords(start);
+            let (x, y) = g.centre(ix, iy);
+            return Err(RoverError::StartKeepOut { ix, iy, x, y });
+        }
+        if passable[goal as usize] == 0 {
+            let (ix, iy) = g.coords(goal);
+            let (x, y) = g.centre(ix, iy);
+            return Err(RoverError::GoalKeepOut { ix, iy, x, y });
+        }
+        let mut least = LeastBelief { mean: f64::INFINITY, var: f64::INFINITY, surrogate: f64::INFINITY };
+        for (i, (c, &p)) in cells.iter().zip(passable).enumerate() {
+            if p == 0 {
+                continue;
+            }
+            let ok = c.mean.is_finite() && c.var.is_finite() && c.mean >= 0.0 && c.var >= 0.0;
+            if !ok {
+                let (ix, iy) = g.coords(i as u32);
+                return Err(RoverError::InvalidBelief { ix, iy, mean: c.mean, var: c.var });
+            }
+            let (mu, var) = (c.mean as f64, c.var as f64);
+            least.mean = least.mean.min(mu);
+            least.var = least.var.min(var);
+            least.surrogate = least.surrogate.min(mu + z * var.sqrt());
+        }
+        Ok(least)
+    }
+
+    /// One probe: search, read the path into `scratch`, evaluate its cost exactly.
+    fn probe(
+        &mut self,
+        q: &Query<'_>,
+        weighting: Weighting,
+        least: &LeastBelief,
+    ) -> Result<PathCost, RoverError> {
+        self.bound.prepare_probe(weighting.lower_coefficients(least));
+        let g = self.grid;
+        if !self.search.run(q, weighting, &self.bound) {
+            let (start_ix, start_iy) = g.coords(q.start);
+            let (goal_ix, goal_iy) = g.coords(q.goal);
+            return Err(RoverError::Unreachable { start_ix, start_iy, goal_ix, goal_iy });
+        }
+        // Count first, so an over-long path is refused without touching the buffer's
+        // capacity; then fill it back to front.
+        let w = g.width as i64;
+        let offset = |k: usize| MOVES[k].0 as i64 + MOVES[k].1 as i64 * w;
+        let mut len = 1usize;
+        let mut v = q.goal;
+        while v != q.start {
+            v = (v as i64 - offset(self.search.entering_move(v))) as u32;
+            len += 1;
+        }
+        if len > self.max_path_cells {
+            let (goal_ix, goal_iy) = g.coords(q.goal);
+            return Err(RoverError::PathTooLong { cells: len, max: self.max_path_cells, goal_ix, goal_iy });
+        }
+        self.scratch.clear();
+        self.scratch.resize(len, 0);
+        let mut v = q.goal;
+        for slot in self.scratch.iter_mut().rev() {
+            *slot = v;
+            if v != q.start {
+                v = (v as i64 - offset(self.search.entering_move(v))) as u32;
+            }
+        }
+        // The path is 8-connected by construction, so evaluate_path cannot fail; map the
+        // impossible case to a clear error rather than panicking.
+        q.model.evaluate_path(&g, q.cells, &self.scratch).map_err(|_| {
+            let (start_ix, start_iy) = g.coords(q.start);
+            let (goal_ix, goal_iy) = g.coords(q.goal);
+            RoverError::Unreachable { start_ix, start_iy, goal_ix, goal_iy }
+        })
+    }
+}
+
+#[cfg(test)]
+mod tests;

@@ -1,0 +1,123 @@
+//! Unit tests of the rover planner's internals; the independent checks (exhaustive search,
+//! enumeration of every simple path, errors, determinism, the 800 x 800 map) are in
+//! `tests/rover_*.rs`.
+
+use super::bound::box_min;
+use super::*;
+use wtm_geometry::{Mat6, TraceQuadratic};
+
+fn model(p: f64) -> CostModel {
+    let mut s = Mat6::zeros();
+    for i in 0..3 {
+        s[(i, i)] = 4e-4;
+        s[(i + 3, i + 3)] = 1e-6;
+    }
+    CostModel::new(p, s, Mat6::identity(), Mat6::identity() * 1e-3).expect("valid model")
+}
+
+/// The closed-form box minimum against a dense scan of the box.
+#[test]
+fn box_min_matches_dense_scan() {
+    let m = model(0.95);
+    for k in 0..8 {
+        let q: &TraceQuadratic = m.quadratic(k);
+        for (x0, x1, y0, y1) in [(-3.0, 5.0, -2.0, 4.0), (10.0, 20.0, -30.0, -5.0), (0.0, 0.0, 1.0, 2.0)] {
+            let got = box_min(q, x0, x1, y0, y1);
+            let mut scan = f64::INFINITY;
+            for i in 0..=200 {
+                for j in 0..=200 {
+                    let x = x0 + (x1 - x0) * i as f64 / 200.0;
+                    let y = y0 + (y1 - y0) * j as f64 / 200.0;
+                    scan = scan.min(q.eval(x, y));
+                }
+            }
+            assert!(got <= scan * (1.0 + 1e-12), "k {k}: {got} above scan {scan}");
+            assert!(got >= scan * (1.0 - 1e-3), "k {k}: {got} far below scan {scan}");
+        }
+    }
+}
+
+/// The goal bound keeps the search exact: on a small map with a wall, A* with the bound
+/// finds the same weight as plain Dijkstra (the bound switched off, all zero), for every
+/// kind of probe, and settles no more cells.
+#[test]
+fn astar_equals_plain_dijkstra() {
+    let grid = Grid::new(30, 20, 0.5).expect("grid");
+    let m = model(0.95);
+    let cells: Vec<BeliefCell> = (0..grid.cells())
+        .map(|i| BeliefCell {
+            mean: 0.3 + ((i * 7919) % 13) as f32 * 0.2,
+            var: ((i * 104_729) % 11) as f32 * 0.05,
+        })
+        .collect();
+    let mut passable = vec![1u8; grid.cells()];
+    for iy in 3..17 {
+        passable[grid.index(12, iy) as usize] = 0;
+    }
+    let q = Query {
+        model: &m,
+        cells: &cells,
+        passable: &passable,
+        start: grid.index(2, 2),
+        goal: grid.index(27, 15),
+    };
+    let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
+    let mut search = Search::new(grid);
+    let mut bound = GoalBound::new(&grid);
+    bound.prepare_plan(&grid, &m, q.start, q.goal);
+    for weighting in [
+        Weighting::Surrogate { z: m.z_p() },
+        Weighting::Lambda(0.0),
+        Weighting::Lambda(3.0),
+        Weighting::VarianceOnly,
+    ] {
+        bound.prepare_probe(weighting.lower_coefficients(&least));
+        assert!(search.run(&q, weighting, &bound));
+        let guided = search.settled;
+        let with_bound = path_weight(&search, &q, weighting, &grid);
+        bound.prepare_probe((0.0, 0.0));
+        assert!(search.run(&q, weighting, &bound));
+        let plain = path_weight(&search, &q, weighting, &grid);
+        assert!((with_bound - plain).abs() <= 1e-12 * plain, "{weighting:?}: {with_bound} vs {plain}");
+        assert!(guided <= search.settled, "the bound must not make the search settle more cells");
+    }
+}
+
+fn path_weight(search: &Search, q: &Query<'_>, weighting: Weighting, grid: &Grid) -> f64 {
+    let mut path = vec![q.goal];
+    let mut v = q.goal;
+    while v != q.start {
+        let k = search.entering_move(v);
+        v = (v as i64 - (MOVES[k].0 as i64 + MOVES[k].1 as i64 * grid.width as i64)) as u32;
+        path.push(v);
+    }
+    path.reverse();
+    let mut total = 0.0;
+    q.model
+        .for_each_step(grid, &path, |i, c| {
+            let cell = q.cells[i as usize];
+            let (mu, var) = (cell.mean as f64, cell.var as f64);
+            total += match weighting {
+                Weighting::Surrogate { z } => c * (mu + z * var.sqrt()),
+                Weighting::Lambda(l) => c * mu + l * c * c * var,
+                Weighting::VarianceOnly => c * c * var,
+            };
+        })
+        .expect("8-connected");
+    total
+}
+
+#[test]
+fn start_equal_goal_is_the_single_cell() {
+    let grid = Grid::new(5, 5, 1.0).expect("grid");
+    let m = model(0.95);
+    let cells = vec![BeliefCell { mean: 1.0, var: 0.1 }; 25];
+    let passable = vec![1u8; 25];
+    let mut planner = RoverPlanner::new(grid, 10);
+    for objective in [RoverObjective::Surrogate, RoverObjective::Quantile] {
+        let sol = planner.plan(&m, &cells, &passable, 12, 12, objective).expect("trivial plan");
+        assert_eq!(sol.path, &[12]);
+        assert_eq!(sol.cost.mean, m.trace_wp0());
+        assert_eq!(sol.cost.var, 0.0);
+    }
+}

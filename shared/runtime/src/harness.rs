@@ -1,0 +1,396 @@
+//! The process harness: node, heartbeat, WaitSet loop, cycle timing, clean exit on signals.
+//!
+//! ```ignore
+//! wtm_runtime::install_counting_allocator!();
+//!
+//! fn main() -> std::process::ExitCode {
+//!     let args = CommonArgs::from_env()?;                       // --domain is required
+//!     let mut h = Harness::new(&args, "rover-nav", process_id::ROVER_NAV)?;
+//!     let event = wtm_ipc::open_event(h.node(), BELIEF.name)?;  // open services, build buffers
+//!     let belief_listener = wtm_ipc::create_listener(&event, BELIEF.name)?;
+//!     h.startup_complete();                                      // allocations count from here
+//!     h.run(&[&belief_listener], |cycle, wake| {
+//!         match wake {
+//!             Wake::Event(0) => { cycle.set_state(process_state::BUSY); /* receive + plan */ }
+//!             Wake::Heartbeat => { /* periodic work, e.g. publisher.update_connections() */ }
+//!             _ => {}
+//!         }
+//!         Flow::Continue
+//!     })?;                                                       // returns on SIGINT/SIGTERM
+//!     // dropping `h` and the ports removes the node: nothing is left in the domain
+//! }
+//! ```
+//!
+//! * The harness installs the SIGINT/SIGTERM handler of [`crate::signals`] and creates its
+//!   node and WaitSet with `SignalHandlingMode::Disabled`; [`Harness::run`] returns
+//!   [`RunExit::Terminated`] when a signal arrives, and the caller drops every port.
+//! * Every wake-up handed to the callback is one *cycle*: it is timed (last and worst cycle
+//!   nanoseconds) and counted.
+//! * The heartbeat ([`Heartbeat`]) is published on the heartbeat interval and on every state
+//!   change, followed by a notification on the heartbeat event service so the supervisor
+//!   wakes. It reports cycle count, worst and last cycle time, allocations counted since
+//!   [`Harness::startup_complete`], the state and the fused/rejected measurement counts the
+//!   process sets through [`Cycle`].
+//! * Listeners' pending notifications are drained by the harness before the callback runs,
+//!   so the callback only receives the samples.
+
+use std::time::{Duration, Instant};
+
+use iceoryx2::port::listener::Listener;
+use iceoryx2::port::notifier::Notifier;
+use iceoryx2::prelude::*;
+use wtm_ipc::{
+    Config, EventService, HEARTBEAT, Heartbeat, IpcError, IpcNode, IpcService, TypedPublisher, TypedService,
+    process_state,
+};
+
+use crate::alloc::allocations;
+use crate::args::{ArgsError, CommonArgs};
+use crate::signals::{self, SignalError};
+
+/// Errors of the harness.
+#[derive(Debug, thiserror::Error)]
+pub enum RuntimeError {
+    /// Bad command-line arguments.
+    #[error(transparent)]
+    Args(#[from] ArgsError),
+    /// An iceoryx2 operation failed.
+    #[error(transparent)]
+    Ipc(#[from] IpcError),
+    /// Installing the signal handlers failed.
+    #[error(transparent)]
+    Signal(#[from] SignalError),
+    /// Too many listeners for one loop.
+    #[error("{given} listeners attached, at most {max}")]
+    TooManyListeners {
+        /// Listeners given.
+        given: usize,
+        /// [`MAX_LISTENERS`].
+        max: usize,
+    },
+}
+
+/// Most listeners one [`Harness::run`] loop can attach.
+pub const MAX_LISTENERS: usize = 16;
+
+/// Why the harness woke the process.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Wake {
+    /// The listener at this index of the slice given to [`Harness::run`] was notified (its
+    /// notifications are already drained; receive the samples now).
+    Event(usize),
+    /// The heartbeat interval elapsed (the heartbeat has just been published).
+    Heartbeat,
+}
+
+/// What the callback wants next.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum Flow {
+    /// Keep waiting.
+    Continue,
+    /// Leave the loop ([`RunExit::Stopped`]).
+    Stop,
+}
+
+/// Why [`Harness::run`] returned.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub enum RunExit {
+    /// SIGINT or SIGTERM arrived.
+    Terminated,
+    /// The callback returned [`Flow::Stop`].
+    Stopped,
+}
+
+/// The figures the heartbeat reports, and the process's handle on them inside a cycle.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct Cycle {
+    state: u32,
+    cycle_count: u64,
+    worst_cycle_ns: u64,
+    last_cycle_ns: u64,
+    measurements_fused: u64,
+    measurements_rejected: u64,
+    state_changed: bool,
+}
+
+impl Cycle {
+    /// Sets the state reported in the heartbeat (one of [`process_state`]); a change is
+    /// logged and published at the end of the cycle.
+    pub fn set_state(&mut self, state: u32) {
+        if state != self.state {
+            self.state = state;
+            self.state_changed = true;
+        }
+    }
+    /// The current state.
+    pub fn state(&self) -> u32 {
+        self.state
+    }
+    /// Completed cycles (this one not yet counted).
+    pub fn cycle_count(&self) -> u64 {
+        self.cycle_count
+    }
+    /// Longest cycle so far, ns.
+    pub fn worst_cycle_ns(&self) -> u64 {
+        self.worst_cycle_ns
+    }
+    /// Last completed cycle, ns.
+    pub fn last_cycle_ns(&self) -> u64 {
+        self.last_cycle_ns
+    }
+    /// Sets the measurement counters (map-fusion).
+    pub fn set_measurements(&mut self, fused: u64, rejected: u64) {
+        self.measurements_fused = fused;
+        self.measurements_rejected = rejected;
+    }
+    /// Measurements fused so far.
+    pub fn measurements_fused(&self) -> u64 {
+        self.measurements_fused
+    }
+    /// Measurements rejected so far.
+    pub fn measurements_rejected(&self) -> u64 {
+        self.measurements_rejected
+    }
+}
+
+/// Name of a [`process_state`] value for logs.
+pub fn state_name(state: u32) -> &'static str {
+    match state {
+        process_state::STARTING => "starting",
+        process_state::IDLE => "idle",
+        process_state::BUSY => "busy",
+        process_state::STOPPING => "stopping",
+        process_state::FAULT => "fault",
+        _ => "unknown",
+    }
+}
+
+/// One process of the set: its node in the domain and its heartbeat.
+///
+/// Fields drop in declaration order: ports, then services, then the node, so dropping the
+/// harness leaves nothing of this process in the domain.
+pub struct Harness {
+    heartbeat_publisher: TypedPublisher<Heartbeat>,
+    heartbeat_notifier: Notifier<IpcService>,
+    _heartbeat_service: TypedService<Heartbeat>,
+    _heartbeat_event: EventService,
+    node: IpcNode,
+    config: Config,
+    name: String,
+    domain: String,
+    process_id: u32,
+    pid: u32,
+    heartbeat_period: Duration,
+    alloc_baseline: Option<u64>,
+    /// Allocations made by the harness's own heartbeat sends (excluded from the figure).
+    own_allocations: core::cell::Cell<u64>,
+    cycle: Cycle,
+}
+
+impl core::fmt::Debug for Harness {
+    fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+        f.debug_struct("Harness")
+            .field("name", &self.name)
+            .field("domain", &self.domain)
+            .field("process_id", &self.process_id)
+            .field("cycle", &self.cycle)
+            .finish_non_exhaustive()
+    }
+}
+
+impl Harness {
+    /// Installs the signal handlers, creates the node `name` in `args.domain`, opens the
+    /// heartbeat service and publishes a first `STARTING` heartbeat.
+    pub fn new(args: &CommonArgs, name: &str, process_id: u32) -> Result<Self, RuntimeError> {
+        signals::install_termination_handler()?;
+        let config = wtm_ipc::config_for_domain(&args.domain)?;
+        let node = wtm_ipc::create_node(&config, name, SignalHandlingMode::Disabled)?;
+        let heartbeat_service = wtm_ipc::open_service::<Heartbeat>(&node, &HEARTBEAT)?;
+        let heartbeat_publisher = wtm_ipc::create_publisher(&heartbeat_service, &HEARTBEAT)?;
+        let heartbeat_event = wtm_ipc::open_event(&node, HEARTBEAT.name)?;
+        let heartbeat_notifier = wtm_ipc::create_notifier(&heartbeat_event, HEARTBEAT.name)?;
+        let h = Self {
+            heartbeat_publisher,
+            heartbeat_notifier,
+            _heartbeat_service: heartbeat_service,
+            _heartbeat_event: heartbeat_event,
+            node,
+            config,
+            name: name.to_string(),
+            domain: args.domain.clone(),
+            process_id,
+            pid: std::process::id(),
+            heartbeat_period: args.heartbeat_period,
+            alloc_baseline: None,
+            own_allocations: core::cell::Cell::new(0),
+            cycle: Cycle { state: process_state::STARTING, ..Cycle::default() },
+        };
+        crate::wtm_log!(&h.name, "starting in domain {} (heartbeat every {:?})", h.domain, h.heartbeat_period);
+        h.publish_heartbeat()?;
+        Ok(h)
+    }
+
+    /// The process's iceoryx2 node (open the process's services with it).
+    pub fn node(&self) -> &IpcNode {
+        &self.node
+    }
+    /// The domain's iceoryx2 config.
+    pub fn config(&self) -> &Config {
+        &self.config
+    }
+    /// The process name (= node name).
+    pub fn name(&self) -> &str {
+        &self.name
+    }
+    /// The domain name.
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+    /// The heartbeat period.
+    pub fn heartbeat_period(&self) -> Duration {
+        self.heartbeat_period
+    }
+    /// The figures reported in the heartbeat.
+    pub fn cycle(&self) -> &Cycle {
+        &self.cycle
+    }
+    /// Mutable access to the figures outside the loop (e.g. to set the state during start-up).
+    pub fn cycle_mut(&mut self) -> &mut Cycle {
+        &mut self.cycle
+    }
+
+    /// Marks the end of start-up: every buffer is allocated. Heartbeats report allocations
+    /// counted from here on; the state becomes `IDLE` (logged, heartbeat published).
+    pub fn startup_complete(&mut self) {
+        self.alloc_baseline = Some(allocations());
+        self.own_allocations.set(0);
+        self.cycle.set_state(process_state::IDLE);
+        self.after_cycle();
+    }
+
+    /// Allocations of the process since [`Harness::startup_complete`] (0 before it), minus
+    /// those of the harness's own heartbeat sends: iceoryx2 0.10's publisher allocates once
+    /// per sent sample (measured in `tests/alloc.rs`), which would otherwise make the figure
+    /// grow with every heartbeat. The process's own sends are counted.
+    pub fn allocations_since_startup(&self) -> u64 {
+        self.alloc_baseline
+            .map(|b| allocations().saturating_sub(b).saturating_sub(self.own_allocations.get()))
+            .unwrap_or(0)
+    }
+
+    /// The heartbeat as it would be published now.
+    pub fn heartbeat(&self) -> Heartbeat {
+        Heartbeat {
+            version: Heartbeat::VERSION,
+            process_id: self.process_id,
+            pid: self.pid,
+            state: self.cycle.state,
+            cycle_count: self.cycle.cycle_count,
+            worst_cycle_ns: self.cycle.worst_cycle_ns,
+            last_cycle_ns: self.cycle.last_cycle_ns,
+            allocations_since_startup: self.allocations_since_startup(),
+            measurements_fused: self.cycle.measurements_fused,
+            measurements_rejected: self.cycle.measurements_rejected,
+        }
+    }
+
+    /// Publishes the heartbeat now and notifies the heartbeat event.
+    pub fn publish_heartbeat(&self) -> Result<(), RuntimeError> {
+        let heartbeat = self.heartbeat();
+        let probe = crate::alloc::AllocationProbe::thread();
+        let sent = self.heartbeat_publisher.send_copy(heartbeat).map_err(|e| IpcError::Send { source: e });
+        let notified = self.heartbeat_notifier.notify().map_err(|e| IpcError::Notify { source: e });
+        self.own_allocations.set(self.own_allocations.get() + probe.allocations());
+        sent?;
+        notified?;
+        Ok(())
+    }
+
+    fn after_cycle(&mut self) {
+        if self.cycle.state_changed {
+            self.cycle.state_changed = false;
+            crate::wtm_log!(&self.name, "{}", state_name(self.cycle.state));
+            // A failed heartbeat is not fatal: the supervisor's deadline is the backstop.
+            let _ = self.publish_heartbeat();
+        }
+    }
+
+    /// The loop: attaches `listeners` and the heartbeat interval to a WaitSet and sleeps in it
+    /// until a listener is notified or the interval elapses; each wake-up runs `f` once (one
+    /// timed cycle). Returns on SIGINT/SIGTERM ([`RunExit::Terminated`]) or when `f` returns
+    /// [`Flow::Stop`]. The state is set to `STOPPING` (logged and heartbeated) on return.
+    pub fn run<F>(&mut self, listeners: &[&Listener<IpcService>], mut f: F) -> Result<RunExit, RuntimeError>
+    where
+        F: FnMut(&mut Cycle, Wake) -> Flow,
+    {
+        if listeners.len() > MAX_LISTENERS {
+            return Err(RuntimeError::TooManyListeners { given: listeners.len(), max: MAX_LISTENERS });
+        }
+        let waitset = wtm_ipc::create_waitset(SignalHandlingMode::Disabled)?;
+        let ws_err = |e: &dyn core::fmt::Debug| IpcError::WaitSet { detail: format!("{e:?}") };
+        let mut guards = Vec::with_capacity(listeners.len());
+        for l in listeners {
+            guards.push(waitset.attach_notification(*l).map_err(|e| ws_err(&e))?);
+        }
+        let tick = waitset.attach_interval(self.heartbeat_period).map_err(|e| ws_err(&e))?;
+        // at most one wake per attachment and pass; a fixed array, so a pass allocates nothing
+        let mut woken = [false; MAX_LISTENERS];
+        let exit = loop {
+            if signals::termination_requested() {
+                break RunExit::Terminated;
+            }
+            woken.iter_mut().for_each(|w| *w = false);
+            let mut heartbeat_due = false;
+            let result = waitset.wait_and_process_once(|id| {
+                if id.has_event_from(&tick) {
+                    heartbeat_due = true;
+                }
+                for (i, g) in guards.iter().enumerate() {
+                    if id.has_event_from(g) {
+                        woken[i] = true;
+                    }
+                }
+                CallbackProgression::Continue
+            });
+            match result {
+                Ok(_) => {}
+                // EINTR: a signal arrived; the flag is checked at the top of the loop
+                Err(e) => return Err(ws_err(&e).into()),
+            }
+            let mut stop = false;
+            if heartbeat_due {
+                let _ = self.publish_heartbeat();
+                stop |= self.one_cycle(&mut f, Wake::Heartbeat) == Flow::Stop;
+            }
+            for (i, l) in listeners.iter().enumerate() {
+                if woken[i] && !stop {
+                    let _ = l.try_wait(|_| {});
+                    stop |= self.one_cycle(&mut f, Wake::Event(i)) == Flow::Stop;
+                }
+            }
+            if stop {
+                break RunExit::Stopped;
+            }
+        };
+        self.cycle.set_state(process_state::STOPPING);
+        self.after_cycle();
+        Ok(exit)
+    }
+
+    fn one_cycle<F: FnMut(&mut Cycle, Wake) -> Flow>(&mut self, f: &mut F, wake: Wake) -> Flow {
+        let start = Instant::now();
+        let flow = f(&mut self.cycle, wake);
+        let ns = u64::try_from(start.elapsed().as_nanos()).unwrap_or(u64::MAX);
+        self.cycle.cycle_count += 1;
+        self.cycle.last_cycle_ns = ns;
+        self.cycle.worst_cycle_ns = self.cycle.worst_cycle_ns.max(ns);
+        self.after_cycle();
+        flow
+    }
+}
+
+impl Drop for Harness {
+    fn drop(&mut self) {
+        crate::wtm_log!(&self.name, "stopped");
+    }
+}

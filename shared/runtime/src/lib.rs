@@ -1,0 +1,25 @@
+//! # wtm-runtime
+//!
+//! The harness every process of the wheretomap set runs in:
+//! * [`alloc`]: [`CountingAllocator`] (a counting global allocator, installed with
+//!   [`install_counting_allocator!`]) and [`AllocationProbe`] (scoped counts, per process or
+//!   per thread) — how "no allocation after start-up" is proved and reported;
+//! * [`args`]: the common command line (`--domain`, `--scenario`, `--seed`, `--config`,
+//!   `--heartbeat-ms`);
+//! * [`harness`]: the node in the domain, the WaitSet loop (listeners + heartbeat interval, no
+//!   busy polling), cycle timing, the heartbeat publisher, clean exit on SIGINT/SIGTERM;
+//! * [`signals`]: the SIGINT/SIGTERM flag shared by the harness and the supervisor;
+//! * [`clock`]: monotonic timestamps and state-change log lines on stderr;
+//! * [`test_process`]: the fault-injecting test process used by supervisor tests.
+#![deny(missing_docs)]
+
+pub mod alloc;
+pub mod args;
+pub mod clock;
+pub mod harness;
+pub mod signals;
+pub mod test_process;
+
+pub use alloc::{AllocationProbe, CountingAllocator, ProbeScope, allocations, counting_installed};
+pub use args::CommonArgs;
+pub use harness::{Cycle, Flow, Harness, RunExit, RuntimeError, Wake};

@@ -1,0 +1,360 @@
+//! The JSON a plan is written as (`wheretomap plan --json`, and the `plan` part of the
+//! mission-day summary). Paths list cell centres in metres, start first, goal last.
+
+use serde::{Deserialize, Serialize};
+use wtm_belief::Grid;
+use wtm_planner::PathCost;
+use wtm_planner::copter::{CopterPlan, Observation};
+use wtm_planner::iteration::{IterationOutcome, StageTimes};
+use wtm_mission::MissionSetup;
+
+/// `grid`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct GridJson {
+    /// Cells along x.
+    pub width: u32,
+    /// Cells along y.
+    pub height: u32,
+    /// Cell side, metres.
+    pub resolution_m: f64,
+}
+
+/// `model`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct ModelJson {
+    /// The quantile p.
+    pub quantile_p: f64,
+    /// `z_p = Phi^{-1}(p)`.
+    pub z_p: f64,
+    /// `Sigma_unit`, row-major 6x6.
+    pub sigma_unit: [[f64; 6]; 6],
+    /// `W`, row-major 6x6.
+    pub weight: [[f64; 6]; 6],
+    /// `P0`, row-major 6x6.
+    pub p0: [[f64; 6]; 6],
+    /// Rover start, metres (centre of the start cell).
+    pub rover_start: [f64; 2],
+}
+
+/// `cost`: mean, variance and p-quantile of the terminal cost.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct CostJson {
+    /// `M`.
+    pub mean: f64,
+    /// `V`.
+    pub var: f64,
+    /// `J = M + z_p sqrt(V)`.
+    pub j: f64,
+}
+
+impl From<PathCost> for CostJson {
+    fn from(c: PathCost) -> Self {
+        Self { mean: c.mean, var: c.var, j: c.j }
+    }
+}
+
+/// A rover path with its cost.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RoverJson {
+    /// Cell centres, metres, start first.
+    pub rover_path: Vec<[f64; 2]>,
+    /// Its cost.
+    pub cost: CostJson,
+    /// The paper's surrogate path's cost on the same belief (quantile objective only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surrogate_cost: Option<CostJson>,
+}
+
+/// One observation.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct ObservationJson {
+    /// x, metres.
+    pub x: f64,
+    /// y, metres.
+    pub y: f64,
+    /// Altitude, metres.
+    pub z: f64,
+    /// Footprint side, metres.
+    pub footprint_side_m: f64,
+    /// Noise variance.
+    pub noise_var: f64,
+}
+
+impl From<&Observation> for ObservationJson {
+    fn from(o: &Observation) -> Self {
+        Self { x: o.x, y: o.y, z: o.z, footprint_side_m: o.footprint_side_m, noise_var: o.noise_var }
+    }
+}
+
+/// `copter`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct CopterJson {
+    /// The planned images, in flight order.
+    pub observations: Vec<ObservationJson>,
+    /// Take-off, images, landing, metres.
+    pub flight_path: Vec<[f64; 3]>,
+    /// Length of the flight path, metres.
+    pub flight_length_m: f64,
+    /// The budget's length limit for this many images, metres.
+    pub max_flight_length_m: f64,
+    /// Decrease of J on the rover path it was planned for.
+    pub value: f64,
+    /// Solver used.
+    pub solver: String,
+    /// Why the plan has (or lacks) images.
+    pub status: String,
+    /// Candidates considered.
+    pub candidates: usize,
+    /// Whether proven optimal over the lattice.
+    pub proven_optimal: bool,
+}
+
+impl From<&CopterPlan> for CopterJson {
+    fn from(p: &CopterPlan) -> Self {
+        Self {
+            observations: p.observations().iter().map(ObservationJson::from).collect(),
+            flight_path: p.flight_path().to_vec(),
+            flight_length_m: p.flight_length_m,
+            max_flight_length_m: p.max_flight_length_m,
+            value: p.value,
+            solver: serde_name(&p.solver),
+            status: serde_name(&p.status),
+            candidates: p.candidates,
+            proven_optimal: p.proven_optimal,
+        }
+    }
+}
+
+/// The serde name of a unit enum variant (`exact`, `quantile`, ...), as the JSON spells it.
+pub fn serde_name<T: Serialize>(v: &T) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s,
+        other => format!("{other:?}"),
+    }
+}
+
+/// `final`: the last rover path and the copter plan.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct FinalJson {
+    /// Cell centres, metres.
+    pub rover_path: Vec<[f64; 2]>,
+    /// Cost on the final predicted belief.
+    pub cost: CostJson,
+    /// The surrogate path's cost on the same belief (quantile objective only).
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub surrogate_cost: Option<CostJson>,
+    /// The copter plan.
+    pub copter: CopterJson,
+}
+
+/// One pass of the iteration.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct IterationJson {
+    /// The plan's images `[x, y, z]`.
+    pub observations: Vec<[f64; 3]>,
+    /// The plan's value on the path it was made for.
+    pub plan_value: f64,
+    /// J of the rover path planned on that plan's predicted belief.
+    pub rover_j: f64,
+}
+
+/// `timing_ms`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TimingJson {
+    /// Everything, site building included.
+    pub total: f64,
+    /// Building the site from the scenario.
+    pub site: f64,
+    /// The iteration.
+    pub iteration: f64,
+    /// Rover solves.
+    pub rover: f64,
+    /// Copter solves.
+    pub copter: f64,
+    /// Predictive updates.
+    pub predict: f64,
+}
+
+/// What the run was asked.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct RunJson {
+    /// Scenario name.
+    pub scenario: String,
+    /// Site seed.
+    pub seed: u64,
+    /// Camera preset.
+    pub camera: String,
+    /// Images allowed.
+    pub images: usize,
+    /// Copter solver.
+    pub copter_solver: String,
+    /// Rover objective.
+    pub rover_objective: String,
+}
+
+/// The whole plan report.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct PlanReport {
+    /// The grid.
+    pub grid: GridJson,
+    /// The cost model.
+    pub model: ModelJson,
+    /// What was asked.
+    pub run: RunJson,
+    /// The first rover path, on the prior.
+    pub initial: RoverJson,
+    /// The final rover path and copter plan.
+    #[serde(rename = "final")]
+    pub final_: FinalJson,
+    /// Copter plans made (passes of steps 2-4).
+    pub iterations: usize,
+    /// Whether the copter plan stopped changing before the cap.
+    pub converged: bool,
+    /// Each pass.
+    pub iteration_trace: Vec<IterationJson>,
+    /// `100 (J_initial - J_final) / J_initial`.
+    pub reduction_rate_pct: f64,
+    /// Wall-clock times, milliseconds (vary run to run; everything else is deterministic).
+    pub timing_ms: TimingJson,
+}
+
+/// Cell centres of a path, metres.
+pub fn path_metres(grid: &Grid, path: &[u32]) -> Vec<[f64; 2]> {
+    path.iter()
+        .map(|&i| {
+            let (x, y) = grid.centre_of(i);
+            [x, y]
+        })
+        .collect()
+}
+
+fn rows(m: &nalgebra::Matrix6<f64>) -> [[f64; 6]; 6] {
+    std::array::from_fn(|r| std::array::from_fn(|c| m[(r, c)]))
+}
+
+fn ms(ns: u64) -> f64 {
+    ns as f64 / 1e6
+}
+
+impl PlanReport {
+    /// Builds the report of one iteration on `setup`.
+    pub fn new(setup: &MissionSetup, out: &IterationOutcome<'_>, site_ns: u64, total_ns: u64) -> Self {
+        let grid = *setup.grid();
+        let times: StageTimes = out.times;
+        Self {
+            grid: GridJson { width: grid.width, height: grid.height, resolution_m: grid.resolution_m },
+            model: ModelJson {
+                quantile_p: setup.cost.quantile_p(),
+                z_p: setup.cost.z_p(),
+                sigma_unit: rows(setup.cost.sigma_unit()),
+                weight: rows(setup.cost.weight()),
+                p0: rows(setup.cost.p0()),
+                rover_start: {
+                    let (x, y) = grid.centre_of(setup.rover_start);
+                    [x, y]
+                },
+            },
+            run: RunJson {
+                scenario: setup.scenario.site.name.clone(),
+                seed: setup.scenario.site.seed,
+                camera: setup.camera.name.clone(),
+                images: setup.constraints.max_images,
+                copter_solver: serde_name(&setup.settings.solver),
+                rover_objective: serde_name(&setup.settings.objective),
+            },
+            initial: RoverJson {
+                rover_path: path_metres(&grid, out.initial_path),
+                cost: out.initial_cost.into(),
+                surrogate_cost: out.initial_surrogate_cost.map(Into::into),
+            },
+            final_: FinalJson {
+                rover_path: path_metres(&grid, out.final_path),
+                cost: out.final_cost.into(),
+                surrogate_cost: out.final_surrogate_cost.map(Into::into),
+                copter: out.plan.into(),
+            },
+            iterations: out.trace.len(),
+            converged: out.converged,
+            iteration_trace: out
+                .trace
+                .iter()
+                .map(|r| IterationJson {
+                    observations: r.plan.observations().iter().map(|o| [o.x, o.y, o.z]).collect(),
+                    plan_value: r.plan.value,
+                    rover_j: r.rover_cost.j,
+                })
+                .collect(),
+            reduction_rate_pct: out.reduction_rate_pct,
+            timing_ms: TimingJson {
+                total: ms(total_ns),
+                site: ms(site_ns),
+                iteration: ms(times.total_ns),
+                rover: ms(times.rover_ns),
+                copter: ms(times.copter_ns),
+                predict: ms(times.predict_ns),
+            },
+        }
+    }
+
+    /// A short human summary.
+    pub fn summary(&self) -> String {
+        let mut s = String::new();
+        let f = &self.final_;
+        let r = &self.run;
+        s.push_str(&format!(
+            "scenario {} (seed {}), {} x {} cells at {} m; camera {}, n = {}, copter solver {}, rover objective {}\n",
+            r.scenario,
+            r.seed,
+            self.grid.width,
+            self.grid.height,
+            self.grid.resolution_m,
+            r.camera,
+            r.images,
+            r.copter_solver,
+            r.rover_objective
+        ));
+        s.push_str(&format!(
+            "initial rover path: {} cells, J = {:.6} (M = {:.6}, V = {:.3e})\n",
+            self.initial.rover_path.len(),
+            self.initial.cost.j,
+            self.initial.cost.mean,
+            self.initial.cost.var
+        ));
+        if let Some(sc) = &self.initial.surrogate_cost {
+            s.push_str(&format!("  (paper's surrogate path on the prior: J = {:.6})\n", sc.j));
+        }
+        for (k, o) in f.copter.observations.iter().enumerate() {
+            s.push_str(&format!(
+                "image {}: ({:.1}, {:.1}, {:.1}) m, footprint {:.1} m, noise var {:.4}\n",
+                k + 1,
+                o.x,
+                o.y,
+                o.z,
+                o.footprint_side_m,
+                o.noise_var
+            ));
+        }
+        if f.copter.observations.is_empty() {
+            s.push_str(&format!("no image planned ({})\n", f.copter.status));
+        }
+        s.push_str(&format!(
+            "flight path {:.1} m of {:.1} m allowed\n",
+            f.copter.flight_length_m, f.copter.max_flight_length_m
+        ));
+        s.push_str(&format!(
+            "final rover path: {} cells, J = {:.6} (M = {:.6}, V = {:.3e}) on the predicted belief\n",
+            f.rover_path.len(),
+            f.cost.j,
+            f.cost.mean,
+            f.cost.var
+        ));
+        s.push_str(&format!(
+            "reduction rate {:.2} % after {} iteration(s){}; {:.0} ms in all\n",
+            self.reduction_rate_pct,
+            self.iterations,
+            if self.converged { ", converged" } else { ", iteration cap reached" },
+            self.timing_ms.total
+        ));
+        s
+    }
+}
