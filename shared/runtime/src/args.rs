@@ -76,7 +76,8 @@ impl CommonArgs {
                 Some((f, v)) if f.starts_with("--") => (f.to_string(), Some(v.to_string())),
                 _ => (arg.clone(), None),
             };
-            let known = matches!(flag.as_str(), "--domain" | "--scenario" | "--seed" | "--config" | "--heartbeat-ms");
+            let known =
+                matches!(flag.as_str(), "--domain" | "--scenario" | "--seed" | "--config" | "--heartbeat-ms");
             if !known {
                 rest.push(arg);
                 continue;
@@ -134,8 +135,9 @@ mod tests {
 
     #[test]
     fn parses_common_and_keeps_rest() {
-        let a = CommonArgs::parse(["--domain", "d1", "--seed=7", "--crash-after", "3", "--heartbeat-ms", "20"])
-            .expect("parse");
+        let a =
+            CommonArgs::parse(["--domain", "d1", "--seed=7", "--crash-after", "3", "--heartbeat-ms", "20"])
+                .expect("parse");
         assert_eq!(a.domain, "d1");
         assert_eq!(a.seed, 7);
         assert_eq!(a.heartbeat_period, Duration::from_millis(20));

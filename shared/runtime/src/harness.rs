@@ -1,4 +1,4 @@
-//! The process harness: node, heartbeat, WaitSet loop, cycle timing, clean exit on signals.
+//! The process harness: node, heartbeat, event loop, cycle timing, clean exit on signals.
 //!
 //! ```ignore
 //! wtm_runtime::install_counting_allocator!();
@@ -22,7 +22,8 @@
 //! ```
 //!
 //! * The harness installs the SIGINT/SIGTERM handler of [`crate::signals`] and creates its
-//!   node and WaitSet with `SignalHandlingMode::Disabled`; [`Harness::run`] returns
+//!   node with `SignalHandlingMode::Disabled`; the loop sleeps in `ppoll(2)` on the listeners'
+//!   descriptors (see [`Harness::run`] for why not iceoryx2's `WaitSet`); [`Harness::run`] returns
 //!   [`RunExit::Terminated`] when a signal arrives, and the caller drops every port.
 //! * Every wake-up handed to the callback is one *cycle*: it is timed (last and worst cycle
 //!   nanoseconds) and counted.
@@ -60,6 +61,9 @@ pub enum RuntimeError {
     /// Installing the signal handlers failed.
     #[error(transparent)]
     Signal(#[from] SignalError),
+    /// `ppoll` failed.
+    #[error("ppoll failed: {0}")]
+    Poll(#[source] std::io::Error),
     /// Too many listeners for one loop.
     #[error("{given} listeners attached, at most {max}")]
     TooManyListeners {
@@ -225,7 +229,12 @@ impl Harness {
             own_allocations: core::cell::Cell::new(0),
             cycle: Cycle { state: process_state::STARTING, ..Cycle::default() },
         };
-        crate::wtm_log!(&h.name, "starting in domain {} (heartbeat every {:?})", h.domain, h.heartbeat_period);
+        crate::wtm_log!(
+            &h.name,
+            "starting in domain {} (heartbeat every {:?})",
+            h.domain,
+            h.heartbeat_period
+        );
         h.publish_heartbeat()?;
         Ok(h)
     }
@@ -262,10 +271,12 @@ impl Harness {
     /// Marks the end of start-up: every buffer is allocated. Heartbeats report allocations
     /// counted from here on; the state becomes `IDLE` (logged, heartbeat published).
     pub fn startup_complete(&mut self) {
-        self.alloc_baseline = Some(allocations());
-        self.own_allocations.set(0);
         self.cycle.set_state(process_state::IDLE);
         self.after_cycle();
+        self.alloc_baseline = Some(allocations());
+        self.own_allocations.set(0);
+        // publish the `IDLE` heartbeat now that the baseline is set (figure 0)
+        let _ = self.publish_heartbeat();
     }
 
     /// Allocations of the process since [`Harness::startup_complete`] (0 before it), minus
@@ -315,57 +326,72 @@ impl Harness {
         }
     }
 
-    /// The loop: attaches `listeners` and the heartbeat interval to a WaitSet and sleeps in it
-    /// until a listener is notified or the interval elapses; each wake-up runs `f` once (one
-    /// timed cycle). Returns on SIGINT/SIGTERM ([`RunExit::Terminated`]) or when `f` returns
-    /// [`Flow::Stop`]. The state is set to `STOPPING` (logged and heartbeated) on return.
+    /// The loop: sleeps until one of `listeners` is notified or the heartbeat interval
+    /// elapses; each wake-up runs `f` once (one timed cycle). Returns on SIGINT/SIGTERM
+    /// ([`RunExit::Terminated`]) or when `f` returns [`Flow::Stop`]. The state is set to
+    /// `STOPPING` (logged and heartbeated) on return.
+    ///
+    /// The sleep is one `ppoll(2)` over the listeners' file descriptors with the time to the
+    /// next heartbeat as timeout — what iceoryx2's `WaitSet` does internally (listeners are
+    /// `FileDescriptorBased`), but without the `WaitSet`'s heap allocation on every wake-up
+    /// (iceoryx2 0.10 collects the triggered descriptors into a fresh `Vec`; measured in
+    /// `tests/harness.rs`), so a loop whose callback allocates nothing reports 0 allocations.
+    /// No busy polling: with no event, the process wakes once per heartbeat period.
     pub fn run<F>(&mut self, listeners: &[&Listener<IpcService>], mut f: F) -> Result<RunExit, RuntimeError>
     where
         F: FnMut(&mut Cycle, Wake) -> Flow,
     {
-        if listeners.len() > MAX_LISTENERS {
-            return Err(RuntimeError::TooManyListeners { given: listeners.len(), max: MAX_LISTENERS });
+        let n = listeners.len();
+        if n > MAX_LISTENERS {
+            return Err(RuntimeError::TooManyListeners { given: n, max: MAX_LISTENERS });
         }
-        let waitset = wtm_ipc::create_waitset(SignalHandlingMode::Disabled)?;
-        let ws_err = |e: &dyn core::fmt::Debug| IpcError::WaitSet { detail: format!("{e:?}") };
-        let mut guards = Vec::with_capacity(listeners.len());
-        for l in listeners {
-            guards.push(waitset.attach_notification(*l).map_err(|e| ws_err(&e))?);
+        let mut fds = [libc::pollfd { fd: -1, events: 0, revents: 0 }; MAX_LISTENERS];
+        for (slot, l) in fds.iter_mut().zip(listeners) {
+            // SAFETY: the descriptor stays valid while the listener lives, which outlives `run`.
+            slot.fd = unsafe { l.file_descriptor().native_handle() };
+            slot.events = libc::POLLIN;
         }
-        let tick = waitset.attach_interval(self.heartbeat_period).map_err(|e| ws_err(&e))?;
-        // at most one wake per attachment and pass; a fixed array, so a pass allocates nothing
-        let mut woken = [false; MAX_LISTENERS];
+        let period = self.heartbeat_period;
+        let mut next_tick = Instant::now() + period;
         let exit = loop {
             if signals::termination_requested() {
                 break RunExit::Terminated;
             }
-            woken.iter_mut().for_each(|w| *w = false);
-            let mut heartbeat_due = false;
-            let result = waitset.wait_and_process_once(|id| {
-                if id.has_event_from(&tick) {
-                    heartbeat_due = true;
-                }
-                for (i, g) in guards.iter().enumerate() {
-                    if id.has_event_from(g) {
-                        woken[i] = true;
+            let now = Instant::now();
+            if now < next_tick {
+                let wait = next_tick - now;
+                let ts = libc::timespec {
+                    tv_sec: wait.as_secs() as libc::time_t,
+                    tv_nsec: wait.subsec_nanos() as libc::c_long,
+                };
+                // SAFETY: `fds` holds `n` initialised pollfds; `ts` is a valid timespec; no
+                // signal mask change (null).
+                let rc = unsafe { libc::ppoll(fds.as_mut_ptr(), n as libc::nfds_t, &ts, core::ptr::null()) };
+                if rc < 0 {
+                    let err = std::io::Error::last_os_error();
+                    if err.raw_os_error() == Some(libc::EINTR) {
+                        continue; // a signal: the flag is checked at the top
                     }
+                    return Err(RuntimeError::Poll(err));
                 }
-                CallbackProgression::Continue
-            });
-            match result {
-                Ok(_) => {}
-                // EINTR: a signal arrived; the flag is checked at the top of the loop
-                Err(e) => return Err(ws_err(&e).into()),
             }
             let mut stop = false;
-            if heartbeat_due {
+            let now = Instant::now();
+            if now >= next_tick {
+                next_tick += period;
+                if next_tick <= now {
+                    next_tick = now + period; // a long cycle: do not burst to catch up
+                }
                 let _ = self.publish_heartbeat();
                 stop |= self.one_cycle(&mut f, Wake::Heartbeat) == Flow::Stop;
             }
-            for (i, l) in listeners.iter().enumerate() {
-                if woken[i] && !stop {
+            for (i, (pfd, l)) in fds.iter_mut().zip(listeners).enumerate() {
+                if pfd.revents != 0 {
+                    pfd.revents = 0;
                     let _ = l.try_wait(|_| {});
-                    stop |= self.one_cycle(&mut f, Wake::Event(i)) == Flow::Stop;
+                    if !stop {
+                        stop |= self.one_cycle(&mut f, Wake::Event(i)) == Flow::Stop;
+                    }
                 }
             }
             if stop {

@@ -6,8 +6,8 @@
 //!   per thread) — how "no allocation after start-up" is proved and reported;
 //! * [`args`]: the common command line (`--domain`, `--scenario`, `--seed`, `--config`,
 //!   `--heartbeat-ms`);
-//! * [`harness`]: the node in the domain, the WaitSet loop (listeners + heartbeat interval, no
-//!   busy polling), cycle timing, the heartbeat publisher, clean exit on SIGINT/SIGTERM;
+//! * [`harness`]: the node in the domain, the wait loop (listeners + heartbeat interval, no
+//!   busy polling, no allocation per wake-up), cycle timing, the heartbeat publisher, clean exit on SIGINT/SIGTERM;
 //! * [`signals`]: the SIGINT/SIGTERM flag shared by the harness and the supervisor;
 //! * [`clock`]: monotonic timestamps and state-change log lines on stderr;
 //! * [`test_process`]: the fault-injecting test process used by supervisor tests.

@@ -128,9 +128,9 @@ pub fn run(args: &TestProcessArgs) -> Result<ExitCode, crate::harness::RuntimeEr
             let _ = std::fs::write(m, b"faulted\n");
         }
     };
-    harness.startup_complete();
     let name = args.name.clone();
     let mut exit_code = 0u8;
+    harness.startup_complete();
     let exit = harness.run(&[], |cycle, _wake| {
         let n = cycle.cycle_count() + 1;
         match fault {

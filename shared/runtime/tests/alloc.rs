@@ -71,4 +71,3 @@ fn heartbeat_publishing_allocates_nothing() {
     assert_eq!(probe.allocations(), 0);
     assert_eq!(h.allocations_since_startup(), 0, "the harness's own sends leaked into the figure");
 }
-

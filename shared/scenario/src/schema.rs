@@ -200,7 +200,7 @@ pub enum Matrix6Spec {
     /// The diagonal; off-diagonal entries are 0.
     Diagonal([f64; 6]),
     /// Row-major, row `i` is `rows[i]`.
-    Full([[f64; 6]; 6]),
+    Full(Box<[[f64; 6]; 6]>),
 }
 
 impl Matrix6Spec {
@@ -239,7 +239,7 @@ impl Serialize for Matrix6Spec {
     fn serialize<S: serde::Serializer>(&self, s: S) -> Result<S::Ok, S::Error> {
         match self {
             Matrix6Spec::Diagonal(d) => d.serialize(s),
-            Matrix6Spec::Full(rows) => rows.serialize(s),
+            Matrix6Spec::Full(rows) => rows.as_ref().serialize(s),
         }
     }
 }
@@ -281,7 +281,7 @@ impl<'de> Deserialize<'de> for Matrix6Spec {
                 })?;
             }
         }
-        Ok(Matrix6Spec::Full(rows))
+        Ok(Matrix6Spec::Full(Box::new(rows)))
     }
 }
 

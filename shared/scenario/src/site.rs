@@ -55,7 +55,7 @@ impl Site {
         let s = &scenario.site;
         let classes = scenario.terrain.classes.clone();
         let path = |p: &Path| base_dir.join(p);
-        let positive = |v: f32| (!(v > 0.0)).then_some("must be > 0");
+        let positive = |v: f32| if v > 0.0 { None } else { Some("must be > 0") };
 
         let (class_map, mut texture, mut cells) = match s.source {
             SiteSource::Synthetic => {

@@ -14,13 +14,14 @@
 //!   direction, made sinuous by a 6 m warp field, and dunes carry 12 m crests;
 //! - rock fields: fBm of 12 m biased towards bedrock margins (talus), 12 % of all cells,
 //!   sprinkled with passable small rocks (0.1-0.35 m radius) that make their texture richer;
-//! - regolith: everything else (about 39 %, less the hazards);
-//! - hazards (impassable): 2 scarps (circular arcs, 1.2 m thick), 1 breached crater rim
-//!   (1 m wide annulus with a 50 deg gap), about 12 large rocks (0.8-1.8 m radius, placed in
-//!   rock fields first). Counts and crater/scarp sizes scale with the map. Every hazard's
-//!   bounding circle stays 3 m inside the map, 3 m clear of every other hazard's and
-//!   `site.keep_clear_radius_m` clear of every `site.keep_clear_m` point, so no hazard can
-//!   wall off a region: the passable cells stay connected.
+//! - regolith: everything else (about 47 %, less the hazards);
+//! - hazards (impassable, about 1 %): 2 scarps (circular arcs, 1.2 m thick; 1 on maps
+//!   under 100 m), 1 breached crater rim (a 1 m wide annulus with a 50 deg gap; none on
+//!   maps under 40 m), and about 12 large rocks per 160 m x 160 m (0.8-1.8 m radius, 2 to
+//!   64 of them, placed in rock fields first). Crater and scarp radii scale with the map.
+//!   Every hazard's bounding circle stays 3 m inside the map, 3 m clear of every other
+//!   hazard's, and `site.keep_clear_radius_m` clear of every `site.keep_clear_m` point, so
+//!   no hazard can wall off a region: the passable cells stay connected.
 //!
 //! The texture (copter noise) factor is the class's `texture` times a modulation: ripples
 //! `1 + 0.25 sin(crest phase)`, dunes `1 + 0.15 sin(...)`, elsewhere `1 + 0.2` fBm of 3 m,
@@ -458,7 +459,7 @@ fn place_hazards(scn: &Scenario, class_map: &mut [u8], hazard: u8, rock_field: u
     }
 
     // Large rocks, in rock fields when possible.
-    let rocks = ((12.0 * area_m2 / 25_600.0).round() as usize).max(2);
+    let rocks = ((12.0 * area_m2 / 25_600.0).round() as usize).clamp(2, 64);
     for _ in 0..rocks {
         for attempt in 0..200 {
             let radius = cells(rng.random_range(0.8f32..1.8));

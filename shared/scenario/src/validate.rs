@@ -106,14 +106,12 @@ impl Scenario {
             SiteSource::Npy => "npy",
         };
         let uses = |key: &str| -> bool {
-            match (s.source, key) {
-                (SiteSource::ClassPng, "class_png") => true,
-                (SiteSource::Npy, "mean_npy" | "var_npy") => true,
-                (SiteSource::ClassPng | SiteSource::Npy, "passable_npy" | "truth_npy" | "texture_npy") => {
-                    true
-                }
-                _ => false,
-            }
+            matches!(
+                (s.source, key),
+                (SiteSource::ClassPng, "class_png")
+                    | (SiteSource::Npy, "mean_npy" | "var_npy")
+                    | (SiteSource::ClassPng | SiteSource::Npy, "passable_npy" | "truth_npy" | "texture_npy")
+            )
         };
         let paths = [
             ("class_png", &s.class_png),
@@ -231,10 +229,12 @@ impl Scenario {
             for role in TerrainRole::ALL {
                 if !roles.contains(&role) {
                     let known: Vec<&str> = classes.iter().map(|c| c.name.as_str()).collect();
-                    return Err(ScenarioError::UnknownClass {
-                        key: "terrain.classes (site.source = \"synthetic\" needs one class per role)".into(),
-                        name: format!("role = \"{}\"", role.as_str()),
-                        known: known.join(", "),
+                    return Err(ScenarioError::Missing {
+                        key: format!("a [[terrain.classes]] entry with role = \"{}\"", role.as_str()),
+                        why: format!(
+                            "site.source = \"synthetic\" needs one class per role (classes defined: {})",
+                            known.join(", ")
+                        ),
                     });
                 }
             }

@@ -98,7 +98,7 @@ fn every_validation_error_names_key_and_problem() {
         ("[2.5, 5.0, 7.5, 10.0]", "[2.5, 7.5, 5.0]", "planner.altitudes_m[2] = 5 must be greater"),
         ("[2.5, 5.0, 7.5, 10.0]", "[]", "planner.altitudes_m = [] must list"),
         ("camera = \"high-res\"", "camera = \"mid-res\"", "copter.camera = \"mid-res\": unknown camera"),
-        ("role = \"dunes\"\n", "", "unknown terrain class 'role = \"dunes\"'"),
+        ("role = \"dunes\"\n", "", "a [[terrain.classes]] entry with role = \"dunes\" is required"),
         (
             "prior_var = 2.0 ",
             "prior_var = -2.0 ",

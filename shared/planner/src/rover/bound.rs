@@ -67,40 +67,54 @@ pub(crate) fn box_min(q: &TraceQuadratic, x0: f64, x1: f64, y0: f64, y1: f64) ->
     best.max(0.0)
 }
 
-/// The goal bound: per-plan tables (least `d_k a_k` per ring around the goal) and per-probe
-/// sums. Sized for the grid once; `prepare_plan` and `prepare_probe` only overwrite.
+/// A ring bound around a centre cell: per-plan tables (least `d_k a_k` per Chebyshev box
+/// around the centre, `t` always relative to the start). Sized for the grid once;
+/// `prepare_plan` and [`RingSums::prepare`] only overwrite.
+///
+/// Two uses (see the module docs for the goal-centred proof):
+/// - centred on the **goal**, `shift = 0`: a bound on the weight *to* the goal (the `j`-th
+///   step before the goal enters the box of radius `j - 1`);
+/// - centred on the **start**, `shift = 1`: a bound on the weight *from* the start, for the
+///   backward searches. The `j`-th step of any path from the start enters a cell within
+///   Chebyshev distance `j` of the start, so a cell at distance `n` needs at least
+///   `G(n) = g(1) + ... + g(n)`. Consistency for an edge `u -> v` (the direction a backward
+///   search relaxes): `n_v <= n_u + 1` and `v` lies in the box of radius `n_u + 1`, so
+///   `G(n_v) <= G(n_u) + g(n_u + 1) <= G(n_u) + w(u, v)`.
 #[derive(Debug, Clone)]
-pub(crate) struct GoalBound {
+pub(crate) struct RingBound {
     /// `least_c[r * 8 + k]`: least `d_k a_k(t)` over the cells within Chebyshev radius `r`
-    /// of the goal (the whole grid for the last ring).
+    /// of the centre (the whole grid for the last ring).
     least_c: Vec<f64>,
     /// Number of rings in use for the current plan.
     rings: usize,
-    /// `prefix[n] = SCALE * (g(0) + ... + g(n-1))`.
+    centre: (u32, u32),
+}
+
+/// The per-probe sums of a [`RingBound`]: what [`RingSums::eval`] reads.
+#[derive(Debug, Clone)]
+pub(crate) struct RingSums {
+    /// `prefix[n] = SCALE * (g(shift) + ... + g(n - 1 + shift))`.
     prefix: Vec<f64>,
     /// Least orthogonal and diagonal step weights over the grid (scaled).
     step_orth: f64,
     step_diag: f64,
+    centre: (u32, u32),
 }
 
-impl GoalBound {
+impl RingBound {
     pub(crate) fn new(grid: &Grid) -> Self {
         let rings = grid.width.max(grid.height) as usize;
-        Self {
-            least_c: vec![0.0; rings * 8],
-            rings,
-            prefix: vec![0.0; rings + 1],
-            step_orth: 0.0,
-            step_diag: 0.0,
-        }
+        Self { least_c: vec![0.0; rings * 8], rings, centre: (0, 0) }
     }
 
-    /// Fills the ring tables for a start and goal (independent of the probe's weights).
-    pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32, goal: u32) {
+    /// Fills the ring tables around `centre` for a plan from `start` (independent of the
+    /// probe's weights).
+    pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32, centre: u32) {
         let (w, h) = (grid.width as i64, grid.height as i64);
         let res = grid.resolution_m;
         let (sx, sy) = grid.coords(start);
-        let (gx, gy) = grid.coords(goal);
+        self.centre = grid.coords(centre);
+        let (gx, gy) = self.centre;
         let (sx, sy, gx, gy) = (sx as i64, sy as i64, gx as i64, gy as i64);
         // Rings beyond the farthest corner are never needed: n = max Chebyshev distance.
         let max_r = (gx.max(w - 1 - gx)).max(gy.max(h - 1 - gy)) as usize;
@@ -117,19 +131,30 @@ impl GoalBound {
             }
         }
     }
+}
 
-    /// Fills the per-probe sums for weights bounded below by `A c + B c^2`.
-    pub(crate) fn prepare_probe(&mut self, lower: (f64, f64)) {
+impl RingSums {
+    pub(crate) fn new(grid: &Grid) -> Self {
+        let rings = grid.width.max(grid.height) as usize;
+        Self { prefix: vec![0.0; rings + 1], step_orth: 0.0, step_diag: 0.0, centre: (0, 0) }
+    }
+
+    /// Fills the per-probe sums for weights bounded below by `A c + B c^2` (`shift` 0 for a
+    /// goal-centred ring bound, 1 for a start-centred one).
+    pub(crate) fn prepare(&mut self, ring: &RingBound, lower: (f64, f64), shift: usize) {
         let (a, b) = lower;
         let f = |c: f64| c * (a + b * c);
+        let g = |r: usize| {
+            let r = r.min(ring.rings - 1);
+            ring.least_c[r * 8..r * 8 + 8].iter().fold(f64::INFINITY, |m, &c| m.min(f(c)))
+        };
         let mut sum = 0.0;
         self.prefix[0] = 0.0;
-        for r in 0..self.rings {
-            let g = self.least_c[r * 8..r * 8 + 8].iter().fold(f64::INFINITY, |m, &c| m.min(f(c)));
-            sum += g;
-            self.prefix[r + 1] = SCALE * sum;
+        for n in 1..=ring.rings {
+            sum += g(n - 1 + shift);
+            self.prefix[n] = SCALE * sum;
         }
-        let last = &self.least_c[(self.rings - 1) * 8..self.rings * 8];
+        let last = &ring.least_c[(ring.rings - 1) * 8..ring.rings * 8];
         let (mut o, mut d) = (f64::INFINITY, f64::INFINITY);
         for (k, &c) in last.iter().enumerate() {
             if is_diagonal(k) {
@@ -140,13 +165,22 @@ impl GoalBound {
         }
         self.step_orth = SCALE * o;
         self.step_diag = SCALE * d;
+        self.centre = ring.centre;
     }
 
-    /// The bound at cell `(x, y)` for the goal `(gx, gy)`.
+    /// Copies another probe's sums (no allocation: same grid, same lengths).
+    pub(crate) fn copy_from(&mut self, other: &RingSums) {
+        self.prefix.copy_from_slice(&other.prefix);
+        self.step_orth = other.step_orth;
+        self.step_diag = other.step_diag;
+        self.centre = other.centre;
+    }
+
+    /// The bound at cell `(x, y)`.
     #[inline(always)]
-    pub(crate) fn eval(&self, x: u32, y: u32, gx: u32, gy: u32) -> f64 {
-        let dx = x.abs_diff(gx);
-        let dy = y.abs_diff(gy);
+    pub(crate) fn eval(&self, x: u32, y: u32) -> f64 {
+        let dx = x.abs_diff(self.centre.0);
+        let dy = y.abs_diff(self.centre.1);
         let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
         let (hi_f, lo_f) = (hi as f64, lo as f64);
         let (o, d) = (self.step_orth, self.step_diag);

@@ -34,8 +34,8 @@ mod search;
 use wtm_belief::{BeliefCell, Grid};
 
 use crate::cost::{CostModel, MOVES, PathCost};
-use bound::GoalBound;
-use search::{LeastBelief, Query, Search, Weighting};
+use bound::{RingBound, RingSums};
+use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 
 /// Default cap on the `lambda` probes of one hull search (besides its two end probes and
 /// the surrogate probe). Realistic maps need a handful; the cap bounds the worst case.
@@ -242,7 +242,12 @@ pub struct RoverPlanner {
     max_path_cells: usize,
     max_hull_probes: usize,
     search: Search,
-    bound: GoalBound,
+    /// Ring tables centred on the start (per plan).
+    ring: RingBound,
+    /// The current backward probe's ring sums, and copies kept for the hull bound.
+    sums: RingSums,
+    sums_mean: RingSums,
+    sums_var: RingSums,
     /// The path of the last probe.
     scratch: Vec<u32>,
     /// The best path so far (what the solution borrows).
@@ -261,7 +266,10 @@ impl RoverPlanner {
             max_path_cells,
             max_hull_probes: DEFAULT_MAX_HULL_PROBES,
             search: Search::new(grid),
-            bound: GoalBound::new(&grid),
+            ring: RingBound::new(&grid),
+            sums: RingSums::new(&grid),
+            sums_mean: RingSums::new(&grid),
+            sums_var: RingSums::new(&grid),
             scratch: Vec::with_capacity(max_path_cells),
             best: Vec::with_capacity(max_path_cells),
             segments: Vec::with_capacity(DEFAULT_MAX_HULL_PROBES + 1),
@@ -308,13 +316,14 @@ impl RoverPlanner {
     ) -> Result<RoverSolution<'_>, RoverError> {
         let least = self.validate(model, cells, passable, start, goal)?;
         let q = Query { model, cells, passable, start, goal };
-        self.bound.prepare_plan(&self.grid, model, start, goal);
+        self.ring.prepare_plan(&self.grid, model, start, start);
+        self.search.next_plan();
         let mut probes = 0u32;
         let mut settled = 0u64;
 
         // The surrogate path: the answer for the surrogate objective, the incumbent (and the
         // reported baseline) for the quantile objective.
-        let surrogate = self.probe(&q, Weighting::Surrogate { z: model.z_p() }, &least)?;
+        let (surrogate, _) = self.probe_backward(&q, Weighting::Surrogate { z: model.z_p() }, &least, Record::Nothing)?;
         probes += 1;
         settled += self.search.settled;
         std::mem::swap(&mut self.scratch, &mut self.best);
@@ -331,11 +340,13 @@ impl RoverPlanner {
 
         let mut best = surrogate;
         let z = model.z_p();
-        let a = self.probe(&q, Weighting::Lambda(0.0), &least)?;
+        let (a, start_mean) = self.probe_backward(&q, Weighting::Lambda(0.0), &least, Record::Mean)?;
+        self.sums_mean.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
         self.keep_if_better(a, &mut best);
-        let b = self.probe(&q, Weighting::VarianceOnly, &least)?;
+        let (b, start_var) = self.probe_backward(&q, Weighting::VarianceOnly, &least, Record::Var)?;
+        self.sums_var.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
         self.keep_if_better(b, &mut best);
@@ -368,7 +379,7 @@ impl RoverPlanner {
             }
             self.segments.swap_remove(i);
             let lambda = (seg.b.mean - seg.a.mean) / (seg.a.var - seg.b.var);
-            let c = self.probe(&q, Weighting::Lambda(lambda), &least)?;
+            let c = self.probe_hull(&q, lambda, start_mean, start_var)?;
             probes += 1;
             hull_probes += 1;
             settled += self.search.settled;
@@ -418,7 +429,7 @@ impl RoverPlanner {
     /// Checks sizes, start and goal, and every passable cell's belief; returns the least
     /// belief values over the passable cells (for the goal bound).
     fn validate(
-        &self,
+        &mut self,
         model: &CostModel,
         cells: &[BeliefCell],
         passable: &[u8],
@@ -467,55 +478,93 @@ impl RoverPlanner {
             let (mu, var) = (c.mean as f64, c.var as f64);
             least.mean = least.mean.min(mu);
             least.var = least.var.min(var);
-            least.surrogate = least.surrogate.min(mu + z * var.sqrt());
+            let surr = mu + z * var.sqrt();
+            least.surrogate = least.surrogate.min(surr);
+            self.search.set_surrogate(i, surr);
         }
         Ok(least)
     }
 
-    /// One probe: search, read the path into `scratch`, evaluate its cost exactly.
-    fn probe(
+    /// A backward probe (surrogate or hull end): search from the goal, read the path from
+    /// the start into `scratch`, evaluate its cost exactly. Also returns the search's weight
+    /// of the start (what the hull bound needs).
+    fn probe_backward(
         &mut self,
         q: &Query<'_>,
         weighting: Weighting,
         least: &LeastBelief,
-    ) -> Result<PathCost, RoverError> {
-        self.bound.prepare_probe(weighting.lower_coefficients(least));
-        let g = self.grid;
-        if !self.search.run(q, weighting, &self.bound) {
-            let (start_ix, start_iy) = g.coords(q.start);
-            let (goal_ix, goal_iy) = g.coords(q.goal);
-            return Err(RoverError::Unreachable { start_ix, start_iy, goal_ix, goal_iy });
-        }
+        record: Record,
+    ) -> Result<(PathCost, f64), RoverError> {
+        self.sums.prepare(&self.ring, weighting.lower_coefficients(least), 1);
+        let Some(weight) = self.search.backward(q, weighting, &self.sums, record) else {
+            return Err(self.unreachable(q));
+        };
         // Count first, so an over-long path is refused without touching the buffer's
-        // capacity; then fill it back to front.
-        let w = g.width as i64;
+        // capacity; then fill it front to back.
+        let w = self.grid.width as i64;
+        let offset = |k: usize| MOVES[k].0 as i64 + MOVES[k].1 as i64 * w;
+        let mut len = 1usize;
+        let mut v = q.start;
+        while v != q.goal {
+            v = (v as i64 + offset(self.search.cell_move(v))) as u32;
+            len += 1;
+        }
+        self.check_len(q, len)?;
+        self.scratch.clear();
+        let mut v = q.start;
+        self.scratch.push(v);
+        while v != q.goal {
+            v = (v as i64 + offset(self.search.cell_move(v))) as u32;
+            self.scratch.push(v);
+        }
+        Ok((self.evaluate_scratch(q)?, weight))
+    }
+
+    /// A forward hull probe at slope `lambda`, guided by the end probes' exact weights.
+    fn probe_hull(&mut self, q: &Query<'_>, lambda: f64, start_mean: f64, start_var: f64) -> Result<PathCost, RoverError> {
+        let hb = HullBound { sums_mean: &self.sums_mean, sums_var: &self.sums_var, start_mean, start_var };
+        if !self.search.forward_hull(q, lambda, &hb) {
+            return Err(self.unreachable(q));
+        }
+        let w = self.grid.width as i64;
         let offset = |k: usize| MOVES[k].0 as i64 + MOVES[k].1 as i64 * w;
         let mut len = 1usize;
         let mut v = q.goal;
         while v != q.start {
-            v = (v as i64 - offset(self.search.entering_move(v))) as u32;
+            v = (v as i64 - offset(self.search.cell_move(v))) as u32;
             len += 1;
         }
-        if len > self.max_path_cells {
-            let (goal_ix, goal_iy) = g.coords(q.goal);
-            return Err(RoverError::PathTooLong { cells: len, max: self.max_path_cells, goal_ix, goal_iy });
-        }
+        self.check_len(q, len)?;
         self.scratch.clear();
         self.scratch.resize(len, 0);
         let mut v = q.goal;
         for slot in self.scratch.iter_mut().rev() {
             *slot = v;
             if v != q.start {
-                v = (v as i64 - offset(self.search.entering_move(v))) as u32;
+                v = (v as i64 - offset(self.search.cell_move(v))) as u32;
             }
         }
-        // The path is 8-connected by construction, so evaluate_path cannot fail; map the
-        // impossible case to a clear error rather than panicking.
-        q.model.evaluate_path(&g, q.cells, &self.scratch).map_err(|_| {
-            let (start_ix, start_iy) = g.coords(q.start);
-            let (goal_ix, goal_iy) = g.coords(q.goal);
-            RoverError::Unreachable { start_ix, start_iy, goal_ix, goal_iy }
-        })
+        self.evaluate_scratch(q)
+    }
+
+    fn unreachable(&self, q: &Query<'_>) -> RoverError {
+        let (start_ix, start_iy) = self.grid.coords(q.start);
+        let (goal_ix, goal_iy) = self.grid.coords(q.goal);
+        RoverError::Unreachable { start_ix, start_iy, goal_ix, goal_iy }
+    }
+
+    fn check_len(&self, q: &Query<'_>, len: usize) -> Result<(), RoverError> {
+        if len > self.max_path_cells {
+            let (goal_ix, goal_iy) = self.grid.coords(q.goal);
+            return Err(RoverError::PathTooLong { cells: len, max: self.max_path_cells, goal_ix, goal_iy });
+        }
+        Ok(())
+    }
+
+    /// The path is 8-connected by construction, so evaluate_path cannot fail; map the
+    /// impossible case to a clear error rather than panicking.
+    fn evaluate_scratch(&self, q: &Query<'_>) -> Result<PathCost, RoverError> {
+        q.model.evaluate_path(&self.grid, q.cells, &self.scratch).map_err(|_| self.unreachable(q))
     }
 }
 

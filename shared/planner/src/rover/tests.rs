@@ -37,9 +37,11 @@ fn box_min_matches_dense_scan() {
     }
 }
 
-/// The goal bound keeps the search exact: on a small map with a wall, A* with the bound
-/// finds the same weight as plain Dijkstra (the bound switched off, all zero), for every
-/// kind of probe, and settles no more cells.
+/// The bounds keep the searches exact: on a small map with a wall, the backward A* with
+/// the start-centred ring bound finds the same weight as plain backward Dijkstra (the
+/// bound switched off, all zero), for every kind of probe, and settles no more cells; and
+/// the forward hull probe guided by the end probes' weights finds the same weight as plain
+/// Dijkstra for several slopes.
 #[test]
 fn astar_equals_plain_dijkstra() {
     let grid = Grid::new(30, 20, 0.5).expect("grid");
@@ -63,38 +65,88 @@ fn astar_equals_plain_dijkstra() {
     };
     let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
     let mut search = Search::new(grid);
-    let mut bound = GoalBound::new(&grid);
-    bound.prepare_plan(&grid, &m, q.start, q.goal);
-    for weighting in [
-        Weighting::Surrogate { z: m.z_p() },
-        Weighting::Lambda(0.0),
-        Weighting::Lambda(3.0),
-        Weighting::VarianceOnly,
+    for (i, c) in cells.iter().enumerate() {
+        search.set_surrogate(i, c.mean as f64 + m.z_p() * (c.var as f64).sqrt());
+    }
+    search.next_plan();
+    let mut ring = RingBound::new(&grid);
+    ring.prepare_plan(&grid, &m, q.start, q.start);
+    let mut sums = RingSums::new(&grid);
+    let mut sums_mean = RingSums::new(&grid);
+    let mut sums_var = RingSums::new(&grid);
+    let (mut start_mean, mut start_var) = (0.0, 0.0);
+    let plain_weight = |search: &mut Search, weighting: Weighting| {
+        let mut zero = RingSums::new(&grid);
+        zero.prepare(&ring, (0.0, 0.0), 1);
+        let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
+        (w, search.settled)
+    };
+    for (weighting, record) in [
+        (Weighting::Surrogate { z: m.z_p() }, Record::Nothing),
+        (Weighting::Lambda(3.0), Record::Nothing),
+        (Weighting::Lambda(0.0), Record::Mean),
+        (Weighting::VarianceOnly, Record::Var),
     ] {
-        bound.prepare_probe(weighting.lower_coefficients(&least));
-        assert!(search.run(&q, weighting, &bound));
+        sums.prepare(&ring, weighting.lower_coefficients(&least), 1);
+        let with_bound = search.backward(&q, weighting, &sums, record).expect("reachable");
         let guided = search.settled;
-        let with_bound = path_weight(&search, &q, weighting, &grid);
-        bound.prepare_probe((0.0, 0.0));
-        assert!(search.run(&q, weighting, &bound));
-        let plain = path_weight(&search, &q, weighting, &grid);
+        let path = read_backward(&search, &q, &grid);
+        assert!((path_weight(&path, &q, weighting, &grid) - with_bound).abs() <= 1e-12 * with_bound);
+        match record {
+            Record::Mean => {
+                sums_mean.copy_from(&sums);
+                start_mean = with_bound;
+            }
+            Record::Var => {
+                sums_var.copy_from(&sums);
+                start_var = with_bound;
+            }
+            Record::Nothing => {}
+        }
+        // The plain search must not disturb the recorded tables: it records nothing.
+        let (plain, plain_settled) = plain_weight(&mut search, weighting);
         assert!((with_bound - plain).abs() <= 1e-12 * plain, "{weighting:?}: {with_bound} vs {plain}");
-        assert!(guided <= search.settled, "the bound must not make the search settle more cells");
+        assert!(guided <= plain_settled, "the bound must not make the search settle more cells");
+    }
+    for lambda in [0.0, 0.5, 3.0, 40.0] {
+        let hb = HullBound { sums_mean: &sums_mean, sums_var: &sums_var, start_mean, start_var };
+        assert!(search.forward_hull(&q, lambda, &hb));
+        let guided = search.settled;
+        let path = read_forward(&search, &q, &grid);
+        let got = path_weight(&path, &q, Weighting::Lambda(lambda), &grid);
+        let (plain, plain_settled) = plain_weight(&mut search, Weighting::Lambda(lambda));
+        assert!((got - plain).abs() <= 1e-12 * plain, "lambda {lambda}: {got} vs {plain}");
+        assert!(guided <= plain_settled);
     }
 }
 
-fn path_weight(search: &Search, q: &Query<'_>, weighting: Weighting, grid: &Grid) -> f64 {
+fn read_backward(search: &Search, q: &Query<'_>, grid: &Grid) -> Vec<u32> {
+    let mut path = vec![q.start];
+    let mut v = q.start;
+    while v != q.goal {
+        let k = search.cell_move(v);
+        v = (v as i64 + (MOVES[k].0 as i64 + MOVES[k].1 as i64 * grid.width as i64)) as u32;
+        path.push(v);
+    }
+    path
+}
+
+fn read_forward(search: &Search, q: &Query<'_>, grid: &Grid) -> Vec<u32> {
     let mut path = vec![q.goal];
     let mut v = q.goal;
     while v != q.start {
-        let k = search.entering_move(v);
+        let k = search.cell_move(v);
         v = (v as i64 - (MOVES[k].0 as i64 + MOVES[k].1 as i64 * grid.width as i64)) as u32;
         path.push(v);
     }
     path.reverse();
+    path
+}
+
+fn path_weight(path: &[u32], q: &Query<'_>, weighting: Weighting, grid: &Grid) -> f64 {
     let mut total = 0.0;
     q.model
-        .for_each_step(grid, &path, |i, c| {
+        .for_each_step(grid, path, |i, c| {
             let cell = q.cells[i as usize];
             let (mu, var) = (cell.mean as f64, cell.var as f64);
             total += match weighting {

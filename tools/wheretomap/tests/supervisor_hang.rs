@@ -1,0 +1,57 @@
+//! A process that stops heartbeating (hangs in its loop, or is stopped with SIGSTOP) is
+//! found by its missed heartbeat deadline, SIGKILLed and restarted.
+
+mod supervisor_common;
+
+use std::time::Duration;
+
+use supervisor_common::*;
+use wheretomap::supervisor::{ProcState, Supervisor, SupervisorEvent};
+
+#[test]
+fn hung_process_is_detected_by_deadline_and_restarted() {
+    let domain = wtm_ipc::unique_domain_name();
+    let once = marker(&domain, "hang");
+    let once_arg = once.display().to_string();
+    let spec = fast_spec("sleepy", &["--hang-after", "5", "--once", &once_arg]);
+    let mut sup = Supervisor::start(fast_opts(&domain, vec![spec])).expect("start");
+    let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
+        let p = &s.processes[0];
+        p.restarts == 1 && p.state == ProcState::Running
+    });
+    assert!(ok, "{}\n{events:?}", sup.status());
+    let missed = events
+        .iter()
+        .find_map(|(_, e)| match e {
+            SupervisorEvent::MissedDeadline { silent_ms, .. } => Some(*silent_ms),
+            _ => None,
+        })
+        .expect("missed deadline");
+    assert!((300..2000).contains(&missed), "silent for {missed} ms");
+    assert_eq!(sup.status().processes[0].last_exit.and_then(|e| e.signal), Some(libc::SIGKILL));
+    sup.stop().expect("stop");
+    assert_domain_empty(&domain);
+    let _ = std::fs::remove_file(once);
+}
+
+#[test]
+fn sigstopped_process_is_detected_by_deadline_and_restarted() {
+    let domain = wtm_ipc::unique_domain_name();
+    let mut sup = Supervisor::start(fast_opts(&domain, vec![fast_spec("frozen", &[])])).expect("start");
+    let (ok, _) =
+        run_until(&mut sup, Duration::from_secs(10), |s| s.processes[0].state == ProcState::Running);
+    assert!(ok, "{}", sup.status());
+    let pid = sup.status().processes[0].pid.expect("pid");
+    // SAFETY: signalling our own grandchild test process.
+    assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) }, 0);
+    let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
+        let p = &s.processes[0];
+        p.restarts == 1 && p.state == ProcState::Running && p.pid != Some(pid)
+    });
+    assert!(ok, "{}\n{events:?}", sup.status());
+    assert!(
+        events.iter().any(|(_, e)| matches!(e, SupervisorEvent::MissedDeadline { pid: p, .. } if *p == pid))
+    );
+    sup.stop().expect("stop");
+    assert_domain_empty(&domain);
+}
