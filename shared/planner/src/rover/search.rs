@@ -90,33 +90,33 @@ pub(crate) struct Query<'a> {
 }
 
 const NIL: u32 = u32::MAX;
-const BUCKETS: usize = 65;
+/// `slot` of a cell in the overflow list.
+const OVERFLOW: u32 = u32::MAX;
+/// Buckets per key unit: the width is `estimate / (BUCKETS_PER_CELL * cells)`.
+const BUCKETS_PER_CELL: f64 = 2.0;
 
 /// Per-cell search record (32 bytes, so one relaxation touches one cache line): the
-/// weight, the queue key and links, the stamp and the move.
+/// weight, the queue key and links, the stamp and the queue slot.
 #[derive(Debug, Clone, Copy)]
 #[repr(C)]
 struct Node {
-    /// Queue key (`f64` bits of `g + h`) while open.
-    key: u64,
     /// Best known weight from the search's source.
     g: f64,
+    /// Queue key `g + h` while open.
+    key: f64,
     /// Bucket list links while open.
     next: u32,
     prev: u32,
     /// `2 * generation` while open, `2 * generation + 1` once settled; anything else
     /// means "not reached in this probe".
     stamp: u32,
-    /// Forward search: the move that entered the cell. Backward search: the move that
-    /// leaves the cell towards the goal.
-    mv: u8,
-    /// Radix bucket while open.
-    bucket: u8,
+    /// Bucket slot while open ([`OVERFLOW`] for the overflow list).
+    slot: u32,
 }
 
 impl Default for Node {
     fn default() -> Self {
-        Self { key: 0, g: 0.0, next: NIL, prev: NIL, stamp: 0, mv: 0, bucket: 0 }
+        Self { g: 0.0, key: 0.0, next: NIL, prev: NIL, stamp: 0, slot: 0 }
     }
 }
 
@@ -171,13 +171,32 @@ fn hull_h(t: ToGoal, plan_stamp: u32, hb: &HullBound<'_>, lambda: f64, x: u32, y
 }
 
 /// The search buffers, allocated once for a grid.
+///
+/// The queue is a circular bucket queue ("Dial" with real keys): bucket `a = floor((key -
+/// origin) / width)`, `B` buckets in a ring (a bitmap finds the next non-empty one), an
+/// overflow list for keys `B` or more buckets ahead, and intrusive doubly-linked lists
+/// through the [`Node`]s, so push and decrease-key are O(1) and the capacity is exactly the
+/// grid. It is **exact**: a pop scans the first non-empty bucket for its least key (the
+/// bucket map is monotone in the key, so that is the global least), taking at once a key
+/// not above the last popped one (nothing open can be smaller); equal keys go in list
+/// order, so the order is deterministic. The width only sets the speed: it is chosen per
+/// probe so a bucket holds about one open cell.
 #[derive(Debug, Clone)]
 pub(crate) struct Search {
     grid: Grid,
     nodes: Vec<Node>,
-    heads: [u32; BUCKETS],
-    nonempty: u128,
-    last: u64,
+    /// Forward probe: the move that entered the cell. Backward probe: the move that leaves
+    /// the cell towards the goal.
+    moves: Vec<u8>,
+    heads: Vec<u32>,
+    bits: Vec<u64>,
+    /// Absolute index of the current bucket.
+    cur: u64,
+    origin: f64,
+    inv_width: f64,
+    overflow: u32,
+    overflow_min: u64,
+    last_key: f64,
     generation: u32,
     /// Cells settled by the last probe.
     pub settled: u64,
@@ -188,20 +207,21 @@ pub(crate) struct Search {
     plan_stamp: u32,
 }
 
-#[inline(always)]
-fn bucket_of(key: u64, last: u64) -> usize {
-    (64 - (key ^ last).leading_zeros()) as usize
-}
-
 impl Search {
     pub(crate) fn new(grid: Grid) -> Self {
         let n = grid.cells();
         Self {
             grid,
             nodes: vec![Node::default(); n],
-            heads: [NIL; BUCKETS],
-            nonempty: 0,
-            last: 0,
+            moves: vec![0; n],
+            heads: vec![NIL; (n.next_power_of_two()).clamp(64, 1 << 16)],
+            bits: vec![0; (n.next_power_of_two()).clamp(64, 1 << 16) / 64],
+            cur: 0,
+            origin: 0.0,
+            inv_width: 1.0,
+            overflow: NIL,
+            overflow_min: u64::MAX,
+            last_key: 0.0,
             generation: 0,
             settled: 0,
             surr: vec![0.0; n],
@@ -237,9 +257,11 @@ impl Search {
             self.generation = 0;
         }
         self.generation += 1;
-        self.heads = [NIL; BUCKETS];
-        self.nonempty = 0;
-        self.last = 0;
+        self.heads.fill(NIL);
+        self.bits.fill(0);
+        self.cur = 0;
+        self.overflow = NIL;
+        self.overflow_min = u64::MAX;
         self.settled = 0;
     }
 
@@ -247,25 +269,53 @@ impl Search {
     /// leaving towards the goal for a backward one; valid for cells on the found path).
     #[inline]
     pub(crate) fn cell_move(&self, cell: u32) -> usize {
-        self.nodes[cell as usize].mv as usize
+        self.moves[cell as usize] as usize
     }
 
-    // ---- radix heap -------------------------------------------------------------------
+    // ---- bucket queue ----------------------------------------------------------------
+
+    /// Sets the queue's origin and width for a probe whose keys start at `origin` and
+    /// whose answer is expected near `estimate` (any positive width keeps it exact; the
+    /// width only sets the speed).
+    fn q_start(&mut self, origin: f64, estimate: f64) {
+        let cells = self.grid.cells() as f64;
+        let span = if estimate.is_finite() && estimate > origin { estimate - origin } else { 1.0 };
+        self.origin = origin;
+        self.inv_width = (BUCKETS_PER_CELL * cells / span).min(1e300);
+        self.last_key = origin;
+    }
 
     #[inline(always)]
-    fn q_push(&mut self, v: u32, key: u64) {
-        let b = bucket_of(key, self.last);
-        let head = self.heads[b];
+    fn abs_bucket(&self, key: f64) -> u64 {
+        // Monotone in the key; negative (rounding) and huge values saturate.
+        let a = ((key - self.origin) * self.inv_width).clamp(0.0, 4.0e18) as u64;
+        a.max(self.cur)
+    }
+
+    #[inline(always)]
+    fn q_push(&mut self, v: u32, key: f64) {
+        let a = self.abs_bucket(key);
+        let ring = self.heads.len() as u64;
+        let (slot, head) = if a - self.cur < ring {
+            let slot = (a & (ring - 1)) as usize;
+            self.bits[slot >> 6] |= 1u64 << (slot & 63);
+            let head = self.heads[slot];
+            self.heads[slot] = v;
+            (slot as u32, head)
+        } else {
+            self.overflow_min = self.overflow_min.min(a);
+            let head = self.overflow;
+            self.overflow = v;
+            (OVERFLOW, head)
+        };
         let n = &mut self.nodes[v as usize];
         n.key = key;
         n.next = head;
         n.prev = NIL;
-        n.bucket = b as u8;
+        n.slot = slot;
         if head != NIL {
             self.nodes[head as usize].prev = v;
         }
-        self.heads[b] = v;
-        self.nonempty |= 1u128 << b;
     }
 
     #[inline(always)]
@@ -273,10 +323,13 @@ impl Search {
         let n = self.nodes[v as usize];
         if n.prev != NIL {
             self.nodes[n.prev as usize].next = n.next;
+        } else if n.slot == OVERFLOW {
+            self.overflow = n.next;
         } else {
-            self.heads[n.bucket as usize] = n.next;
+            let slot = n.slot as usize;
+            self.heads[slot] = n.next;
             if n.next == NIL {
-                self.nonempty &= !(1u128 << n.bucket);
+                self.bits[slot >> 6] &= !(1u64 << (slot & 63));
             }
         }
         if n.next != NIL {
@@ -284,11 +337,13 @@ impl Search {
         }
     }
 
-    /// Lowers an open cell's key (it is never below the last popped key).
+    /// Lowers an open cell's key.
     #[inline(always)]
-    fn q_decrease(&mut self, v: u32, key: u64) {
-        let b = bucket_of(key, self.last);
-        if b == self.nodes[v as usize].bucket as usize {
+    fn q_decrease(&mut self, v: u32, key: f64) {
+        let a = self.abs_bucket(key);
+        let ring = self.heads.len() as u64;
+        let slot = self.nodes[v as usize].slot;
+        if slot != OVERFLOW && a - self.cur < ring && (a & (ring - 1)) as u32 == slot {
             self.nodes[v as usize].key = key;
         } else {
             self.q_unlink(v);
@@ -296,48 +351,75 @@ impl Search {
         }
     }
 
+    /// The absolute index of the first non-empty ring bucket at or after `cur`.
+    #[inline(always)]
+    fn next_bucket(&self) -> Option<u64> {
+        let ring = self.heads.len();
+        let mask = ring - 1;
+        let slot0 = (self.cur as usize) & mask;
+        let words = self.bits.len();
+        let w0 = slot0 >> 6;
+        let mut wi = w0;
+        let mut word = self.bits[wi] & (!0u64 << (slot0 & 63));
+        for _ in 0..=words {
+            if word != 0 {
+                let slot = (wi << 6) | word.trailing_zeros() as usize;
+                return Some(self.cur + ((slot + ring - slot0) & mask) as u64);
+            }
+            wi = (wi + 1) % words;
+            word = self.bits[wi];
+            if wi == w0 {
+                // Back at the first word: only the bits below slot0 remain.
+                word &= !(!0u64 << (slot0 & 63));
+            }
+        }
+        None
+    }
+
+    /// Moves the overflow list back into the ring, with bucket `from` as the current one.
+    fn q_drain(&mut self, from: u64) {
+        self.cur = from;
+        let mut e = self.overflow;
+        self.overflow = NIL;
+        self.overflow_min = u64::MAX;
+        while e != NIL {
+            let n = self.nodes[e as usize];
+            self.q_push(e, n.key);
+            e = n.next;
+        }
+    }
+
     /// Removes and returns an open cell of least key, or `None` when the queue is empty.
     #[inline(always)]
     fn q_pop(&mut self) -> Option<u32> {
-        if self.heads[0] == NIL {
-            if self.nonempty == 0 {
-                return None;
+        loop {
+            let p = self.next_bucket();
+            if self.overflow != NIL && p.is_none_or(|p| self.overflow_min <= p) {
+                let from = p.map_or(self.overflow_min, |p| p.min(self.overflow_min));
+                self.q_drain(from.max(self.cur));
+                continue;
             }
-            // The first non-empty bucket holds the least key: make it the new `last` and
-            // redistribute that bucket (every element moves to a lower bucket).
-            let i = self.nonempty.trailing_zeros() as usize;
-            let mut e = self.heads[i];
-            let mut least = u64::MAX;
-            while e != NIL {
-                let n = &self.nodes[e as usize];
-                least = least.min(n.key);
-                e = n.next;
+            let p = p?;
+            self.cur = p;
+            let slot = (p as usize) & (self.heads.len() - 1);
+            let mut e = self.heads[slot];
+            let mut best = e;
+            let mut best_key = self.nodes[e as usize].key;
+            while best_key > self.last_key {
+                e = self.nodes[e as usize].next;
+                if e == NIL {
+                    break;
+                }
+                let k = self.nodes[e as usize].key;
+                if k < best_key {
+                    best = e;
+                    best_key = k;
+                }
             }
-            self.last = least;
-            let mut e = self.heads[i];
-            self.heads[i] = NIL;
-            self.nonempty &= !(1u128 << i);
-            while e != NIL {
-                let n = self.nodes[e as usize];
-                self.q_push(e, n.key);
-                e = n.next;
-            }
+            self.q_unlink(best);
+            self.last_key = best_key;
+            return Some(best);
         }
-        let v = self.heads[0];
-        let next = self.nodes[v as usize].next;
-        self.heads[0] = next;
-        if next != NIL {
-            self.nodes[next as usize].prev = NIL;
-        } else {
-            self.nonempty &= !1;
-        }
-        Some(v)
-    }
-
-    /// The key of `f >= 0`, clamped to the last popped key (see the module docs).
-    #[inline(always)]
-    fn key(&self, f: f64) -> u64 {
-        f.to_bits().max(self.last)
     }
 
     // ---- searches ---------------------------------------------------------------------
@@ -416,7 +498,8 @@ impl Search {
         self.nodes[gi].g = 0.0;
         self.nodes[gi].stamp = open;
         let (gx, gy) = self.grid.coords(q.goal);
-        let k0 = self.key(bound.eval(gx, gy));
+        let k0 = bound.eval(gx, gy);
+        self.q_start(0.0, k0 * 1.5);
         self.q_push(q.goal, k0);
 
         while let Some(v) = self.q_pop() {
@@ -456,18 +539,18 @@ impl Search {
                 let ng = gv + c * (alpha + beta * c);
                 if node.stamp != open {
                     let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                    let key = self.key(ng + bound.eval(ux, uy));
+                    let key = ng + bound.eval(ux, uy);
                     let nu = &mut self.nodes[u];
                     nu.g = ng;
                     nu.stamp = open;
-                    nu.mv = k as u8;
+                    self.moves[u] = k as u8;
                     self.q_push(u as u32, key);
                 } else if ng < node.g {
                     let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                    let key = self.key(ng + bound.eval(ux, uy));
+                    let key = ng + bound.eval(ux, uy);
                     let nu = &mut self.nodes[u];
                     nu.g = ng;
-                    nu.mv = k as u8;
+                    self.moves[u] = k as u8;
                     self.q_decrease(u as u32, key);
                 }
             }
@@ -492,7 +575,8 @@ impl Search {
         let si = q.start as usize;
         self.nodes[si].g = 0.0;
         self.nodes[si].stamp = open;
-        let k0 = hull_h(self.to_goal[si], plan_stamp, hb, lambda, sx, sy).to_bits();
+        let k0 = hull_h(self.to_goal[si], plan_stamp, hb, lambda, sx, sy);
+        self.q_start(0.0, k0 * 1.05);
         self.q_push(q.start, k0);
 
         while let Some(u) = self.q_pop() {
@@ -522,17 +606,17 @@ impl Search {
                 let cell = q.cells[v];
                 let ng = gu + c * (cell.mean as f64 + lambda * c * cell.var as f64);
                 if node.stamp != open {
-                    let key = (ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy)).to_bits().max(self.last);
+                    let key = ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
                     let nv = &mut self.nodes[v];
                     nv.g = ng;
                     nv.stamp = open;
-                    nv.mv = k as u8;
+                    self.moves[v] = k as u8;
                     self.q_push(v as u32, key);
                 } else if ng < node.g {
-                    let key = (ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy)).to_bits().max(self.last);
+                    let key = ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
                     let nv = &mut self.nodes[v];
                     nv.g = ng;
-                    nv.mv = k as u8;
+                    self.moves[v] = k as u8;
                     self.q_decrease(v as u32, key);
                 }
             }

@@ -1,0 +1,124 @@
+//! `wheretomap plan` as a user runs it: the JSON's keys, determinism, the picture, the
+//! export, and clear errors for bad requests.
+
+use std::path::{Path, PathBuf};
+use std::process::{Command, Output};
+
+fn wheretomap(args: &[&str]) -> Output {
+    Command::new(env!("CARGO_BIN_EXE_wheretomap")).args(args).output().expect("runs")
+}
+
+fn small() -> String {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/small.toml").display().to_string()
+}
+
+fn temp_dir(name: &str) -> PathBuf {
+    let d = std::env::temp_dir().join(format!("wtm-cli-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    std::fs::create_dir_all(&d).expect("temp dir");
+    d
+}
+
+fn plan_json(dir: &Path, tag: &str, extra: &[&str]) -> serde_json::Value {
+    let json = dir.join(format!("{tag}.json"));
+    let scenario = small();
+    let mut args = vec!["plan", "--scenario", scenario.as_str(), "--json", json.to_str().expect("utf-8")];
+    args.extend_from_slice(extra);
+    let out = wheretomap(&args);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("valid JSON")
+}
+
+#[test]
+fn json_has_the_documented_keys_and_is_deterministic() {
+    let dir = temp_dir("keys");
+    let mut a = plan_json(&dir, "a", &["--images", "2"]);
+    let mut b = plan_json(&dir, "b", &["--images", "2"]);
+    for key in ["width", "height", "resolution_m"] {
+        assert!(a["grid"][key].is_number(), "grid.{key}");
+    }
+    for key in ["quantile_p", "z_p", "sigma_unit", "weight", "p0", "rover_start"] {
+        assert!(!a["model"][key].is_null(), "model.{key}");
+    }
+    assert_eq!(a["model"]["sigma_unit"].as_array().map(Vec::len), Some(6));
+    for part in ["initial", "final"] {
+        assert!(a[part]["rover_path"].as_array().is_some_and(|p| p.len() > 10), "{part}.rover_path");
+        for key in ["mean", "var", "j"] {
+            assert!(a[part]["cost"][key].is_number(), "{part}.cost.{key}");
+        }
+    }
+    let copter = &a["final"]["copter"];
+    let obs = copter["observations"].as_array().expect("observations");
+    assert!(!obs.is_empty() && obs.len() <= 2);
+    for key in ["x", "y", "z", "footprint_side_m", "noise_var"] {
+        assert!(obs[0][key].is_number(), "observation.{key}");
+    }
+    let flight = copter["flight_path"].as_array().expect("flight path");
+    assert_eq!(flight.len(), obs.len() + 2, "take-off, images, landing");
+    assert!(copter["flight_length_m"].as_f64().is_some_and(|l| l > 0.0));
+    assert!(a["iterations"].as_u64().is_some_and(|n| n >= 1));
+    assert!(a["reduction_rate_pct"].as_f64().is_some_and(|r| r > 0.0));
+    assert!(a["timing_ms"]["total"].as_f64().is_some());
+    // Paths run start first, goal last, in metres (cell centres).
+    let start = &a["initial"]["rover_path"][0];
+    assert!((start[0].as_f64().unwrap_or(0.0) - 4.1).abs() < 1e-9, "start cell centre, got {start}");
+    // Everything but the timings is identical between two runs.
+    a.as_object_mut().map(|o| o.remove("timing_ms"));
+    b.as_object_mut().map(|o| o.remove("timing_ms"));
+    assert_eq!(a, b);
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn picture_and_export_are_written() {
+    let dir = temp_dir("export");
+    let png = dir.join("plan.png");
+    let export = dir.join("rasters");
+    plan_json(&dir, "p", &["--png", png.to_str().expect("utf-8"), "--export", export.to_str().expect("utf-8")]);
+    let bytes = std::fs::read(&png).expect("png written");
+    assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
+    for (name, descr) in [
+        ("prior_mean.npy", "'<f4'"),
+        ("prior_var.npy", "'<f4'"),
+        ("predicted_var.npy", "'<f4'"),
+        ("passable.npy", "'|u1'"),
+    ] {
+        let b = std::fs::read(export.join(name)).expect("exported");
+        let header = String::from_utf8_lossy(&b[..128.min(b.len())]).to_string();
+        assert!(header.contains(descr), "{name}: {header}");
+        assert!(header.contains("(200, 200"), "{name}: {header}");
+    }
+    // The predicted variance is never above the prior's, and somewhere below it.
+    let read = |n: &str| {
+        let b = std::fs::read(export.join(n)).expect("exported");
+        let start = b.len() - 200 * 200 * 4;
+        b[start..].chunks_exact(4).map(|c| f32::from_le_bytes([c[0], c[1], c[2], c[3]])).collect::<Vec<_>>()
+    };
+    let (prior, predicted) = (read("prior_var.npy"), read("predicted_var.npy"));
+    assert!(prior.iter().zip(&predicted).all(|(p, q)| q <= p));
+    assert!(prior.iter().zip(&predicted).any(|(p, q)| q < p));
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn bad_requests_get_clear_errors() {
+    let scenario = small();
+    for (args, needle) in [
+        (vec!["--rover-start", "50,50"], "outside"),
+        (vec!["--rover-goal", "30,36"], "safety_distance_m"),
+        (vec!["--camera", "fisheye"], "fisheye"),
+        (vec!["--images", "0"], "images"),
+        (vec!["--copter-start", "6,22,99"], "altitude"),
+        (vec!["--rover-start", "nan,3"], "finite"),
+    ] {
+        let mut full = vec!["plan", "--scenario", scenario.as_str()];
+        full.extend_from_slice(&args);
+        let out = wheretomap(&full);
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert!(!out.status.success(), "{args:?} must fail");
+        assert!(err.contains(needle), "{args:?}: `{err}` should mention `{needle}`");
+        assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
+    }
+    let out = wheretomap(&["plan", "--scenario", "/nonexistent/scenario.toml"]);
+    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scenario.toml"));
+}
