@@ -1,1 +1,194 @@
-fn main() {}
+//! copter-sched: plans where the copter maps, for every new rover path.
+//!
+//! It holds the newest fused belief (zero-copy, out of shared memory) and sleeps until
+//! rover-nav publishes a path. This is the paper's Algorithm 2 spread over the set:
+//! * a path planned on a fused belief starts an iteration: plan the copter's images for it on
+//!   that belief and publish the plan (`CONTINUE`); map-fusion answers with the predicted
+//!   belief and rover-nav replans on it;
+//! * a path planned on the predicted belief of this process's latest plan continues it: plan
+//!   again; an unchanged plan ends the iteration (`CONVERGED`), and after `iteration_cap`
+//!   plans the last one is re-announced as final (`CAP_REACHED`).
+//!
+//! The calls and their order are those of `wtm_planner::iteration::Mission::run`, so the
+//! final rover path and copter plan are the ones `wheretomap plan` finds.
+
+use std::process::ExitCode;
+
+use wtm_ipc::{
+    BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath, Versioned,
+    cells_as_belief, iteration_state, plan_status, process_id, process_state,
+};
+use wtm_mission::MissionSetup;
+use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
+use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
+
+wtm_runtime::install_counting_allocator!();
+
+const NAME: &str = "copter-sched";
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            wtm_log!(NAME, "fatal: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// The iteration in progress.
+struct Iteration {
+    /// Fused belief it runs on.
+    base_belief: u64,
+    /// Plans made so far.
+    count: u32,
+    /// The latest plan and its sequence.
+    last: Plan,
+    last_seq: u64,
+    /// Over (converged or capped): later paths of it are ignored.
+    done: bool,
+}
+
+fn same_images(a: &Plan, b: &Plan) -> bool {
+    a.status == b.status
+        && a.observations().len() == b.observations().len()
+        && a.observations().iter().zip(b.observations()).all(|(x, y)| (x.x, x.y, x.z) == (y.x, y.y, y.z))
+}
+
+fn write_plan(out: &mut CopterPlan, plan: &Plan) {
+    out.version = CopterPlan::VERSION;
+    out.value = plan.value;
+    out.status = match plan.status {
+        PlanStatus::Planned | PlanStatus::NoImagesRequested => plan_status::OK,
+        PlanStatus::NoCandidates | PlanStatus::NoFeasiblePlan => plan_status::INFEASIBLE,
+    };
+    let obs = plan.observations();
+    out.count = obs.len().min(MAX_IMAGES) as u32;
+    for (dst, o) in out.observations.iter_mut().zip(obs) {
+        *dst = wtm_ipc::Observation {
+            x_m: o.x,
+            y_m: o.y,
+            z_m: o.z,
+            footprint_side_m: o.footprint_side_m,
+            noise_var: o.noise_var,
+        };
+    }
+    let flight = plan.flight_path();
+    out.flight_len = flight.len().min(MAX_FLIGHT_POINTS) as u32;
+    out.flight_path[..out.flight_len as usize].copy_from_slice(&flight[..out.flight_len as usize]);
+    out.flight_length_m = plan.flight_length_m;
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = CommonArgs::from_env()?;
+    let mut harness = Harness::new(&args, NAME, process_id::COPTER_SCHED)?;
+    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &args.rest)?;
+    let grid = *setup.grid();
+    let node = harness.node();
+
+    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
+    let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
+    let path_sub = wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?;
+    let path_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+    let plan_service = wtm_ipc::open_service::<CopterPlan>(node, &COPTER_PLAN)?;
+    let plan_pub = wtm_ipc::create_publisher(&plan_service, &COPTER_PLAN)?;
+    let plan_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
+
+    let mut planner = CopterPlanner::new(grid, setup.capacities.copter)?;
+    let cap = setup.settings.iteration_cap as u32;
+    let mut belief: Option<BeliefSample> = None;
+    let mut iteration: Option<Iteration> = None;
+    let mut seq = 0u64;
+    harness.startup_complete();
+
+    let exit = harness.run(&[&path_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            return Flow::Continue;
+        }
+        cycle.set_state(process_state::BUSY);
+        while let Ok(Some(path_sample)) = path_sub.receive() {
+            let path: &RoverPath = path_sample.payload();
+            if !path.is_current_version() || path.status != plan_status::OK {
+                continue;
+            }
+            // Hold the newest fused belief (releasing the older sample first).
+            while let Ok(Some(s)) = belief_sub.receive() {
+                if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() {
+                    belief = Some(s);
+                }
+            }
+            let Some(b) = &belief else { continue };
+            let base = b.user_header().seq;
+            let (count, previous) = if path.predicted == 0 {
+                if path.belief_seq != base {
+                    continue; // planned on an older belief: a newer path is on its way
+                }
+                (0, None)
+            } else {
+                match &iteration {
+                    Some(it) if !it.done && it.base_belief == base && path.belief_plan_seq == it.last_seq => {
+                        (it.count, Some(it.last))
+                    }
+                    _ => continue, // answers a plan that is not the latest of a live iteration
+                }
+            };
+            let (plan, state) = if count >= cap {
+                // The cap: the last plan stands, re-announced as final.
+                let Some(last) = previous else { continue };
+                (last, iteration_state::CAP_REACHED)
+            } else {
+                let problem = CopterProblem {
+                    grid: &grid,
+                    belief: cells_as_belief(b.payload()),
+                    texture: Some(&setup.site.texture),
+                    rover_path: path.path(),
+                    cost: &setup.cost,
+                    camera: &setup.camera,
+                    constraints: &setup.constraints,
+                    lattice: &setup.lattice,
+                    options: setup.options,
+                };
+                match planner.plan(&problem, setup.settings.solver, setup.settings.seed) {
+                    Ok(p) => {
+                        let unchanged = previous.as_ref().is_some_and(|prev| same_images(prev, p));
+                        (*p, if unchanged { iteration_state::CONVERGED } else { iteration_state::CONTINUE })
+                    }
+                    Err(e) => {
+                        wtm_log!(NAME, "no copter plan for rover path {}: {e}", path.seq);
+                        continue;
+                    }
+                }
+            };
+            seq += 1;
+            let made = if state == iteration_state::CAP_REACHED { count } else { count + 1 };
+            iteration = Some(Iteration {
+                base_belief: base,
+                count: made,
+                last: plan,
+                last_seq: seq,
+                done: state != iteration_state::CONTINUE,
+            });
+            match wtm_ipc::loan_zeroed(&plan_pub) {
+                Ok(mut out) => {
+                    let p: &mut CopterPlan = out.payload_mut();
+                    write_plan(p, &plan);
+                    p.seq = seq;
+                    p.rover_path_seq = path.seq;
+                    p.belief_seq = base;
+                    p.iteration_state = state;
+                    p.iteration = made;
+                    if let Err(e) = out.send() {
+                        wtm_log!(NAME, "cannot publish copter plan {seq}: {e:?}");
+                    }
+                    let _ = plan_notify.notify();
+                }
+                Err(e) => wtm_log!(NAME, "cannot loan a copter plan sample: {e}"),
+            }
+        }
+        cycle.set_state(process_state::IDLE);
+        Flow::Continue
+    })?;
+    wtm_log!(NAME, "{exit:?} after {seq} copter plans");
+    Ok(())
+}

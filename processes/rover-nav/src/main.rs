@@ -1,1 +1,135 @@
-fn main() {}
+//! rover-nav: plans the rover path on every new belief.
+//!
+//! It sleeps until map-fusion publishes a fused belief or a predicted belief, plans the rover
+//! path on it (the scenario's objective; the exact p-quantile path by default) straight out
+//! of shared memory, and publishes the path with its M, V, J and the sequence of the belief
+//! it used. A predicted belief older than the newest fused one is stale and skipped.
+//!
+//! The planner and every buffer are allocated before the loop starts.
+
+use std::process::ExitCode;
+
+use wtm_ipc::{
+    BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
+    plan_status, process_id, process_state,
+};
+use wtm_mission::MissionSetup;
+use wtm_planner::iteration::landing_keep_out;
+use wtm_planner::rover::RoverPlanner;
+use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
+
+wtm_runtime::install_counting_allocator!();
+
+const NAME: &str = "rover-nav";
+
+fn main() -> ExitCode {
+    match run() {
+        Ok(()) => ExitCode::SUCCESS,
+        Err(e) => {
+            wtm_log!(NAME, "fatal: {e}");
+            ExitCode::FAILURE
+        }
+    }
+}
+
+/// Keeps only the newest valid sample of a subscriber.
+fn newest(sub: &wtm_ipc::BeliefSubscriber, cells: usize) -> Option<BeliefSample> {
+    let mut last = None;
+    while let Ok(Some(s)) = sub.receive() {
+        if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == cells {
+            last = Some(s);
+        } else {
+            wtm_log!(NAME, "ignored a belief with a wrong version or size");
+        }
+    }
+    last
+}
+
+fn run() -> Result<(), Box<dyn std::error::Error>> {
+    let args = CommonArgs::from_env()?;
+    let mut harness = Harness::new(&args, NAME, process_id::ROVER_NAV)?;
+    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &args.rest)?;
+    let grid = *setup.grid();
+    let node = harness.node();
+
+    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
+    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
+    let predicted_service = wtm_ipc::open_belief_service(node, &PREDICTED_BELIEF)?;
+    let predicted_sub = wtm_ipc::belief_subscriber(&predicted_service, &PREDICTED_BELIEF)?;
+    let predicted_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, PREDICTED_BELIEF.name)?, PREDICTED_BELIEF.name)?;
+    let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
+    let path_pub = wtm_ipc::create_publisher(&path_service, &ROVER_PATH)?;
+    let path_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+
+    let max_path = (setup.capacities.max_path_cells).min(MAX_PATH_CELLS);
+    let mut planner = RoverPlanner::new(grid, max_path);
+    // The same mask as the single-process iteration: passability with the landing keep-out.
+    let mut mask = vec![0u8; grid.cells()];
+    landing_keep_out(&grid, &setup.site.passable, &setup.constraints, &mut mask)?;
+    let mut seq = 0u64;
+    // Newest fused belief seen: (belief seq, measurement seq it includes).
+    let mut fused_seen = (0u64, 0u64);
+    harness.startup_complete();
+
+    let mut plan_on = |sample: &BeliefSample, cycle: &mut wtm_runtime::Cycle| {
+        cycle.set_state(process_state::BUSY);
+        let h = *sample.user_header();
+        let cells = cells_as_belief(sample.payload());
+        seq += 1;
+        let result = planner.plan(&setup.cost, cells, &mask, setup.rover_start, setup.rover_goal, setup.settings.objective);
+        match wtm_ipc::loan_zeroed(&path_pub) {
+            Ok(mut out) => {
+                let p: &mut RoverPath = out.payload_mut();
+                p.version = RoverPath::VERSION;
+                p.predicted = h.predicted;
+                p.seq = seq;
+                p.belief_seq = h.seq;
+                p.belief_plan_seq = h.plan_seq;
+                match &result {
+                    Ok(sol) => {
+                        p.mean_m = sol.cost.mean;
+                        p.var = sol.cost.var;
+                        p.j = sol.cost.j;
+                        p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
+                        p.status = plan_status::OK;
+                        p.len = sol.path.len() as u32;
+                        p.cells[..sol.path.len()].copy_from_slice(sol.path);
+                    }
+                    Err(e) => {
+                        wtm_log!(NAME, "no rover path on belief {}: {e}", h.seq);
+                        p.status = plan_status::INFEASIBLE;
+                    }
+                }
+                if let Err(e) = out.send() {
+                    wtm_log!(NAME, "cannot publish rover path {seq}: {e:?}");
+                }
+                let _ = path_notify.notify();
+            }
+            Err(e) => wtm_log!(NAME, "cannot loan a rover path sample: {e}"),
+        }
+        cycle.set_state(process_state::IDLE);
+    };
+
+    let exit = harness.run(&[&belief_listen, &predicted_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            return Flow::Continue;
+        }
+        // Fused beliefs first: a new one makes every older prediction stale.
+        if let Some(s) = newest(&belief_sub, grid.cells()) {
+            let h = s.user_header();
+            fused_seen = (h.seq, h.source_measurement_seq);
+            plan_on(&s, cycle);
+        }
+        if let Some(s) = newest(&predicted_sub, grid.cells()) {
+            let h = s.user_header();
+            if h.source_measurement_seq >= fused_seen.1 && h.seq > fused_seen.0 {
+                plan_on(&s, cycle);
+            }
+        }
+        Flow::Continue
+    })?;
+    wtm_log!(NAME, "{exit:?} after {seq} rover paths");
+    Ok(())
+}

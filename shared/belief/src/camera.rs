@@ -141,7 +141,11 @@ impl Footprint {
         let hi = |c: f64| ((c + h) / r - 0.5).floor();
         let (ix0, ix1, iy0, iy1) = (lo(self.x), hi(self.x), lo(self.y), hi(self.y));
         let (wmax, hmax) = (grid.width as f64 - 1.0, grid.height as f64 - 1.0);
-        if ix1 < 0.0 || iy1 < 0.0 || ix0 > wmax || iy0 > hmax || ix0 > ix1 || iy0 > iy1 {
+        // Written so that a NaN bound (a NaN centre or side, or an infinite centre) gives
+        // `None`: with `ix0 > ix1`-style tests NaN compared false and the box clipped to the
+        // whole map, so a NaN footprint "saw" every cell. Found by tests/prop_fusion.rs.
+        let hits = ix1 >= 0.0 && iy1 >= 0.0 && ix0 <= wmax && iy0 <= hmax && ix0 <= ix1 && iy0 <= iy1;
+        if !hits {
             return None;
         }
         Some((ix0.max(0.0) as u32, iy0.max(0.0) as u32, ix1.min(wmax) as u32, iy1.min(hmax) as u32))
@@ -149,8 +153,14 @@ impl Footprint {
 
     /// Calls `f(index)` for every cell of `grid` whose centre lies inside, in index order.
     pub fn for_each_cell(&self, grid: &Grid, mut f: impl FnMut(u32)) {
-        let Some((ix0, iy0, ix1, iy1)) = self.cell_box(grid) else { return };
         let axis_aligned = self.sin == 0.0;
+        // A rotated square's bounding box, computed by division, can miss a row or column
+        // whose centres `contains` accepts on an edge (e.g. yaw pi/2, where cos is 6e-17,
+        // not 0). Scan the box of a square one cell larger all round; `contains` decides.
+        // Found by tests/prop_fusion.rs. (Yaw 0 keeps the exact box: the planner uses it.)
+        let padded = Footprint::new(self.x, self.y, self.side_m + 2.0 * grid.resolution_m, self.yaw);
+        let b = if axis_aligned { self.cell_box(grid) } else { padded.cell_box(grid) };
+        let Some((ix0, iy0, ix1, iy1)) = b else { return };
         for iy in iy0..=iy1 {
             for ix in ix0..=ix1 {
                 let (cx, cy) = grid.centre(ix, iy);

@@ -68,8 +68,10 @@ pub enum BeliefError {
         /// The value.
         value: f32,
     },
-    /// A reading's noise variance is not a positive finite number.
-    #[error("reading {position} (cell {index}): noise variance {noise_var} is not positive and finite")]
+    /// A reading's noise variance is not a positive, finite, normal (not subnormal) `f32`.
+    #[error(
+        "reading {position} (cell {index}): noise variance {noise_var} is not positive, finite and normal (>= f32::MIN_POSITIVE)"
+    )]
     BadNoiseVariance {
         /// Position of the reading in its measurement.
         position: usize,
@@ -106,12 +108,19 @@ pub enum BeliefError {
 /// The Gaussian (Kalman) update of one cell by a reading `z` with noise variance `w`:
 /// `var' = var w / (var + w)`, `mean' = mean + var / (var + w) (z - mean)`.
 ///
+/// Departure from MODEL.md, on purpose: the localizability index is never negative (it
+/// scales a covariance), but a noisy reading of a feature-rich cell can pull the Gaussian
+/// mean below 0. The mean is then projected onto the feasible set, `mean' = max(mean', 0)`
+/// (the usual estimate projection of a constrained Kalman filter); the variance is the
+/// Gaussian one. Without it a single low reading would make the cell's drift negative and
+/// the rover planner's edge weights meaningless.
+///
 /// Computed in `f64` and rounded once to `f32`, so the result is the same on every target.
 #[inline]
 pub fn gaussian_update(cell: BeliefCell, z: f32, w: f32) -> BeliefCell {
     let (m, v, z, w) = (cell.mean as f64, cell.var as f64, z as f64, w as f64);
     let gain = v / (v + w);
-    BeliefCell { mean: (m + gain * (z - m)) as f32, var: (v * w / (v + w)) as f32 }
+    BeliefCell { mean: (m + gain * (z - m)).max(0.0) as f32, var: (v * w / (v + w)) as f32 }
 }
 
 /// The predictive update: the most likely reading is `z = mean`, so only the variance shrinks.
@@ -133,7 +142,11 @@ pub fn validate_readings(readings: &[CellReading], cells: usize) -> Result<(), B
         if !r.value.is_finite() {
             return Err(BeliefError::NonFiniteReading { position, index: r.index, value: r.value });
         }
-        if !(r.noise_var.is_finite() && r.noise_var > 0.0) {
+        // A subnormal noise variance (below f32::MIN_POSITIVE) is refused with zero and
+        // negative ones: `v w / (v + w)` then rounds to a subnormal or to 0 in f32, so two
+        // such readings of one cell drive its variance to exactly 0 (an invalid belief that
+        // no later reading can move). Found by tests/prop_fusion.rs.
+        if !(r.noise_var.is_normal() && r.noise_var > 0.0) {
             return Err(BeliefError::BadNoiseVariance { position, index: r.index, noise_var: r.noise_var });
         }
     }
@@ -254,6 +267,14 @@ mod tests {
             assert!((post.var as f64 - 1.0 / precision).abs() < 1e-6 * (1.0 / precision));
             assert!((post.mean as f64 - mean).abs() < 1e-6 * mean.abs().max(1.0));
         }
+    }
+
+    #[test]
+    fn mean_is_projected_onto_non_negative_values() {
+        // 0.1 + 0.5 / 0.6 (-1 - 0.1) < 0: the Gaussian mean would be -0.82.
+        let post = gaussian_update(BeliefCell { mean: 0.1, var: 0.5 }, -1.0, 0.1);
+        assert_eq!(post.mean, 0.0);
+        assert!((post.var as f64 - 0.5 * 0.1 / 0.6).abs() < 1e-7);
     }
 
     #[test]

@@ -231,6 +231,30 @@ pub mod ack_reason {
     pub const OUT_OF_BOUNDS: u32 = 3;
     /// Non-finite or non-positive noise.
     pub const BAD_NOISE: u32 = 4;
+    /// A non-finite reading.
+    pub const BAD_READING: u32 = 5;
+    /// The camera pose is outside the map or its altitude outside the copter's range.
+    pub const BAD_POSE: u32 = 6;
+    /// Already fused (a resend): acknowledged as accepted, not fused again.
+    pub const DUPLICATE: u32 = 7;
+    /// No readings, or an unknown camera.
+    pub const EMPTY: u32 = 8;
+
+    /// A short name of a reason, for logs and status.
+    pub fn name(reason: u32) -> &'static str {
+        match reason {
+            OK => "ok",
+            BAD_VERSION => "bad payload version",
+            OUT_OF_ORDER => "sequence gap (out of order)",
+            OUT_OF_BOUNDS => "cell outside the map",
+            BAD_NOISE => "noise variance not positive and finite",
+            BAD_READING => "reading not finite",
+            BAD_POSE => "camera pose outside the map or altitude range",
+            DUPLICATE => "duplicate (already fused)",
+            EMPTY => "no readings or unknown camera",
+            _ => "unknown reason",
+        }
+    }
 }
 
 /// Answer of map-fusion to one measurement (service `wheretomap/measurement_ack`).
@@ -310,21 +334,22 @@ impl RoverPath {
     }
 }
 
-/// One planned copter image.
+/// One planned copter image. `f64` like the planner's, so a predicted belief made from a
+/// received plan is bit-identical to one made in a single process.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::plan::Observation::v1")]
+#[type_name("wheretomap::plan::Observation::v2")]
 pub struct Observation {
     /// Camera x in metres.
-    pub x_m: f32,
+    pub x_m: f64,
     /// Camera y in metres.
-    pub y_m: f32,
+    pub y_m: f64,
     /// Camera altitude in metres.
-    pub z_m: f32,
+    pub z_m: f64,
     /// Side of the square ground footprint in metres.
-    pub footprint_side_m: f32,
+    pub footprint_side_m: f64,
     /// Noise variance of the image at this altitude.
-    pub noise_var: f32,
+    pub noise_var: f64,
 }
 // SAFETY: floats only.
 unsafe impl ZeroInit for Observation {}
@@ -332,7 +357,7 @@ unsafe impl ZeroInit for Observation {}
 /// The copter's observation plan for one rover path (service `wheretomap/copter_plan`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
-#[type_name("wheretomap::plan::CopterPlan::v1")]
+#[type_name("wheretomap::plan::CopterPlan::v2")]
 pub struct CopterPlan {
     /// Must equal [`CopterPlan::VERSION`].
     pub version: u32,
@@ -350,16 +375,28 @@ pub struct CopterPlan {
     pub observations: [Observation; MAX_IMAGES],
     /// Number of valid `flight_path` points.
     pub flight_len: u32,
-    /// Length of the flight path in metres.
-    pub flight_length_m: f32,
-    /// Flight path waypoints `[x, y, z]` in metres; only `flight_path[..flight_len]`.
-    pub flight_path: [[f32; 3]; MAX_FLIGHT_POINTS],
     /// One of [`plan_status`].
     pub status: u32,
-    /// Always 0.
-    pub _reserved: u32,
+    /// Length of the flight path in metres.
+    pub flight_length_m: f64,
+    /// Flight path waypoints `[x, y, z]` in metres; only `flight_path[..flight_len]`.
+    pub flight_path: [[f64; 3]; MAX_FLIGHT_POINTS],
+    /// One of [`iteration_state`]: whether the rover-copter iteration goes on after this plan.
+    pub iteration_state: u32,
+    /// Plans made in this iteration, this one included.
+    pub iteration: u32,
 }
-versioned!(CopterPlan, 1);
+versioned!(CopterPlan, 2);
+
+/// Values of [`CopterPlan::iteration_state`].
+pub mod iteration_state {
+    /// The plan changed: map-fusion answers it with a predicted belief, rover-nav replans.
+    pub const CONTINUE: u32 = 0;
+    /// The plan equals the previous one: the iteration has converged; nothing answers it.
+    pub const CONVERGED: u32 = 1;
+    /// The iteration cap was reached: this (re-announced) plan is final.
+    pub const CAP_REACHED: u32 = 2;
+}
 // SAFETY: integers and floats only.
 unsafe impl ZeroInit for CopterPlan {}
 
@@ -369,7 +406,7 @@ impl CopterPlan {
         &self.observations[..(self.count as usize).min(MAX_IMAGES)]
     }
     /// The valid flight path points.
-    pub fn flight(&self) -> &[[f32; 3]] {
+    pub fn flight(&self) -> &[[f64; 3]] {
         &self.flight_path[..(self.flight_len as usize).min(MAX_FLIGHT_POINTS)]
     }
 }
@@ -524,8 +561,8 @@ const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell
 const _: () = assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
 const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<MeasurementAck>() == 8);
 const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
-const _: () = assert!(size_of::<Observation>() == 20 && align_of::<Observation>() == 4);
-const _: () = assert!(size_of::<CopterPlan>() == 592 && align_of::<CopterPlan>() == 8);
+const _: () = assert!(size_of::<Observation>() == 40 && align_of::<Observation>() == 8);
+const _: () = assert!(size_of::<CopterPlan>() == 1136 && align_of::<CopterPlan>() == 8);
 const _: () = assert!(size_of::<Heartbeat>() == 64 && align_of::<Heartbeat>() == 8);
 const _: () = assert!(size_of::<SupervisedProcess>() == 144 && align_of::<SupervisedProcess>() == 8);
 const _: () = assert!(

@@ -31,11 +31,11 @@ fn layouts_match_the_documentation() {
         version @ 0, predicted @ 4, seq @ 8, belief_seq @ 16, belief_plan_seq @ 24, mean_m @ 32,
         var @ 40, j @ 48, surrogate_j @ 56, _reserved @ 64, status @ 72, len @ 76, cells @ 80,
     ]);
-    layout!(Observation, size 20, align 4, [x_m @ 0, y_m @ 4, z_m @ 8, footprint_side_m @ 12, noise_var @ 16]);
-    layout!(CopterPlan, size 592, align 8, [
+    layout!(Observation, size 40, align 8, [x_m @ 0, y_m @ 8, z_m @ 16, footprint_side_m @ 24, noise_var @ 32]);
+    layout!(CopterPlan, size 1136, align 8, [
         version @ 0, count @ 4, seq @ 8, rover_path_seq @ 16, belief_seq @ 24, value @ 32,
-        observations @ 40, flight_len @ 360, flight_length_m @ 364, flight_path @ 368, status @ 584,
-        _reserved @ 588,
+        observations @ 40, flight_len @ 680, status @ 684, flight_length_m @ 688, flight_path @ 696,
+        iteration_state @ 1128, iteration @ 1132,
     ]);
     layout!(Heartbeat, size 64, align 8, [
         version @ 0, process_id @ 4, pid @ 8, state @ 12, cycle_count @ 16, worst_cycle_ns @ 24,
@@ -66,9 +66,12 @@ fn type_names_are_explicit_and_versioned() {
     assert_eq!(names[0], "wheretomap::belief::Cell::v1");
     assert_eq!(names[1], "wheretomap::belief::BeliefHeader::v1");
     for n in names {
-        assert!(n.starts_with("wheretomap::") && n.ends_with("::v1"), "{n}");
+        let version = n.rsplit("::v").next().and_then(|v| v.parse::<u32>().ok());
+        assert!(n.starts_with("wheretomap::") && version.is_some(), "{n}");
     }
     assert_eq!(BeliefHeader::VERSION, 1);
+    assert_eq!(CopterPlan::VERSION, 2, "the plan's type name and version move together");
+    assert!(names[6].ends_with("::v2") && names[7].ends_with("::v2"));
     assert!(!BeliefHeader::default().is_current_version(), "a zeroed header must be rejected");
 }
 

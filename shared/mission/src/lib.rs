@@ -199,6 +199,15 @@ impl MissionSetup {
         })
     }
 
+    /// The setup of a process of the set: the scenario its supervisor names (or the built-in
+    /// one), the seed override, and the overrides in the process's own flags
+    /// ([`Overrides::from_args`]).
+    pub fn for_process(scenario: Option<&Path>, seed: Option<u64>, args: &[String]) -> Result<Self, ProcessSetupError> {
+        let mut overrides = Overrides::from_args(args)?;
+        overrides.seed = seed.or(overrides.seed);
+        Ok(Self::load_or_default(scenario, &overrides)?)
+    }
+
     /// The grid.
     pub fn grid(&self) -> &Grid {
         &self.site.grid
@@ -224,5 +233,134 @@ impl MissionSetup {
             rover_start: self.rover_start,
             rover_goal: self.rover_goal,
         }
+    }
+}
+
+/// Why a process could not set its mission up.
+#[derive(Debug, thiserror::Error)]
+pub enum ProcessSetupError {
+    /// Its flags are invalid.
+    #[error("{0}")]
+    Args(#[from] OverrideArgsError),
+    /// The scenario is invalid.
+    #[error("{0}")]
+    Mission(#[from] MissionError),
+}
+
+/// Why process arguments were refused.
+#[derive(Debug, Clone, PartialEq, Eq, thiserror::Error)]
+pub enum OverrideArgsError {
+    /// A flag without a value.
+    #[error("{0} needs a value")]
+    MissingValue(String),
+    /// A value that does not parse.
+    #[error("invalid value `{value}` for {flag}: {reason}")]
+    Invalid {
+        /// The flag.
+        flag: String,
+        /// The value.
+        value: String,
+        /// Why.
+        reason: String,
+    },
+    /// A flag this parser does not know.
+    #[error("unknown argument `{0}`")]
+    Unknown(String),
+}
+
+fn numbers<const N: usize>(flag: &str, v: &str) -> Result<[f64; N], OverrideArgsError> {
+    let bad = |reason: String| OverrideArgsError::Invalid { flag: flag.into(), value: v.into(), reason };
+    let parts: Vec<&str> = v.split(',').map(str::trim).collect();
+    if parts.len() != N {
+        return Err(bad(format!("expected {N} comma-separated numbers")));
+    }
+    let mut out = [0.0; N];
+    for (o, p) in out.iter_mut().zip(&parts) {
+        *o = p.parse::<f64>().map_err(|_| bad(format!("`{p}` is not a number")))?;
+        if !o.is_finite() {
+            return Err(bad(format!("`{p}` is not finite")));
+        }
+    }
+    Ok(out)
+}
+
+fn serde_value<T: serde::de::DeserializeOwned>(flag: &str, v: &str) -> Result<T, OverrideArgsError> {
+    serde::Deserialize::deserialize(serde::de::value::StrDeserializer::<serde::de::value::Error>::new(v))
+        .map_err(|e| OverrideArgsError::Invalid { flag: flag.into(), value: v.into(), reason: e.to_string() })
+}
+
+impl Overrides {
+    /// The overrides as command-line flags (`--images 3 --camera low-res ...`), for passing to
+    /// the processes of the set; [`Overrides::from_args`] reads them back. The seed is not
+    /// included (the processes take `--seed` directly).
+    pub fn to_args(&self) -> Vec<String> {
+        let mut a = Vec::new();
+        let mut push = |flag: &str, v: String| {
+            a.push(flag.to_string());
+            a.push(v);
+        };
+        let join = |p: &[f64]| p.iter().map(|v| format!("{v:?}")).collect::<Vec<_>>().join(",");
+        if let Some(n) = self.images {
+            push("--images", n.to_string());
+        }
+        if let Some(c) = &self.camera {
+            push("--camera", c.clone());
+        }
+        if let Some(s) = self.solver {
+            push("--copter-solver", variant_name(&s));
+        }
+        if let Some(o) = self.objective {
+            push("--rover-objective", variant_name(&o));
+        }
+        if let Some(p) = self.rover_start {
+            push("--rover-start", join(&p));
+        }
+        if let Some(p) = self.rover_goal {
+            push("--rover-goal", join(&p));
+        }
+        if let Some(p) = self.copter_start {
+            push("--copter-start", join(&p));
+        }
+        if let Some(p) = self.copter_goal {
+            push("--copter-goal", join(&p));
+        }
+        a
+    }
+
+    /// Parses the flags written by [`Overrides::to_args`].
+    pub fn from_args(args: &[String]) -> Result<Self, OverrideArgsError> {
+        let mut o = Overrides::default();
+        let mut it = args.iter();
+        while let Some(flag) = it.next() {
+            let mut value = || it.next().cloned().ok_or_else(|| OverrideArgsError::MissingValue(flag.clone()));
+            match flag.as_str() {
+                "--images" => {
+                    let v = value()?;
+                    o.images = Some(v.parse().map_err(|_| OverrideArgsError::Invalid {
+                        flag: flag.clone(),
+                        value: v.clone(),
+                        reason: "not a whole number".into(),
+                    })?);
+                }
+                "--camera" => o.camera = Some(value()?),
+                "--copter-solver" => o.solver = Some(serde_value(flag, &value()?)?),
+                "--rover-objective" => o.objective = Some(serde_value(flag, &value()?)?),
+                "--rover-start" => o.rover_start = Some(numbers(flag, &value()?)?),
+                "--rover-goal" => o.rover_goal = Some(numbers(flag, &value()?)?),
+                "--copter-start" => o.copter_start = Some(numbers(flag, &value()?)?),
+                "--copter-goal" => o.copter_goal = Some(numbers(flag, &value()?)?),
+                other => return Err(OverrideArgsError::Unknown(other.to_string())),
+            }
+        }
+        Ok(o)
+    }
+}
+
+/// The name of a unit enum variant as the configuration and the JSON spell it (`exact`,
+/// `quantile`, ...).
+pub fn variant_name<T: serde::Serialize>(v: &T) -> String {
+    match serde_json::to_value(v) {
+        Ok(serde_json::Value::String(s)) => s,
+        other => format!("{other:?}"),
     }
 }

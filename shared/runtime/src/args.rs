@@ -42,8 +42,8 @@ pub struct CommonArgs {
     pub domain: String,
     /// Scenario file (`--scenario`), `None` for the default scenario.
     pub scenario: Option<PathBuf>,
-    /// Seed (`--seed`, default 0).
-    pub seed: u64,
+    /// Site seed override (`--seed`); `None` keeps the scenario's.
+    pub seed: Option<u64>,
     /// Process-set configuration (`--config`, default `config/processes.toml`).
     pub config: PathBuf,
     /// Heartbeat period (`--heartbeat-ms`, default 100 ms; the supervisor always passes it).
@@ -66,7 +66,7 @@ impl CommonArgs {
     {
         let mut domain = None;
         let mut scenario = None;
-        let mut seed = 0u64;
+        let mut seed = None;
         let mut config = PathBuf::from(DEFAULT_CONFIG);
         let mut heartbeat_ms = DEFAULT_HEARTBEAT_MS;
         let mut rest = Vec::new();
@@ -97,7 +97,7 @@ impl CommonArgs {
                 }
                 "--scenario" => scenario = Some(PathBuf::from(value)),
                 "--config" => config = PathBuf::from(value),
-                "--seed" => seed = parse_u64(&flag, &value)?,
+                "--seed" => seed = Some(parse_u64(&flag, &value)?),
                 _ => {
                     heartbeat_ms = parse_u64(&flag, &value)?;
                     if heartbeat_ms == 0 {
@@ -139,7 +139,7 @@ mod tests {
             CommonArgs::parse(["--domain", "d1", "--seed=7", "--crash-after", "3", "--heartbeat-ms", "20"])
                 .expect("parse");
         assert_eq!(a.domain, "d1");
-        assert_eq!(a.seed, 7);
+        assert_eq!(a.seed, Some(7));
         assert_eq!(a.heartbeat_period, Duration::from_millis(20));
         assert_eq!(a.rest, vec!["--crash-after".to_string(), "3".to_string()]);
         assert_eq!(a.config, PathBuf::from(DEFAULT_CONFIG));

@@ -160,10 +160,69 @@ pub fn write_class_png(path: &Path, grid: &Grid, values: &[u8]) -> Result<()> {
     writer.finish().map_err(encode_err)
 }
 
+/// Longest `.npy` header accepted, bytes (NumPy itself refuses more than 10 000 by default).
+const MAX_NPY_HEADER: u64 = 1 << 16;
+
+/// Checks the claims of an `.npy` header that npyz trusts, then rewinds the file.
+///
+/// npyz allocates as many bytes as the header-length field says before reading them (a
+/// 4 GiB claim in a 100-byte file allocated 4 GiB), and multiplies the shape without an
+/// overflow check (a header with shape `(2^63, 4)` panicked in debug builds and wrapped in
+/// release). So: the header must fit in the file and in [`MAX_NPY_HEADER`], and the
+/// product of every integer written in it (shape and sub-array dimensions among them) must
+/// fit in 64 bits; a valid raster's header, at most `4 x (u32::MAX cells)`, always does.
+/// Anything else about the format is left to npyz. Found by tests/prop_raster.rs.
+fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
+    use std::io::{Read, Seek};
+    let io = |e| ScenarioError::io(path, e);
+    let file_len = file.metadata().map_err(io)?.len();
+    let mut pre = Vec::with_capacity(12);
+    file.by_ref().take(12).read_to_end(&mut pre).map_err(io)?;
+    let claimed = match (pre.get(..6), pre.get(6), pre.get(8..12)) {
+        (Some(b"\x93NUMPY"), Some(1), _) => {
+            pre.get(8..10).map(|l| (u16::from_le_bytes([l[0], l[1]]) as u64, 10))
+        }
+        (Some(b"\x93NUMPY"), Some(2 | 3), Some(l)) => {
+            Some((u32::from_le_bytes([l[0], l[1], l[2], l[3]]) as u64, 12))
+        }
+        _ => None,
+    };
+    if let Some((header_len, start)) = claimed {
+        if header_len > MAX_NPY_HEADER || start + header_len > file_len {
+            return Err(ScenarioError::format(
+                path,
+                format!(
+                    "not a readable .npy file: the header claims {header_len} bytes, the file has {file_len} (at most {MAX_NPY_HEADER} accepted)"
+                ),
+            ));
+        }
+        file.seek(std::io::SeekFrom::Start(start)).map_err(io)?;
+        let mut header = Vec::with_capacity(header_len as usize);
+        file.by_ref().take(header_len).read_to_end(&mut header).map_err(io)?;
+        let mut product = 1u64;
+        for digits in header.split(|b| !b.is_ascii_digit()).filter(|d| !d.is_empty()) {
+            let value = std::str::from_utf8(digits).ok().and_then(|d| d.parse::<u64>().ok());
+            product = match value {
+                Some(0) => product,
+                Some(v) => product.checked_mul(v).unwrap_or(0),
+                None => 0,
+            };
+            if product == 0 {
+                return Err(ScenarioError::format(
+                    path,
+                    "not a readable .npy file: the header's shape overflows 64 bits",
+                ));
+            }
+        }
+    }
+    file.rewind().map_err(io)
+}
+
 /// Opens an `.npy` file and checks its dtype (one of `dtypes`), shape `(height, width)` and
 /// C order.
 fn open_npy(path: &Path, grid: &Grid, dtypes: &[&str], hint: &str) -> Result<npyz::NpyFile<BufReader<File>>> {
-    let file = File::open(path).map_err(|e| ScenarioError::io(path, e))?;
+    let mut file = File::open(path).map_err(|e| ScenarioError::io(path, e))?;
+    precheck_npy_header(path, &mut file)?;
     let npy = npyz::NpyFile::new(BufReader::new(file))
         .map_err(|e| ScenarioError::format(path, format!("not a readable .npy file: {e}")))?;
     let dtype = match npy.dtype() {

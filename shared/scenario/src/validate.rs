@@ -203,6 +203,23 @@ impl Scenario {
                     c.name
                 )));
             }
+            // The prior mean and the texture are stored as f32 and must stay > 0 there: a
+            // positive f64 below f32's normal range (e.g. 1e-50) rounds to 0 (or to a
+            // subnormal that a texture modulation rounds to 0), a prior mean of 0 breaks
+            // `m_i > 0`. (A tiny prior_var is raised to f32::MIN_POSITIVE by Site::build.)
+            // Found by tests/prop_scenario.rs.
+            for (field, v) in [("prior_mean", c.prior_mean), ("texture", c.texture)] {
+                if v < f32::MIN_POSITIVE as f64 {
+                    return Err(ScenarioError::range(
+                        key(field),
+                        v,
+                        &format!(
+                            "must be >= {:e} (the smallest normal f32), or it rounds to 0",
+                            f32::MIN_POSITIVE
+                        ),
+                    ));
+                }
+            }
             if let Some(role) = c.role {
                 if !roles.insert(role) {
                     return Err(ScenarioError::Duplicate {

@@ -4,6 +4,9 @@
 
 pub mod render;
 pub mod supervisor;
+pub mod bench;
+pub mod inject;
+pub mod mission_day;
 pub mod plan;
 pub mod report;
 pub mod tables;

@@ -8,7 +8,13 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 use clap::{Parser, Subcommand, ValueEnum};
+use std::time::Duration;
+
+use wheretomap::bench::rover::{InstructionSource, RoverBenchOptions, run_rover_bench};
+use wheretomap::inject::{InjectOptions, InjectTarget, run_inject};
+use wheretomap::mission_day::{LaunchOptions, run_mission_day};
 use wheretomap::plan::{PlanOutputs, run_plan};
+use wheretomap::supervisor::read_status;
 use wheretomap::tables::run_tables;
 use wtm_mission::Overrides;
 use wtm_planner::copter::CopterSolverKind;
@@ -44,6 +50,50 @@ struct ScenarioArgs {
     /// The site generator's seed (overrides [site] seed).
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
+enum InstructionsArg {
+    Auto,
+    Callgrind,
+    Off,
+}
+
+#[derive(Subcommand)]
+enum BenchCommand {
+    /// Our rover solve against pathfinding::dijkstra on the same 800 x 800 grid, the hull
+    /// search, and the scaling sweep over 200^2 .. 1600^2 grids.
+    Rover {
+        /// Write the report as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Small grids, few repetitions (CI).
+        #[arg(long)]
+        quick: bool,
+        /// How to count instructions.
+        #[arg(long, value_enum, default_value = "auto")]
+        instructions: InstructionsArg,
+        /// Internal: one solve on the sweep grid of this side (the callgrind child).
+        #[arg(long, hide = true, value_name = "N")]
+        only_sweep_size: Option<u32>,
+    },
+}
+
+/// Mission overrides of `launch` (passed to every process).
+#[derive(clap::Args)]
+struct MissionArgs {
+    /// Images the copter may take (n).
+    #[arg(long, value_name = "N")]
+    images: Option<usize>,
+    /// Camera preset.
+    #[arg(long, value_name = "NAME")]
+    camera: Option<String>,
+    /// Copter solver.
+    #[arg(long, value_enum, value_name = "SOLVER")]
+    copter_solver: Option<SolverArg>,
+    /// Rover objective.
+    #[arg(long, value_enum, value_name = "OBJECTIVE")]
+    rover_objective: Option<ObjectiveArg>,
 }
 
 #[derive(Subcommand)]
@@ -86,6 +136,77 @@ enum Command {
         #[arg(long, value_name = "DIR")]
         export: Option<PathBuf>,
     },
+    /// Launch the supervised process set and run a mission day (the main job).
+    Launch {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        #[command(flatten)]
+        mission: MissionArgs,
+        /// iceoryx2 domain (default: a fresh unique one).
+        #[arg(long, value_name = "NAME")]
+        domain: Option<String>,
+        /// Process-set configuration (default config/processes.toml, else the built-in one).
+        #[arg(long, value_name = "FILE")]
+        processes: Option<PathBuf>,
+        /// Seed of the synthetic measurements' noise.
+        #[arg(long, default_value_t = 1, value_name = "S")]
+        inject_seed: u64,
+        /// Write the day's summary as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Draw the day as PNG.
+        #[arg(long, value_name = "FILE", default_value = "mission-day.png")]
+        png: PathBuf,
+        /// Keep the set running after the day, until Ctrl-C.
+        #[arg(long)]
+        serve: bool,
+        /// Longest wait for each phase, seconds.
+        #[arg(long, default_value_t = 120.0, value_name = "S")]
+        timeout: f64,
+    },
+    /// Inject synthetic copter measurements into a running set.
+    Inject {
+        /// The set's iceoryx2 domain.
+        #[arg(long, value_name = "NAME")]
+        domain: String,
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Camera preset of the images.
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// One image at each observation of the current copter plan.
+        #[arg(long, conflicts_with_all = ["at", "count"])]
+        plan: bool,
+        /// One image at this camera position, metres.
+        #[arg(long, value_name = "X,Y,Z", value_parser = parse_xyz)]
+        at: Option<[f64; 3]>,
+        /// A stream of this many images (at --at, or at random points of the map).
+        #[arg(long, value_name = "N")]
+        count: Option<usize>,
+        /// Images per second of the stream.
+        #[arg(long, default_value_t = 5.0, value_name = "HZ")]
+        rate: f64,
+        /// Seed of the measurement noise (and of the stream's random points).
+        #[arg(long = "inject-seed", default_value_t = 1, value_name = "S")]
+        inject_seed: u64,
+        /// Longest wait for acknowledgements, seconds.
+        #[arg(long, default_value_t = 30.0, value_name = "S")]
+        timeout: f64,
+    },
+    /// The processes of a running set: state, restarts, heartbeats, belief, measurements.
+    Status {
+        /// The set's iceoryx2 domain.
+        #[arg(long, value_name = "NAME")]
+        domain: String,
+        /// Print JSON instead of a table.
+        #[arg(long)]
+        json: bool,
+    },
+    /// Benchmarks that print their figures (never asserted).
+    Bench {
+        #[command(subcommand)]
+        which: BenchCommand,
+    },
     /// The paper's Table I and Table II on a scenario.
     Tables {
         #[command(flatten)]
@@ -120,6 +241,22 @@ fn parse_xy(s: &str) -> Result<[f64; 2], String> {
 
 fn parse_xyz(s: &str) -> Result<[f64; 3], String> {
     parse_numbers::<3>(s)
+}
+
+fn solver(s: SolverArg) -> CopterSolverKind {
+    match s {
+        SolverArg::Exact => CopterSolverKind::Exact,
+        SolverArg::Greedy => CopterSolverKind::Greedy,
+        SolverArg::Sampling => CopterSolverKind::Sampling,
+        SolverArg::Random => CopterSolverKind::Random,
+    }
+}
+
+fn objective(o: ObjectiveArg) -> RoverObjective {
+    match o {
+        ObjectiveArg::Quantile => RoverObjective::Quantile,
+        ObjectiveArg::Surrogate => RoverObjective::Surrogate,
+    }
 }
 
 fn main() -> ExitCode {
@@ -158,16 +295,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 seed: scenario.seed,
                 images,
                 camera,
-                solver: copter_solver.map(|s| match s {
-                    SolverArg::Exact => CopterSolverKind::Exact,
-                    SolverArg::Greedy => CopterSolverKind::Greedy,
-                    SolverArg::Sampling => CopterSolverKind::Sampling,
-                    SolverArg::Random => CopterSolverKind::Random,
-                }),
-                objective: rover_objective.map(|o| match o {
-                    ObjectiveArg::Quantile => RoverObjective::Quantile,
-                    ObjectiveArg::Surrogate => RoverObjective::Surrogate,
-                }),
+                solver: copter_solver.map(solver),
+                objective: rover_objective.map(objective),
                 rover_start,
                 rover_goal,
                 copter_start,
@@ -176,6 +305,84 @@ fn run(cli: Cli) -> Result<(), String> {
             let outputs = PlanOutputs { json, png, export };
             let report = run_plan(scenario.scenario.as_deref(), &overrides, &outputs).map_err(|e| e.to_string())?;
             print!("{}", report.summary());
+            Ok(())
+        }
+        Command::Launch { scenario, mission, domain, processes, inject_seed, json, png, serve, timeout } => {
+            let opts = LaunchOptions {
+                scenario: scenario.scenario,
+                overrides: Overrides {
+                    seed: scenario.seed,
+                    images: mission.images,
+                    camera: mission.camera,
+                    solver: mission.copter_solver.map(solver),
+                    objective: mission.rover_objective.map(objective),
+                    ..Overrides::default()
+                },
+                domain,
+                processes,
+                inject_seed,
+                json,
+                png: Some(png),
+                serve,
+                phase_timeout: Duration::from_secs_f64(timeout.max(0.1)),
+                bin_dir: None,
+                log: true,
+            };
+            let summary = run_mission_day(&opts).map_err(|e| e.to_string())?;
+            print!("{}", summary.text());
+            Ok(())
+        }
+        Command::Inject { domain, scenario, camera, plan, at, count, rate, inject_seed, timeout } => {
+            let overrides = Overrides { seed: scenario.seed, camera, ..Overrides::default() };
+            let report = run_inject(&InjectOptions {
+                domain,
+                scenario: scenario.scenario,
+                overrides,
+                target: if plan {
+                    InjectTarget::Plan
+                } else {
+                    match (at, count) {
+                        (Some(p), None) => InjectTarget::At(p),
+                        (at, Some(n)) => InjectTarget::Stream { at, count: n, rate_hz: rate },
+                        (None, None) => return Err("say where: --plan, --at X,Y,Z or --count N".into()),
+                    }
+                },
+                seed: inject_seed,
+                timeout: Duration::from_secs_f64(timeout.max(0.1)),
+            })
+            .map_err(|e| e.to_string())?;
+            println!(
+                "accepted {} measurement(s) {:?}, rejected {} {:?}, resends {}",
+                report.accepted.len(),
+                report.accepted,
+                report.rejected.len(),
+                report.rejected,
+                report.resends
+            );
+            Ok(())
+        }
+        Command::Status { domain, json } => {
+            let report = read_status(&domain).map_err(|e| e.to_string())?;
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+            } else {
+                print!("{report}");
+            }
+            Ok(())
+        }
+        Command::Bench { which: BenchCommand::Rover { json, quick, instructions, only_sweep_size } } => {
+            let opts = RoverBenchOptions {
+                quick,
+                json,
+                instructions: match instructions {
+                    InstructionsArg::Auto => InstructionSource::Auto,
+                    InstructionsArg::Callgrind => InstructionSource::Callgrind,
+                    InstructionsArg::Off => InstructionSource::Off,
+                },
+                only_sweep_size,
+            };
+            let report = run_rover_bench(&opts).map_err(|e| e.to_string())?;
+            print!("{report}");
             Ok(())
         }
         Command::Tables { scenario, json, runs } => {

@@ -6,7 +6,7 @@ use wtm_belief::Grid;
 use wtm_planner::PathCost;
 use wtm_planner::copter::{CopterPlan, Observation};
 use wtm_planner::iteration::{IterationOutcome, StageTimes};
-use wtm_mission::MissionSetup;
+use wtm_mission::{MissionSetup, variant_name};
 
 /// `grid`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -96,17 +96,21 @@ pub struct CopterJson {
     /// Length of the flight path, metres.
     pub flight_length_m: f64,
     /// The budget's length limit for this many images, metres.
-    pub max_flight_length_m: f64,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub max_flight_length_m: Option<f64>,
     /// Decrease of J on the rover path it was planned for.
     pub value: f64,
     /// Solver used.
-    pub solver: String,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub solver: Option<String>,
     /// Why the plan has (or lacks) images.
     pub status: String,
     /// Candidates considered.
-    pub candidates: usize,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub candidates: Option<usize>,
     /// Whether proven optimal over the lattice.
-    pub proven_optimal: bool,
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub proven_optimal: Option<bool>,
 }
 
 impl From<&CopterPlan> for CopterJson {
@@ -115,23 +119,17 @@ impl From<&CopterPlan> for CopterJson {
             observations: p.observations().iter().map(ObservationJson::from).collect(),
             flight_path: p.flight_path().to_vec(),
             flight_length_m: p.flight_length_m,
-            max_flight_length_m: p.max_flight_length_m,
+            max_flight_length_m: Some(p.max_flight_length_m),
             value: p.value,
-            solver: serde_name(&p.solver),
-            status: serde_name(&p.status),
-            candidates: p.candidates,
-            proven_optimal: p.proven_optimal,
+            solver: Some(variant_name(&p.solver)),
+            status: variant_name(&p.status),
+            candidates: Some(p.candidates),
+            proven_optimal: Some(p.proven_optimal),
         }
     }
 }
 
-/// The serde name of a unit enum variant (`exact`, `quantile`, ...), as the JSON spells it.
-pub fn serde_name<T: Serialize>(v: &T) -> String {
-    match serde_json::to_value(v) {
-        Ok(serde_json::Value::String(s)) => s,
-        other => format!("{other:?}"),
-    }
-}
+
 
 /// `final`: the last rover path and the copter plan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -259,8 +257,8 @@ impl PlanReport {
                 seed: setup.scenario.site.seed,
                 camera: setup.camera.name.clone(),
                 images: setup.constraints.max_images,
-                copter_solver: serde_name(&setup.settings.solver),
-                rover_objective: serde_name(&setup.settings.objective),
+                copter_solver: variant_name(&setup.settings.solver),
+                rover_objective: variant_name(&setup.settings.objective),
             },
             initial: RoverJson {
                 rover_path: path_metres(&grid, out.initial_path),
@@ -339,7 +337,8 @@ impl PlanReport {
         }
         s.push_str(&format!(
             "flight path {:.1} m of {:.1} m allowed\n",
-            f.copter.flight_length_m, f.copter.max_flight_length_m
+            f.copter.flight_length_m,
+            f.copter.max_flight_length_m.unwrap_or(f64::NAN)
         ));
         s.push_str(&format!(
             "final rover path: {} cells, J = {:.6} (M = {:.6}, V = {:.3e}) on the predicted belief\n",

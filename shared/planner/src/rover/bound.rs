@@ -26,7 +26,7 @@
 use wtm_belief::Grid;
 use wtm_geometry::TraceQuadratic;
 
-use crate::cost::{CostModel, is_diagonal};
+use crate::cost::CostModel;
 
 /// Safety factor against rounding (see the module docs).
 const SCALE: f64 = 1.0 - 1e-6;
@@ -35,6 +35,7 @@ const SCALE: f64 = 1.0 - 1e-6;
 ///
 /// The least value is at the interior stationary point, if there is one inside, or on an
 /// edge, where the quadratic is a 1-D convex parabola minimised in closed form.
+#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) fn box_min(q: &TraceQuadratic, x0: f64, x1: f64, y0: f64, y1: f64) -> f64 {
     let [_, c1, c2, c3, c4, c5] = q.c;
     let mut best = f64::INFINITY;
@@ -67,124 +68,122 @@ pub(crate) fn box_min(q: &TraceQuadratic, x0: f64, x1: f64, y0: f64, y1: f64) ->
     best.max(0.0)
 }
 
-/// A ring bound around a centre cell: per-plan tables (least `d_k a_k` per Chebyshev box
-/// around the centre, `t` always relative to the start). Sized for the grid once;
-/// `prepare_plan` and [`RingSums::prepare`] only overwrite.
+/// The start-centred bound of the backward searches: a lower bound `s(v)` of the least
+/// weight from the start to cell `v`, consistent for every edge `u -> v`.
 ///
-/// Two uses (see the module docs for the goal-centred proof):
-/// - centred on the **goal**, `shift = 0`: a bound on the weight *to* the goal (the `j`-th
-///   step before the goal enters the box of radius `j - 1`);
-/// - centred on the **start**, `shift = 1`: a bound on the weight *from* the start, for the
-///   backward searches. The `j`-th step of any path from the start enters a cell within
-///   Chebyshev distance `j` of the start, so a cell at distance `n` needs at least
-///   `G(n) = g(1) + ... + g(n)`. Consistency for an edge `u -> v` (the direction a backward
-///   search relaxes): `n_v <= n_u + 1` and `v` lies in the box of radius `n_u + 1`, so
-///   `G(n_v) <= G(n_u) + g(n_u + 1) <= G(n_u) + w(u, v)`.
+/// Levels: `phi(v)` is the octile norm of `v - start` in cells (`max + (sqrt 2 - 1) min`
+/// of `|dx|, |dy|`); one move changes it by at most its length in cells (1 or `sqrt 2`),
+/// `d_k / res`, by the triangle inequality of the norm. With `m(s)` the least `a_k(t)` over
+/// every heading and every point with `phi >= s`, entering `v` weighs at least
+/// `f(d_k a_k(t_v)) >= (d_k / res) rho(phi_v)`, `rho(s) = A res m(s) + B res^2 m(s)^2`
+/// (using `d_k >= res`). `rho` is non-decreasing (the set shrinks as `s` grows), so with
+/// `H(phi) = integral_0^phi rho_hat`, `rho_hat` the step function `rho(floor(s))` (below
+/// `rho`), `H(phi_v) - H(phi_u) <= (phi_v - phi_u) rho(phi_v) <= w(u, v)`: consistent,
+/// and `H(0) = 0` at the start. `H` is piecewise linear, read from a prefix table.
+///
+/// `m(s)` in closed form: `a_k(t) = c0 + b . t + t^T Q t` with `Q` PSD is at least
+/// `g(r) = c0 - |b| r + lambda_min(Q) r^2` on the circle `|t| = r`, and `phi >= s` implies
+/// `|t| >= cos(pi / 8) s res` (the octile ball's inradius), so `m(s) >= min over r >=
+/// r_s of g(r) = g(max(r_s, |b| / (2 lambda_min)))`, clamped at 0 (0 if `lambda_min = 0`).
+/// Exact along the 8 move directions for the isotropic `Sigma` of the paper.
+///
+/// Rounding: scaled by `1 - 1e-6` (see the module docs).
 #[derive(Debug, Clone)]
-pub(crate) struct RingBound {
-    /// `least_c[r * 8 + k]`: least `d_k a_k(t)` over the cells within Chebyshev radius `r`
-    /// of the centre (the whole grid for the last ring).
-    least_c: Vec<f64>,
-    /// Number of rings in use for the current plan.
-    rings: usize,
-    centre: (u32, u32),
-}
-
-/// The per-probe sums of a [`RingBound`]: what [`RingSums::eval`] reads.
-#[derive(Debug, Clone)]
-pub(crate) struct RingSums {
-    /// `prefix[n] = SCALE * (g(shift) + ... + g(n - 1 + shift))`.
+pub(crate) struct StartBound {
+    /// `least_a[j] = m(j)` for the current plan (per-plan, weight independent).
+    least_a: Vec<f64>,
+    levels: usize,
+    res: f64,
+    /// Per probe: `prefix[j] = SCALE * (rho(0) + ... + rho(j - 1))`, `slope[j] = SCALE *
+    /// rho(j)`.
     prefix: Vec<f64>,
-    /// Least orthogonal and diagonal step weights over the grid (scaled).
-    step_orth: f64,
-    step_diag: f64,
-    centre: (u32, u32),
+    slope: Vec<f64>,
+    start: (u32, u32),
 }
 
-impl RingBound {
-    pub(crate) fn new(grid: &Grid) -> Self {
-        let rings = grid.width.max(grid.height) as usize;
-        Self { least_c: vec![0.0; rings * 8], rings, centre: (0, 0) }
-    }
+const INRADIUS: f64 = 0.923_879_532_511_286_7; // cos(pi / 8)
+const OCTILE: f64 = std::f64::consts::SQRT_2 - 1.0;
 
-    /// Fills the ring tables around `centre` for a plan from `start` (independent of the
-    /// probe's weights).
-    pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32, centre: u32) {
-        let (w, h) = (grid.width as i64, grid.height as i64);
-        let res = grid.resolution_m;
-        let (sx, sy) = grid.coords(start);
-        self.centre = grid.coords(centre);
-        let (gx, gy) = self.centre;
-        let (sx, sy, gx, gy) = (sx as i64, sy as i64, gx as i64, gy as i64);
-        // Rings beyond the farthest corner are never needed: n = max Chebyshev distance.
-        let max_r = (gx.max(w - 1 - gx)).max(gy.max(h - 1 - gy)) as usize;
-        self.rings = max_r + 1;
-        for r in 0..self.rings {
-            let ri = r as i64;
-            let (x0, x1) = ((gx - ri).max(0), (gx + ri).min(w - 1));
-            let (y0, y1) = ((gy - ri).max(0), (gy + ri).min(h - 1));
-            let t = |i: i64, s: i64| (i as f64 - s as f64) * res;
-            for k in 0..8 {
-                let d = if is_diagonal(k) { res * std::f64::consts::SQRT_2 } else { res };
-                let a = box_min(model.quadratic(k), t(x0, sx), t(x1, sx), t(y0, sy), t(y1, sy));
-                self.least_c[r * 8 + k] = d * a;
-            }
+impl StartBound {
+    pub(crate) fn new(grid: &Grid) -> Self {
+        let levels = (grid.width.max(grid.height) as f64 * std::f64::consts::SQRT_2).ceil() as usize + 2;
+        Self {
+            least_a: vec![0.0; levels],
+            levels,
+            res: grid.resolution_m,
+            prefix: vec![0.0; levels + 1],
+            slope: vec![0.0; levels],
+            start: (0, 0),
         }
     }
-}
 
-impl RingSums {
-    pub(crate) fn new(grid: &Grid) -> Self {
-        let rings = grid.width.max(grid.height) as usize;
-        Self { prefix: vec![0.0; rings + 1], step_orth: 0.0, step_diag: 0.0, centre: (0, 0) }
+    /// Fills the per-plan table `m(j)` for a plan from `start`.
+    pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32) {
+        self.start = grid.coords(start);
+        self.res = grid.resolution_m;
+        let (sx, sy) = self.start;
+        let (w, h) = (grid.width, grid.height);
+        let (dx, dy) = (sx.max(w - 1 - sx) as f64, sy.max(h - 1 - sy) as f64);
+        let max_phi = dx.max(dy) + OCTILE * dx.min(dy);
+        self.levels = (max_phi.floor() as usize + 2).min(self.least_a.len());
+        // Per heading: c0, |b|, lambda_min(Q).
+        let shapes: [(f64, f64, f64); 8] = std::array::from_fn(|k| {
+            let [c0, c1, c2, c3, c4, c5] = model.quadratic(k).c;
+            let half_tr = 0.5 * (c3 + c5);
+            let disc = (0.25 * (c3 - c5) * (c3 - c5) + 0.25 * c4 * c4).sqrt();
+            (c0, (c1 * c1 + c2 * c2).sqrt(), (half_tr - disc).max(0.0))
+        });
+        for j in 0..self.levels {
+            let r_s = INRADIUS * j as f64 * self.res;
+            let mut m = f64::INFINITY;
+            for &(c0, b, l) in &shapes {
+                let g = if l > 0.0 {
+                    let r = r_s.max(b / (2.0 * l));
+                    c0 - b * r + l * r * r
+                } else if b == 0.0 {
+                    c0
+                } else {
+                    0.0
+                };
+                m = m.min(g);
+            }
+            self.least_a[j] = m.max(0.0);
+        }
     }
 
-    /// Fills the per-probe sums for weights bounded below by `A c + B c^2` (`shift` 0 for a
-    /// goal-centred ring bound, 1 for a start-centred one).
-    pub(crate) fn prepare(&mut self, ring: &RingBound, lower: (f64, f64), shift: usize) {
+    /// Fills the per-probe sums for weights bounded below by `A c + B c^2`.
+    pub(crate) fn prepare(&mut self, lower: (f64, f64)) {
         let (a, b) = lower;
-        let f = |c: f64| c * (a + b * c);
-        let g = |r: usize| {
-            let r = r.min(ring.rings - 1);
-            ring.least_c[r * 8..r * 8 + 8].iter().fold(f64::INFINITY, |m, &c| m.min(f(c)))
-        };
+        let res = self.res;
         let mut sum = 0.0;
         self.prefix[0] = 0.0;
-        for n in 1..=ring.rings {
-            sum += g(n - 1 + shift);
-            self.prefix[n] = SCALE * sum;
+        for j in 0..self.levels {
+            let m = self.least_a[j];
+            let rho = a * res * m + b * res * res * m * m;
+            self.slope[j] = SCALE * rho;
+            sum += rho;
+            self.prefix[j + 1] = SCALE * sum;
         }
-        let last = &ring.least_c[(ring.rings - 1) * 8..ring.rings * 8];
-        let (mut o, mut d) = (f64::INFINITY, f64::INFINITY);
-        for (k, &c) in last.iter().enumerate() {
-            if is_diagonal(k) {
-                d = d.min(f(c));
-            } else {
-                o = o.min(f(c));
-            }
-        }
-        self.step_orth = SCALE * o;
-        self.step_diag = SCALE * d;
-        self.centre = ring.centre;
     }
 
     /// Copies another probe's sums (no allocation: same grid, same lengths).
-    pub(crate) fn copy_from(&mut self, other: &RingSums) {
+    pub(crate) fn copy_from(&mut self, other: &StartBound) {
+        self.least_a.copy_from_slice(&other.least_a);
         self.prefix.copy_from_slice(&other.prefix);
-        self.step_orth = other.step_orth;
-        self.step_diag = other.step_diag;
-        self.centre = other.centre;
+        self.slope.copy_from_slice(&other.slope);
+        self.levels = other.levels;
+        self.res = other.res;
+        self.start = other.start;
     }
 
     /// The bound at cell `(x, y)`.
     #[inline(always)]
     pub(crate) fn eval(&self, x: u32, y: u32) -> f64 {
-        let dx = x.abs_diff(self.centre.0);
-        let dy = y.abs_diff(self.centre.1);
+        let dx = x.abs_diff(self.start.0);
+        let dy = y.abs_diff(self.start.1);
         let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
-        let (hi_f, lo_f) = (hi as f64, lo as f64);
-        let (o, d) = (self.step_orth, self.step_diag);
-        let octile = (o * (hi_f + lo_f)).min(o * (hi_f - lo_f) + d * lo_f).min(d * hi_f);
-        octile.max(self.prefix[hi as usize])
+        let phi = hi as f64 + OCTILE * lo as f64;
+        let j = (phi as usize).min(self.levels - 1);
+        self.prefix[j] + (phi - j as f64) * self.slope[j]
     }
 }

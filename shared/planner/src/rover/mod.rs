@@ -21,9 +21,14 @@
 //!   path is probed first and kept as the incumbent, so `J(quantile) <= J(surrogate)`
 //!   holds even if the probe budget runs out.
 //!
-//! Each probe is an exact A* search ([`RoverPlanner`] docs): a 4-ary indexed heap on `f64`
-//! keys, a consistent goal bound, lazily reset arrays and a stop when the goal is settled.
-//! The reported cost is always recomputed from the path with [`CostModel::evaluate_path`].
+//! Each probe is an exact A* search (see `search`): the surrogate probe and the two hull
+//! end probes run **backward** from the goal, guided by a start-centred octile-level bound
+//! (the cheap part of every path is near the start, where that bound errs least); the
+//! end probes record their exact weights to the goal, and every hull probe then runs
+//! forward guided by `h_M + lambda h_V` from them (admissible and consistent: proofs in
+//! `search::HullBound` and `bound::StartBound`). The queue is an exact circular bucket
+//! queue with intrusive lists. The reported cost is always recomputed from the path with
+//! [`CostModel::evaluate_path`].
 //!
 //! Allocation: [`RoverPlanner::new`] allocates every buffer; [`RoverPlanner::plan`]
 //! allocates nothing.
@@ -34,7 +39,7 @@ mod search;
 use wtm_belief::{BeliefCell, Grid};
 
 use crate::cost::{CostModel, MOVES, PathCost};
-use bound::{RingBound, RingSums};
+use bound::StartBound;
 use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 
 /// Default cap on the `lambda` probes of one hull search (besides its two end probes and
@@ -217,43 +222,35 @@ struct Segment {
 /// The rover planner. Build it once per grid; each [`plan`](RoverPlanner::plan) reuses
 /// its buffers and allocates nothing.
 ///
-/// Memory: about 34 bytes per grid cell (an `f64` weight, a stamp and a heap position per
-/// cell, a `u8` entering move, a 16-byte heap entry), `max(width, height)` ring tables for
-/// the goal bound, two path buffers of `max_path_cells` and the hull bookkeeping.
+/// Memory: about 73 bytes per grid cell (a 32-byte search record, a `u8` move, an `f64`
+/// surrogate coefficient, a 24-byte record of the end probes' weights to the goal), a
+/// bucket ring of up to 2^16 entries, octile-level tables of `sqrt(2) max(width, height)`
+/// entries, two path buffers of `max_path_cells` and the hull bookkeeping.
 ///
-/// Design of one probe (the hot loop):
-/// - **Queue:** an indexed 4-ary min-heap with decrease-key, fixed capacity = cells (each
-///   cell is in it at most once, so it can never overflow); four children are one cache
-///   line.
-/// - **Keys:** `f64`. The weights are summed in `f64` from the `f32` belief, so the found
-///   weight is optimal up to `f64` rounding and the hull arithmetic (slopes, "strictly
-///   below the segment" tests) works on the exact `evaluate_path` values.
-/// - **Goal bound:** an exact consistent A* bound (see the `bound` module): the least step
-///   weight per Chebyshev ring around the goal (it sees that the cost per metre grows away
-///   from the start), maxed with an octile bound; computed once per probe in
-///   `O(max(width, height))`.
-/// - **Reset:** generation stamps, so a probe touches only the cells it reaches.
-/// - **Determinism:** moves are relaxed in the fixed order of [`MOVES`], weights improve
-///   only on a strict `<`, and the heap breaks ties by its deterministic structure, so the
-///   same inputs give the same path bit for bit.
+/// Determinism: moves are relaxed in a fixed order, weights improve only on a strict `<`,
+/// and the bucket queue pops the least key with ties in list order, so the same inputs
+/// give the same path bit for bit.
 #[derive(Debug, Clone)]
 pub struct RoverPlanner {
     grid: Grid,
     max_path_cells: usize,
     max_hull_probes: usize,
     search: Search,
-    /// Ring tables centred on the start (per plan).
-    ring: RingBound,
-    /// The current backward probe's ring sums, and copies kept for the hull bound.
-    sums: RingSums,
-    sums_mean: RingSums,
-    sums_var: RingSums,
+    /// The current backward probe's start-centred bound, and copies kept for the hull
+    /// bound.
+    sums: StartBound,
+    sums_mean: StartBound,
+    sums_var: StartBound,
     /// The path of the last probe.
     scratch: Vec<u32>,
     /// The best path so far (what the solution borrows).
     best: Vec<u32>,
     /// Hull segments still open; capacity `max_hull_probes + 1`.
     segments: Vec<Segment>,
+    /// Per plan: the largest step coefficient `d_k a_k` on the grid, and the belief
+    /// ranges (they size the queue's buckets).
+    max_c: f64,
+    least: LeastBelief,
 }
 
 impl RoverPlanner {
@@ -266,13 +263,14 @@ impl RoverPlanner {
             max_path_cells,
             max_hull_probes: DEFAULT_MAX_HULL_PROBES,
             search: Search::new(grid),
-            ring: RingBound::new(&grid),
-            sums: RingSums::new(&grid),
-            sums_mean: RingSums::new(&grid),
-            sums_var: RingSums::new(&grid),
+            sums: StartBound::new(&grid),
+            sums_mean: StartBound::new(&grid),
+            sums_var: StartBound::new(&grid),
             scratch: Vec::with_capacity(max_path_cells),
             best: Vec::with_capacity(max_path_cells),
             segments: Vec::with_capacity(DEFAULT_MAX_HULL_PROBES + 1),
+            max_c: 0.0,
+            least: LeastBelief::default(),
         }
     }
 
@@ -315,8 +313,10 @@ impl RoverPlanner {
         objective: RoverObjective,
     ) -> Result<RoverSolution<'_>, RoverError> {
         let least = self.validate(model, cells, passable, start, goal)?;
+        self.least = least;
         let q = Query { model, cells, passable, start, goal };
-        self.ring.prepare_plan(&self.grid, model, start, start);
+        self.sums.prepare_plan(&self.grid, model, start);
+        self.max_c = self.max_coefficient(model, start);
         self.search.next_plan();
         let mut probes = 0u32;
         let mut settled = 0u64;
@@ -465,7 +465,14 @@ impl RoverPlanner {
             let (x, y) = g.centre(ix, iy);
             return Err(RoverError::GoalKeepOut { ix, iy, x, y });
         }
-        let mut least = LeastBelief { mean: f64::INFINITY, var: f64::INFINITY, surrogate: f64::INFINITY };
+        let mut least = LeastBelief {
+            mean: f64::INFINITY,
+            var: f64::INFINITY,
+            surrogate: f64::INFINITY,
+            max_mean: 0.0,
+            max_var: 0.0,
+            max_surrogate: 0.0,
+        };
         for (i, (c, &p)) in cells.iter().zip(passable).enumerate() {
             if p == 0 {
                 continue;
@@ -480,6 +487,9 @@ impl RoverPlanner {
             least.var = least.var.min(var);
             let surr = mu + z * var.sqrt();
             least.surrogate = least.surrogate.min(surr);
+            least.max_mean = least.max_mean.max(mu);
+            least.max_var = least.max_var.max(var);
+            least.max_surrogate = least.max_surrogate.max(surr);
             self.search.set_surrogate(i, surr);
         }
         Ok(least)
@@ -495,8 +505,9 @@ impl RoverPlanner {
         least: &LeastBelief,
         record: Record,
     ) -> Result<(PathCost, f64), RoverError> {
-        self.sums.prepare(&self.ring, weighting.lower_coefficients(least), 1);
-        let Some(weight) = self.search.backward(q, weighting, &self.sums, record) else {
+        self.sums.prepare(weighting.lower_coefficients(least));
+        let max_step = self.max_step(weighting, least);
+        let Some(weight) = self.search.backward(q, weighting, &self.sums, record, max_step) else {
             return Err(self.unreachable(q));
         };
         // Count first, so an over-long path is refused without touching the buffer's
@@ -523,7 +534,8 @@ impl RoverPlanner {
     /// A forward hull probe at slope `lambda`, guided by the end probes' exact weights.
     fn probe_hull(&mut self, q: &Query<'_>, lambda: f64, start_mean: f64, start_var: f64) -> Result<PathCost, RoverError> {
         let hb = HullBound { sums_mean: &self.sums_mean, sums_var: &self.sums_var, start_mean, start_var };
-        if !self.search.forward_hull(q, lambda, &hb) {
+        let max_step = self.max_step(Weighting::Lambda(lambda), &self.least);
+        if !self.search.forward_hull(q, lambda, &hb, max_step) {
             return Err(self.unreachable(q));
         }
         let w = self.grid.width as i64;
@@ -545,6 +557,31 @@ impl RoverPlanner {
             }
         }
         self.evaluate_scratch(q)
+    }
+
+    /// The largest `d_k a_k(t)` over the grid: `a_k` is a convex quadratic, so its largest
+    /// value over the grid's box is at a corner.
+    fn max_coefficient(&self, model: &CostModel, start: u32) -> f64 {
+        let g = &self.grid;
+        let (sx, sy) = g.coords(start);
+        let res = g.resolution_m;
+        let xs = [-(sx as f64) * res, (g.width - 1 - sx) as f64 * res];
+        let ys = [-(sy as f64) * res, (g.height - 1 - sy) as f64 * res];
+        let mut most = 0.0f64;
+        for k in 0..8 {
+            for &tx in &xs {
+                for &ty in &ys {
+                    most = most.max(model.step_coefficient(k, tx, ty, res));
+                }
+            }
+        }
+        most
+    }
+
+    /// An upper bound of any step weight of a probe (it sizes the queue's buckets only).
+    fn max_step(&self, weighting: Weighting, least: &LeastBelief) -> f64 {
+        let (a, b) = weighting.upper_coefficients(least);
+        self.max_c * (a + b * self.max_c)
     }
 
     fn unreachable(&self, q: &Query<'_>) -> RoverError {

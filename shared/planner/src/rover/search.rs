@@ -26,7 +26,7 @@
 
 use wtm_belief::{BeliefCell, Grid};
 
-use super::bound::RingSums;
+use super::bound::StartBound;
 use crate::cost::{CostModel, MOVES};
 
 /// The additive weight of one probe. `c` is the step coefficient `d_i a_i` (>= 0) and every
@@ -58,6 +58,15 @@ impl Weighting {
         }
     }
 
+    /// `(A, B)` such that every weight is at most `A c + B c^2`.
+    pub(crate) fn upper_coefficients(self, b: &LeastBelief) -> (f64, f64) {
+        match self {
+            Weighting::Surrogate { .. } => (b.max_surrogate, 0.0),
+            Weighting::Lambda(lambda) => (b.max_mean, lambda * b.max_var),
+            Weighting::VarianceOnly => (0.0, b.max_var),
+        }
+    }
+
     /// `(A, B)` such that every weight is at least `A c + B c^2`, from the least belief
     /// values over the passable cells.
     pub(crate) fn lower_coefficients(self, least: &LeastBelief) -> (f64, f64) {
@@ -78,6 +87,10 @@ pub(crate) struct LeastBelief {
     pub var: f64,
     /// Least `mu + z_p sqrt(var)`.
     pub surrogate: f64,
+    /// Largest mean, variance, `mu + z_p sqrt(var)`.
+    pub max_mean: f64,
+    pub max_var: f64,
+    pub max_surrogate: f64,
 }
 
 /// What a probe needs besides the planner's buffers.
@@ -154,8 +167,8 @@ pub(crate) enum Record {
 /// `max(., 0)` keeps it. Same for `V`; `M + lambda V` is the hull probe's weight, so the
 /// sum is consistent for it; `S = 1 - 1e-9` leaves a slack against rounding.
 pub(crate) struct HullBound<'a> {
-    pub sums_mean: &'a RingSums,
-    pub sums_var: &'a RingSums,
+    pub sums_mean: &'a StartBound,
+    pub sums_var: &'a StartBound,
     pub start_mean: f64,
     pub start_var: f64,
 }
@@ -277,11 +290,23 @@ impl Search {
     /// Sets the queue's origin and width for a probe whose keys start at `origin` and
     /// whose answer is expected near `estimate` (any positive width keeps it exact; the
     /// width only sets the speed).
-    fn q_start(&mut self, origin: f64, estimate: f64) {
+    ///
+    /// The width is `span / (2 cells)` (about one open cell per bucket), but at least
+    /// `2.5 max_step / B`, so the ring spans every key the queue can hold at once (keys
+    /// open together differ by at most a step weight plus a bound difference, each at most
+    /// `max_step`) and the overflow list stays idle.
+    fn q_start(&mut self, origin: f64, estimate: f64, max_step: f64) {
         let cells = self.grid.cells() as f64;
         let span = if estimate.is_finite() && estimate > origin { estimate - origin } else { 1.0 };
+        let mut width = span / (BUCKETS_PER_CELL * cells);
+        if max_step.is_finite() {
+            width = width.max(2.5 * max_step / self.heads.len() as f64);
+        }
+        if width.is_nan() || width <= 0.0 {
+            width = 1.0;
+        }
         self.origin = origin;
-        self.inv_width = (BUCKETS_PER_CELL * cells / span).min(1e300);
+        self.inv_width = (1.0 / width).min(1e300);
         self.last_key = origin;
     }
 
@@ -456,23 +481,24 @@ impl Search {
         &mut self,
         q: &Query<'_>,
         weighting: Weighting,
-        towards_start: &RingSums,
+        towards_start: &StartBound,
         record: Record,
+        max_step: f64,
     ) -> Option<f64> {
         // Monomorphise the hot loop per weighting, so the weight is inlined branch-free.
         match (weighting, record) {
             (Weighting::Surrogate { z }, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, move |c, s| Weighting::Surrogate { z }.coefficients(c, s))
+                self.backward_with::<0>(q, towards_start, max_step, move |c, s| Weighting::Surrogate { z }.coefficients(c, s))
             }
             (Weighting::Lambda(l), Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, move |c, s| Weighting::Lambda(l).coefficients(c, s))
+                self.backward_with::<1>(q, towards_start, max_step, move |c, s| Weighting::Lambda(l).coefficients(c, s))
             }
             (Weighting::VarianceOnly, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, |c, s| Weighting::VarianceOnly.coefficients(c, s))
+                self.backward_with::<2>(q, towards_start, max_step, |c, s| Weighting::VarianceOnly.coefficients(c, s))
             }
-            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, move |c, s| w.coefficients(c, s)),
-            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, move |c, s| w.coefficients(c, s)),
-            (w, Record::Var) => self.backward_with::<2>(q, towards_start, move |c, s| w.coefficients(c, s)),
+            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
+            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
+            (w, Record::Var) => self.backward_with::<2>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
         }
     }
 
@@ -480,7 +506,8 @@ impl Search {
     fn backward_with<const REC: u8>(
         &mut self,
         q: &Query<'_>,
-        bound: &RingSums,
+        bound: &StartBound,
+        max_step: f64,
         coefficients: impl Fn(BeliefCell, f64) -> (f64, f64),
     ) -> Option<f64> {
         self.next_generation();
@@ -499,7 +526,7 @@ impl Search {
         self.nodes[gi].stamp = open;
         let (gx, gy) = self.grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
-        self.q_start(0.0, k0 * 1.5);
+        self.q_start(k0, k0 * 1.5, max_step);
         self.q_push(q.goal, k0);
 
         while let Some(v) = self.q_pop() {
@@ -561,7 +588,7 @@ impl Search {
     /// A forward hull probe for weight `c mu + lambda c^2 var`, guided by the end probes'
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`].
-    pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
+    pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>, max_step: f64) -> bool {
         self.next_generation();
         let open = self.generation << 1;
         let closed = open | 1;
@@ -576,7 +603,7 @@ impl Search {
         self.nodes[si].g = 0.0;
         self.nodes[si].stamp = open;
         let k0 = hull_h(self.to_goal[si], plan_stamp, hb, lambda, sx, sy);
-        self.q_start(0.0, k0 * 1.05);
+        self.q_start(k0, k0 * 1.05, max_step);
         self.q_push(q.start, k0);
 
         while let Some(u) = self.q_pop() {

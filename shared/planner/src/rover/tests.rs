@@ -63,22 +63,22 @@ fn astar_equals_plain_dijkstra() {
         start: grid.index(2, 2),
         goal: grid.index(27, 15),
     };
-    let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
+    let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3, ..LeastBelief::default() };
     let mut search = Search::new(grid);
     for (i, c) in cells.iter().enumerate() {
         search.set_surrogate(i, c.mean as f64 + m.z_p() * (c.var as f64).sqrt());
     }
     search.next_plan();
-    let mut ring = RingBound::new(&grid);
-    ring.prepare_plan(&grid, &m, q.start, q.start);
-    let mut sums = RingSums::new(&grid);
-    let mut sums_mean = RingSums::new(&grid);
-    let mut sums_var = RingSums::new(&grid);
+    let mut sums = StartBound::new(&grid);
+    sums.prepare_plan(&grid, &m, q.start);
+    let mut sums_mean = StartBound::new(&grid);
+    let mut sums_var = StartBound::new(&grid);
     let (mut start_mean, mut start_var) = (0.0, 0.0);
     let plain_weight = |search: &mut Search, weighting: Weighting| {
-        let mut zero = RingSums::new(&grid);
-        zero.prepare(&ring, (0.0, 0.0), 1);
-        let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
+        let mut zero = StartBound::new(&grid);
+        zero.prepare_plan(&grid, &m, q.start);
+        zero.prepare((0.0, 0.0));
+        let w = search.backward(&q, weighting, &zero, Record::Nothing, f64::INFINITY).expect("reachable");
         (w, search.settled)
     };
     for (weighting, record) in [
@@ -87,8 +87,8 @@ fn astar_equals_plain_dijkstra() {
         (Weighting::Lambda(0.0), Record::Mean),
         (Weighting::VarianceOnly, Record::Var),
     ] {
-        sums.prepare(&ring, weighting.lower_coefficients(&least), 1);
-        let with_bound = search.backward(&q, weighting, &sums, record).expect("reachable");
+        sums.prepare(weighting.lower_coefficients(&least));
+        let with_bound = search.backward(&q, weighting, &sums, record, 1.0).expect("reachable");
         let guided = search.settled;
         let path = read_backward(&search, &q, &grid);
         assert!((path_weight(&path, &q, weighting, &grid) - with_bound).abs() <= 1e-12 * with_bound);
@@ -110,7 +110,7 @@ fn astar_equals_plain_dijkstra() {
     }
     for lambda in [0.0, 0.5, 3.0, 40.0] {
         let hb = HullBound { sums_mean: &sums_mean, sums_var: &sums_var, start_mean, start_var };
-        assert!(search.forward_hull(&q, lambda, &hb));
+        assert!(search.forward_hull(&q, lambda, &hb, 1e-9));
         let guided = search.settled;
         let path = read_forward(&search, &q, &grid);
         let got = path_weight(&path, &q, Weighting::Lambda(lambda), &grid);

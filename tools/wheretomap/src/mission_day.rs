@@ -1,0 +1,459 @@
+//! A mission day, the main job (`tools/launch.sh`, `wheretomap launch`): launch the process
+//! set on a scenario, let the rover-copter iteration converge across the processes, fly the
+//! copter's images (synthetic measurements from the hidden ground truth) at the planned
+//! points, wait for rover-nav's path on the fused belief, report, draw, shut down.
+
+use std::collections::BTreeMap;
+use std::path::{Path, PathBuf};
+use std::time::{Duration, Instant};
+
+use serde::Serialize;
+use wtm_ipc::{ROVER_PATH, RoverPath, TypedSubscriber, Versioned, iteration_state, plan_status};
+use wtm_mission::{MissionError, MissionSetup, Overrides};
+use wtm_planner::copter::Observation;
+
+use crate::inject::{ImageRequest, InjectError, Injector};
+use crate::render::{PlanPicture, RenderError, write_png};
+use crate::report::{CopterJson, CostJson, FinalJson, ObservationJson, RoverJson, path_metres};
+use crate::supervisor::{SetStatus, Supervisor, SupervisorError, SupervisorOptions};
+
+/// The process-set configuration built into the binary, used when `config/processes.toml`
+/// is not found in the working directory.
+pub const DEFAULT_PROCESSES_TOML: &str = include_str!("../../../config/processes.toml");
+
+/// How to run the mission day.
+#[derive(Debug, Clone, Default)]
+pub struct LaunchOptions {
+    /// Scenario file (`None`: the built-in default).
+    pub scenario: Option<PathBuf>,
+    /// Overrides passed to every process.
+    pub overrides: Overrides,
+    /// iceoryx2 domain (`None`: a fresh unique one).
+    pub domain: Option<String>,
+    /// Process-set file (`None`: `config/processes.toml` if present, else the built-in one).
+    pub processes: Option<PathBuf>,
+    /// Seed of the synthetic measurements' noise.
+    pub inject_seed: u64,
+    /// Write the summary as JSON.
+    pub json: Option<PathBuf>,
+    /// Draw the day as PNG.
+    pub png: Option<PathBuf>,
+    /// Keep the set running after the day until SIGINT/SIGTERM.
+    pub serve: bool,
+    /// Longest wait for each phase (convergence, fusion, replanning).
+    pub phase_timeout: Duration,
+    /// Where the process binaries are (`None`: beside the current executable).
+    pub bin_dir: Option<PathBuf>,
+    /// Log state changes to stderr.
+    pub log: bool,
+}
+
+/// Why the mission day failed.
+#[derive(Debug, thiserror::Error)]
+pub enum LaunchError {
+    /// The scenario is invalid.
+    #[error("{0}")]
+    Setup(#[from] MissionError),
+    /// The supervisor failed.
+    #[error("supervisor: {0}")]
+    Supervisor(#[from] SupervisorError),
+    /// Injection failed.
+    #[error("inject: {0}")]
+    Inject(#[from] InjectError),
+    /// An IPC port could not be opened.
+    #[error("{0}")]
+    Ipc(#[from] wtm_ipc::IpcError),
+    /// A phase did not finish in time.
+    #[error("{phase} did not finish within {seconds} s; set status:\n{status}")]
+    Timeout {
+        /// What was awaited.
+        phase: &'static str,
+        /// Seconds waited.
+        seconds: f64,
+        /// The set's status at that moment.
+        status: String,
+    },
+    /// SIGINT/SIGTERM arrived before the day was over.
+    #[error("stopped by a signal during {0}")]
+    Interrupted(&'static str),
+    /// The rover found no path.
+    #[error("rover-nav found no rover path on belief {0} (unreachable goal?)")]
+    NoRoverPath(u64),
+    /// The picture could not be drawn.
+    #[error("{0}")]
+    Render(#[from] RenderError),
+    /// An output file could not be written.
+    #[error("cannot write {path}: {reason}")]
+    Write {
+        /// File.
+        path: String,
+        /// Why.
+        reason: String,
+    },
+}
+
+/// The summary of the day (`--json`).
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct MissionDaySummary {
+    /// The iceoryx2 domain the set ran in.
+    pub domain: String,
+    /// The first rover path, on the prior.
+    pub initial: RoverJson,
+    /// The converged plan, in `wheretomap plan`'s `final` form.
+    pub plan: FinalJson,
+    /// Copter plans made before the iteration stopped.
+    pub iterations: u32,
+    /// Whether it converged (false: the iteration cap).
+    pub converged: bool,
+    /// The rover path rover-nav planned on the fused belief.
+    pub replanned: RoverJson,
+    /// Measurements fused.
+    pub fused_measurements: usize,
+    /// Measurements rejected.
+    pub rejected_measurements: usize,
+    /// Resends the injector needed.
+    pub resends: u64,
+    /// MODEL.md's fingerprint of the fused belief.
+    pub belief_sha256: String,
+    /// `100 (J_initial - J_predicted) / J_initial`: what the plan promised.
+    pub predicted_reduction_pct: f64,
+    /// `100 (J_initial - J_fused) / J_initial`: J of the replanned path on the fused belief.
+    pub fused_reduction_pct: f64,
+    /// Process restarts during the day.
+    pub restarts: u64,
+    /// Wall-clock times, ms.
+    pub timing_ms: DayTiming,
+}
+
+/// Wall-clock times of the day's phases, ms.
+#[derive(Debug, Clone, PartialEq, Serialize)]
+pub struct DayTiming {
+    /// Start to converged plan.
+    pub converge: f64,
+    /// Injection until every measurement was acknowledged.
+    pub inject: f64,
+    /// Last acknowledgement to the replanned path.
+    pub replan: f64,
+    /// Everything.
+    pub total: f64,
+}
+
+/// A rover path received from rover-nav.
+#[derive(Debug, Clone)]
+struct ReceivedPath {
+    predicted: bool,
+    belief_seq: u64,
+    cost: CostJson,
+    cells: Vec<u32>,
+}
+
+/// Reads rover paths as they are published.
+struct PathWatch {
+    sub: TypedSubscriber<RoverPath>,
+    paths: BTreeMap<u64, ReceivedPath>,
+}
+
+impl PathWatch {
+    fn poll(&mut self) -> Result<(), LaunchError> {
+        while let Ok(Some(s)) = self.sub.receive() {
+            let p: &RoverPath = s.payload();
+            if !p.is_current_version() {
+                continue;
+            }
+            if p.status != plan_status::OK {
+                return Err(LaunchError::NoRoverPath(p.belief_seq));
+            }
+            self.paths.insert(
+                p.seq,
+                ReceivedPath {
+                    predicted: p.predicted == 1,
+                    belief_seq: p.belief_seq,
+                    cost: CostJson { mean: p.mean_m, var: p.var, j: p.j },
+                    cells: p.path().to_vec(),
+                },
+            );
+        }
+        Ok(())
+    }
+}
+
+fn status_text(s: &SetStatus) -> String {
+    format!("{s}")
+}
+
+/// Steps the supervisor until `done` or the timeout.
+fn wait_for<T>(
+    sup: &mut Supervisor,
+    phase: &'static str,
+    timeout: Duration,
+    mut done: impl FnMut() -> Result<Option<T>, LaunchError>,
+) -> Result<T, LaunchError> {
+    let until = Instant::now() + timeout;
+    loop {
+        if let Some(v) = done()? {
+            return Ok(v);
+        }
+        if Instant::now() >= until {
+            return Err(LaunchError::Timeout {
+                phase,
+                seconds: timeout.as_secs_f64(),
+                status: status_text(&sup.status()),
+            });
+        }
+        if sup.step(Duration::from_millis(10))?.termination_requested {
+            return Err(LaunchError::Interrupted(phase));
+        }
+    }
+}
+
+fn rover_json(grid: &wtm_belief::Grid, p: &ReceivedPath) -> RoverJson {
+    RoverJson { rover_path: path_metres(grid, &p.cells), cost: p.cost, surrogate_cost: None }
+}
+
+/// The supervisor options: the process-set file, the scenario and the overrides for every
+/// process.
+pub fn supervisor_options(opts: &LaunchOptions) -> Result<SupervisorOptions, SupervisorError> {
+    let mut sup = match &opts.processes {
+        Some(p) => SupervisorOptions::from_config_file(p)?,
+        None if Path::new("config/processes.toml").is_file() => {
+            SupervisorOptions::from_config_file(Path::new("config/processes.toml"))?
+        }
+        None => SupervisorOptions::from_toml_str(DEFAULT_PROCESSES_TOML)?,
+    };
+    sup.domain = opts.domain.clone();
+    sup.scenario = opts.scenario.clone();
+    sup.seed = opts.overrides.seed;
+    sup.bin_dir = opts.bin_dir.clone();
+    sup.handle_signals = true;
+    sup.log = opts.log;
+    let extra = opts.overrides.to_args();
+    for p in &mut sup.processes {
+        p.args.extend(extra.iter().cloned());
+    }
+    Ok(sup)
+}
+
+/// Runs the mission day and returns its summary (after writing `--json` and `--png`).
+pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, LaunchError> {
+    let started = Instant::now();
+    let setup = MissionSetup::load_or_default(opts.scenario.as_deref(), &opts.overrides)?;
+    let grid = *setup.grid();
+    let mut sup = Supervisor::start(supervisor_options(opts)?)?;
+    let domain = sup.domain().to_string();
+    let result = day(&mut sup, &setup, opts, started);
+    // Every node of ours is dropped inside `day`, so the domain can be cleaned completely.
+    let shutdown = if opts.serve && result.is_ok() {
+        eprintln!("wheretomap: serving in domain {domain}; stop with Ctrl-C");
+        loop {
+            match sup.step(Duration::from_millis(200)) {
+                Ok(o) if o.termination_requested => break,
+                Ok(_) => {}
+                Err(e) => {
+                    eprintln!("wheretomap: supervisor: {e}");
+                    break;
+                }
+            }
+        }
+        sup.stop()
+    } else {
+        sup.stop()
+    };
+    let (summary, initial_cells, replanned_cells, observations, flight) = result?;
+    if let Err(e) = shutdown {
+        eprintln!("wheretomap: shutdown: {e}");
+    }
+    if let Some(path) = &opts.json {
+        let text = serde_json::to_string_pretty(&summary)
+            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.to_string() })?;
+        std::fs::write(path, text)
+            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.to_string() })?;
+    }
+    if let Some(path) = &opts.png {
+        let title = format!(
+            "{}: mission day, {} image(s) fused, J {:.4} -> {:.4}",
+            setup.scenario.site.name, summary.fused_measurements, summary.initial.cost.j, summary.replanned.cost.j
+        );
+        let mut mask = vec![0u8; grid.cells()];
+        wtm_planner::iteration::landing_keep_out(&grid, &setup.site.passable, &setup.constraints, &mut mask)
+            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.to_string() })?;
+        write_png(
+            path,
+            &PlanPicture {
+                grid,
+                prior: setup.site.prior.cells(),
+                passable: &mask,
+                initial_path: &initial_cells,
+                final_path: &replanned_cells,
+                final_label: "rover path, fused belief",
+                flight_path: &flight,
+                observations: &observations,
+                title: &title,
+            },
+        )?;
+    }
+    Ok(summary)
+}
+
+type DayResult = (MissionDaySummary, Vec<u32>, Vec<u32>, Vec<Observation>, Vec<[f64; 3]>);
+
+fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started: Instant) -> Result<DayResult, LaunchError> {
+    let grid = *setup.grid();
+    let timeout = opts.phase_timeout;
+    let mut injector = Injector::connect(sup.domain())?;
+    let path_service = wtm_ipc::open_service::<RoverPath>(injector.node(), &ROVER_PATH)?;
+    let mut watch = PathWatch { sub: wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?, paths: BTreeMap::new() };
+
+    // 1. The iteration across the processes, on the prior (belief 1).
+    let final_plan = wait_for(sup, "the rover-copter iteration", timeout, || {
+        watch.poll()?;
+        Ok(injector.latest_plan(Duration::ZERO).filter(|p| p.iteration_state != iteration_state::CONTINUE && p.belief_seq == 1))
+    })?;
+    let converge_ms = started.elapsed().as_secs_f64() * 1e3;
+    watch.poll()?;
+    let initial = watch
+        .paths
+        .values()
+        .find(|p| !p.predicted && p.belief_seq == 1)
+        .cloned()
+        .ok_or(LaunchError::NoRoverPath(1))?;
+    let final_path = watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(1))?;
+    let observations: Vec<Observation> = final_plan
+        .planned()
+        .iter()
+        .map(|o| Observation { x: o.x_m, y: o.y_m, z: o.z_m, footprint_side_m: o.footprint_side_m, noise_var: o.noise_var })
+        .collect();
+    let flight: Vec<[f64; 3]> = final_plan.flight().to_vec();
+    let plan_json = FinalJson {
+        rover_path: path_metres(&grid, &final_path.cells),
+        cost: final_path.cost,
+        surrogate_cost: None,
+        copter: CopterJson {
+            observations: observations.iter().map(ObservationJson::from).collect(),
+            flight_path: flight.clone(),
+            flight_length_m: final_plan.flight_length_m,
+            max_flight_length_m: None,
+            value: final_plan.value,
+            solver: None,
+            status: if final_plan.status == plan_status::OK { "planned" } else { "no_feasible_plan" }.to_string(),
+            candidates: None,
+            proven_optimal: None,
+        },
+    };
+
+    // 2. The flight: one image at each planned observation.
+    let t_inject = Instant::now();
+    let first_seq = injector.last_fused_seq(timeout).unwrap_or(0) + 1;
+    let requests: Vec<ImageRequest> = observations
+        .iter()
+        .enumerate()
+        .map(|(k, o)| ImageRequest { seq: first_seq + k as u64, x: o.x, y: o.y, z: o.z })
+        .collect();
+    let report = if requests.is_empty() {
+        crate::inject::InjectReport::default()
+    } else {
+        let mut step_err = None;
+        let r = injector.send_all(
+            setup,
+            &requests,
+            opts.inject_seed,
+            Duration::ZERO,
+            Duration::from_secs(3),
+            timeout,
+            || {
+                if let Err(e) = sup.step(Duration::ZERO) {
+                    step_err = Some(e);
+                }
+            },
+        )?;
+        if let Some(e) = step_err {
+            return Err(e.into());
+        }
+        r
+    };
+    let inject_ms = t_inject.elapsed().as_secs_f64() * 1e3;
+    let last_seq = requests.last().map_or(first_seq - 1, |r| r.seq);
+
+    // 3. The fused belief, and rover-nav's path on it.
+    let t_replan = Instant::now();
+    let config = wtm_ipc::config_for_domain(sup.domain())?;
+    let reader = wtm_ipc::create_node(&config, &format!("day-{}", std::process::id()), iceoryx2::prelude::SignalHandlingMode::Disabled)?;
+    let belief_service = wtm_ipc::open_belief_service(&reader, &wtm_ipc::BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &wtm_ipc::BELIEF)?;
+    let (fused_seq, fingerprint) = wait_for(sup, "fusing the measurements", timeout, || {
+        let mut found = None;
+        while let Ok(Some(s)) = belief_sub.receive() {
+            let h = *s.user_header();
+            if h.predicted == 0 && h.source_measurement_seq == last_seq && wtm_ipc::check_belief(&s).is_ok() {
+                let digest = wtm_belief::fingerprint(wtm_ipc::cells_as_belief(s.payload()));
+                found = Some((h.seq, wtm_belief::fingerprint_hex(&digest)));
+            }
+        }
+        Ok(found)
+    })?;
+    let replanned = wait_for(sup, "replanning on the fused belief", timeout, || {
+        watch.poll()?;
+        Ok(watch.paths.values().find(|p| !p.predicted && p.belief_seq == fused_seq).cloned())
+    })?;
+    let replan_ms = t_replan.elapsed().as_secs_f64() * 1e3;
+    let status = sup.status();
+    drop(belief_sub);
+    drop(belief_service);
+    drop(reader);
+    drop(watch);
+    drop(path_service);
+    let resends = injector.resends;
+    drop(injector);
+
+    let j0 = initial.cost.j;
+    let summary = MissionDaySummary {
+        domain: sup.domain().to_string(),
+        initial: rover_json(&grid, &initial),
+        plan: plan_json,
+        iterations: final_plan.iteration,
+        converged: final_plan.iteration_state == iteration_state::CONVERGED,
+        replanned: rover_json(&grid, &replanned),
+        fused_measurements: report.accepted.len(),
+        rejected_measurements: report.rejected.len(),
+        resends,
+        belief_sha256: fingerprint,
+        predicted_reduction_pct: 100.0 * (j0 - final_path.cost.j) / j0,
+        fused_reduction_pct: 100.0 * (j0 - replanned.cost.j) / j0,
+        restarts: status.total_restarts,
+        timing_ms: DayTiming {
+            converge: converge_ms,
+            inject: inject_ms,
+            replan: replan_ms,
+            total: started.elapsed().as_secs_f64() * 1e3,
+        },
+    };
+    Ok((summary, initial.cells, replanned.cells, observations, flight))
+}
+
+impl MissionDaySummary {
+    /// A short human summary.
+    pub fn text(&self) -> String {
+        let mut s = format!("mission day in domain {}\n", self.domain);
+        s.push_str(&format!(
+            "iteration: {} copter plan(s), {}; initial J = {:.6}\n",
+            self.iterations,
+            if self.converged { "converged" } else { "iteration cap reached" },
+            self.initial.cost.j
+        ));
+        for (k, o) in self.plan.copter.observations.iter().enumerate() {
+            s.push_str(&format!("image {}: ({:.1}, {:.1}, {:.1}) m\n", k + 1, o.x, o.y, o.z));
+        }
+        s.push_str(&format!(
+            "predicted J = {:.6} ({:.2} % reduction); fused J = {:.6} ({:.2} % reduction) on the replanned path\n",
+            self.plan.cost.j, self.predicted_reduction_pct, self.replanned.cost.j, self.fused_reduction_pct
+        ));
+        s.push_str(&format!(
+            "measurements fused {}, rejected {}, resends {}; restarts {}\nbelief sha256 {}\n",
+            self.fused_measurements, self.rejected_measurements, self.resends, self.restarts, self.belief_sha256
+        ));
+        s.push_str(&format!(
+            "times: converge {:.0} ms, inject {:.0} ms, replan {:.0} ms, total {:.0} ms\n",
+            self.timing_ms.converge, self.timing_ms.inject, self.timing_ms.replan, self.timing_ms.total
+        ));
+        s
+    }
+}
