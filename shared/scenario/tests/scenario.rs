@@ -100,11 +100,11 @@ fn every_validation_error_names_key_and_problem() {
         ("camera = \"high-res\"", "camera = \"mid-res\"", "copter.camera = \"mid-res\": unknown camera"),
         ("role = \"dunes\"\n", "", "a [[terrain.classes]] entry with role = \"dunes\" is required"),
         (
-            "prior_var = 2.0 ",
+            "prior_var = 6.0 ",
             "prior_var = -2.0 ",
             "terrain class 'sand_ripples': terrain.classes[3].prior_var = -2 must be > 0",
         ),
-        ("prior_var = 2.0 ", "prior_var = 0.0 ", "terrain.classes[3].prior_var = 0 must be > 0"),
+        ("prior_var = 6.0 ", "prior_var = 0.0 ", "terrain.classes[3].prior_var = 0 must be > 0"),
         (
             "prior_mean = 2.0",
             "prior_mean = inf",

@@ -228,11 +228,30 @@ fn truth_is_drawn_from_the_prior() {
         let mean = idx.iter().map(|&i| site.truth[i] as f64).sum::<f64>() / n;
         let var = idx.iter().map(|&i| (site.truth[i] as f64 - mean).powi(2)).sum::<f64>() / n;
         let (pm, pv) = (class.prior_mean, class.prior_var);
-        eprintln!("{:>13}: truth mean {mean:.3} (prior {pm}), var {var:.4} (prior {pv})", class.name);
-        // The clamp at TRUTH_FLOOR lifts the mean by at most 0.04 sd and trims the variance
-        // by at most 15 % for these classes; sampling error is a few % on top.
+        // The truth is max(N(pm, pv), TRUTH_FLOOR): compare with that clamped normal's moments,
+        // integrated numerically (the floor matters when the sd is as large as the mean).
+        let (cm, cv) = clamped_normal_moments(pm, pv.sqrt(), TRUTH_FLOOR as f64);
+        eprintln!("{:>13}: truth mean {mean:.3} (clamped prior {cm:.3}), var {var:.4} (clamped prior {cv:.4})", class.name);
         let sd = pv.sqrt();
-        assert!((mean - pm).abs() < 0.1 * sd, "{}: truth mean {mean} vs prior {pm}", class.name);
-        assert!((var / pv - 1.0).abs() < 0.2, "{}: truth var {var} vs prior {pv}", class.name);
+        assert!((mean - cm).abs() < 0.1 * sd, "{}: truth mean {mean} vs clamped prior {cm}", class.name);
+        assert!((var / cv - 1.0).abs() < 0.2, "{}: truth var {var} vs clamped prior {cv}", class.name);
     }
+}
+
+/// Mean and variance of max(X, floor) for X ~ N(mean, sd^2), by Simpson's rule over +-12 sd.
+fn clamped_normal_moments(mean: f64, sd: f64, floor: f64) -> (f64, f64) {
+    let n = 20_000;
+    let (lo, hi) = (mean - 12.0 * sd, mean + 12.0 * sd);
+    let h = (hi - lo) / n as f64;
+    let (mut m1, mut m2) = (0.0, 0.0);
+    for k in 0..=n {
+        let x = lo + k as f64 * h;
+        let w = if k == 0 || k == n { 1.0 } else if k % 2 == 1 { 4.0 } else { 2.0 };
+        let pdf = (-0.5 * ((x - mean) / sd).powi(2)).exp() / (sd * (2.0 * std::f64::consts::PI).sqrt());
+        let y = x.max(floor);
+        m1 += w * pdf * y;
+        m2 += w * pdf * y * y;
+    }
+    let (m1, m2) = (m1 * h / 3.0, m2 * h / 3.0);
+    (m1, m2 - m1 * m1)
 }
