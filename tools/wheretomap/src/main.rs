@@ -10,7 +10,7 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::time::Duration;
 
-use wheretomap::bench::rover::{InstructionSource, RoverBenchOptions, run_rover_bench};
+use wheretomap::bench::BenchCommand;
 use wheretomap::inject::{InjectOptions, InjectTarget, run_inject};
 use wheretomap::mission_day::{LaunchOptions, run_mission_day};
 use wheretomap::plan::{PlanOutputs, run_plan};
@@ -50,33 +50,6 @@ struct ScenarioArgs {
     /// The site generator's seed (overrides [site] seed).
     #[arg(long, value_name = "S")]
     seed: Option<u64>,
-}
-
-#[derive(Clone, Copy, ValueEnum)]
-enum InstructionsArg {
-    Auto,
-    Callgrind,
-    Off,
-}
-
-#[derive(Subcommand)]
-enum BenchCommand {
-    /// Our rover solve against pathfinding::dijkstra on the same 800 x 800 grid, the hull
-    /// search, and the scaling sweep over 200^2 .. 1600^2 grids.
-    Rover {
-        /// Write the report as JSON.
-        #[arg(long, value_name = "FILE")]
-        json: Option<PathBuf>,
-        /// Small grids, few repetitions (CI).
-        #[arg(long)]
-        quick: bool,
-        /// How to count instructions.
-        #[arg(long, value_enum, default_value = "auto")]
-        instructions: InstructionsArg,
-        /// Internal: one solve on the sweep grid of this side (the callgrind child).
-        #[arg(long, hide = true, value_name = "N")]
-        only_sweep_size: Option<u32>,
-    },
 }
 
 /// Mission overrides of `launch` (passed to every process).
@@ -370,21 +343,7 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Bench { which: BenchCommand::Rover { json, quick, instructions, only_sweep_size } } => {
-            let opts = RoverBenchOptions {
-                quick,
-                json,
-                instructions: match instructions {
-                    InstructionsArg::Auto => InstructionSource::Auto,
-                    InstructionsArg::Callgrind => InstructionSource::Callgrind,
-                    InstructionsArg::Off => InstructionSource::Off,
-                },
-                only_sweep_size,
-            };
-            let report = run_rover_bench(&opts).map_err(|e| e.to_string())?;
-            print!("{report}");
-            Ok(())
-        }
+        Command::Bench { which } => wheretomap::bench::run(which),
         Command::Tables { scenario, json, runs } => {
             let overrides = Overrides { seed: scenario.seed, ..Overrides::default() };
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
