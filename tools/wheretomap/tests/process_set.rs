@@ -1,0 +1,153 @@
+//! The onboard process set end to end, each test in its own iceoryx2 domain: the result
+//! across processes equals the single-process `wheretomap plan`; two launches with the same
+//! seeds give the same belief and paths; a killed process is restarted and the set carries
+//! on; shutdown leaves no shared memory behind.
+
+mod common;
+
+use std::process::{Command, Stdio};
+use std::time::{Duration, Instant};
+
+use common::*;
+use wheretomap::supervisor::{domain_shm_files, read_status_with};
+
+fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
+    ensure_process_binaries();
+    let json = std::env::temp_dir().join(format!("wtm-day-{tag}-{}.json", std::process::id()));
+    let png = std::env::temp_dir().join(format!("wtm-day-{tag}-{}.png", std::process::id()));
+    let d = domain(tag);
+    let scenario = small();
+    let mut args = vec!["launch", "--scenario", scenario.as_str(), "--domain", d.as_str(), "--json"];
+    let (j, p) = (json.display().to_string(), png.display().to_string());
+    args.push(&j);
+    args.extend_from_slice(&["--png", &p]);
+    args.extend_from_slice(extra);
+    let out = Command::new(wheretomap()).args(&args).output().expect("launch runs");
+    assert!(out.status.success(), "launch failed: {}", String::from_utf8_lossy(&out.stderr));
+    assert!(domain_shm_files(&d).is_empty(), "shared memory left: {:?}", domain_shm_files(&d));
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
+    assert!(std::fs::metadata(&png).is_ok_and(|m| m.len() > 1000), "picture written");
+    let _ = std::fs::remove_file(&json);
+    let _ = std::fs::remove_file(&png);
+    v
+}
+
+fn plan_json(extra: &[&str]) -> serde_json::Value {
+    let json = std::env::temp_dir().join(format!("wtm-plan-{}-{}.json", std::process::id(), extra.len()));
+    let scenario = small();
+    let j = json.display().to_string();
+    let mut args = vec!["plan", "--scenario", scenario.as_str(), "--json", &j];
+    args.extend_from_slice(extra);
+    let out = Command::new(wheretomap()).args(&args).output().expect("plan runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid")
+}
+
+#[test]
+fn process_set_equals_single_process_and_is_repeatable() {
+    for images in ["1", "3"] {
+        let day = launch_json(&format!("eq{images}"), &["--images", images]);
+        let single = plan_json(&["--images", images]);
+        let (p, f) = (&day["plan"], &single["final"]);
+        // Byte-identical: the same numbers, printed the same way.
+        assert_eq!(p["rover_path"], f["rover_path"], "final rover path, n = {images}");
+        assert_eq!(p["cost"], f["cost"], "final cost, n = {images}");
+        for key in ["observations", "flight_path", "flight_length_m", "value", "status"] {
+            assert_eq!(p["copter"][key], f["copter"][key], "copter.{key}, n = {images}");
+        }
+        assert_eq!(day["initial"]["rover_path"], single["initial"]["rover_path"]);
+        assert_eq!(day["iterations"].as_u64(), single["iterations"].as_u64().map(|n| n + u64::from(single["converged"] == true)));
+        let n = p["copter"]["observations"].as_array().map_or(0, Vec::len);
+        assert_eq!(day["fused_measurements"].as_u64(), Some(n as u64));
+        assert_eq!(day["belief_sha256"].as_str().map(str::len), Some(64));
+        // A second launch with the same seeds: the same fused belief and paths.
+        let again = launch_json(&format!("again{images}"), &["--images", images]);
+        for key in ["belief_sha256", "plan", "replanned", "initial"] {
+            assert_eq!(day[key], again[key], "{key} differs between two launches");
+        }
+    }
+    // Another injection seed: another fused belief.
+    let other = launch_json("seed2", &["--inject-seed", "2"]);
+    let first = launch_json("seed1", &["--inject-seed", "1"]);
+    assert_ne!(other["belief_sha256"], first["belief_sha256"]);
+}
+
+struct Served {
+    child: std::process::Child,
+    domain: String,
+}
+
+impl Served {
+    fn start(tag: &str) -> Self {
+        ensure_process_binaries();
+        let domain = domain(tag);
+        let child = Command::new(wheretomap())
+            .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("launch --serve starts");
+        Self { child, domain }
+    }
+
+    fn wait_status(&self, what: &str, timeout: Duration, ok: impl Fn(&wheretomap::supervisor::StatusReport) -> bool) {
+        let until = Instant::now() + timeout;
+        loop {
+            if let Ok(s) = read_status_with(&self.domain, Duration::from_secs(1)) {
+                if ok(&s) {
+                    return;
+                }
+            }
+            assert!(Instant::now() < until, "timed out waiting for {what}");
+            std::thread::sleep(Duration::from_millis(100));
+        }
+    }
+
+    fn stop(mut self) {
+        // SAFETY: plain kill(2) of our own child.
+        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
+        let status = self.child.wait().expect("launcher exits");
+        assert!(status.success(), "launcher exit: {status:?}");
+        assert!(domain_shm_files(&self.domain).is_empty(), "left: {:?}", domain_shm_files(&self.domain));
+    }
+}
+
+fn inject(domain: &str, args: &[&str]) -> String {
+    let scenario = small();
+    let mut full = vec!["inject", "--domain", domain, "--scenario", scenario.as_str()];
+    full.extend_from_slice(args);
+    let out = Command::new(wheretomap()).args(&full).output().expect("inject runs");
+    assert!(out.status.success(), "inject failed: {}", String::from_utf8_lossy(&out.stderr));
+    String::from_utf8_lossy(&out.stdout).to_string()
+}
+
+#[test]
+fn killed_process_is_restarted_and_the_set_carries_on() {
+    let set = Served::start("kill");
+    let all_running = |s: &wheretomap::supervisor::StatusReport| {
+        s.processes.len() == 3 && s.processes.iter().all(|p| p.state.as_str() == "running")
+    };
+    set.wait_status("the set to run", Duration::from_secs(60), |s| all_running(s) && s.belief.is_some());
+    for victim in ["rover-nav", "map-fusion", "copter-sched"] {
+        let status = read_status_with(&set.domain, Duration::from_secs(2)).expect("status");
+        let p = status.processes.iter().find(|p| p.name == victim).expect("listed");
+        let (pid, restarts) = (p.pid.expect("running"), p.restarts);
+        // SAFETY: kill(2) of a process of our set.
+        unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+        set.wait_status(&format!("{victim} to be restarted"), Duration::from_secs(60), |s| {
+            s.processes.iter().any(|q| q.name == victim && q.restarts > restarts && q.pid != Some(pid))
+                && all_running(s)
+        });
+    }
+    // It still fuses and replans: one image, then the belief moves on.
+    let out = inject(&set.domain, &["--at", "20,20,4"]);
+    assert!(out.contains("accepted 1"), "{out}");
+    set.wait_status("the measurement to be fused", Duration::from_secs(30), |s| {
+        s.measurements_fused.is_some_and(|n| n >= 1) && s.belief.as_ref().is_some_and(|b| b.source_measurement_seq >= 1)
+    });
+    // A bad image (altitude out of range) is rejected and counted, never fused.
+    let out = inject(&set.domain, &["--at", "20,20,6"]); // above altitude_max_m = 5
+    assert!(out.contains("rejected 1"), "{out}");
+    set.wait_status("the rejection to be counted", Duration::from_secs(30), |s| s.measurements_rejected.is_some_and(|n| n >= 1));
+    set.stop();
+}
