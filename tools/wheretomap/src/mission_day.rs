@@ -284,7 +284,7 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
                 passable: &mask,
                 initial_path: &initial_cells,
                 final_path: &replanned_cells,
-                final_label: "rover path, fused belief",
+                final_label: "replanned rover path",
                 flight_path: &flight,
                 observations: &observations,
                 title: &title,

@@ -204,7 +204,7 @@ pub struct PlanReport {
     /// The final rover path and copter plan.
     #[serde(rename = "final")]
     pub final_: FinalJson,
-    /// Copter plans made (passes of steps 2-4).
+    /// Copter plans made (the last one, when converged, is the one that did not change).
     pub iterations: usize,
     /// Whether the copter plan stopped changing before the cap.
     pub converged: bool,
@@ -271,7 +271,7 @@ impl PlanReport {
                 surrogate_cost: out.final_surrogate_cost.map(Into::into),
                 copter: out.plan.into(),
             },
-            iterations: out.trace.len(),
+            iterations: out.trace.len() + usize::from(out.converged),
             converged: out.converged,
             iteration_trace: out
                 .trace
@@ -348,7 +348,7 @@ impl PlanReport {
             f.cost.var
         ));
         s.push_str(&format!(
-            "reduction rate {:.2} % after {} iteration(s){}; {:.0} ms in all\n",
+            "reduction rate {:.2} % after {} copter plan(s){}; {:.0} ms in all\n",
             self.reduction_rate_pct,
             self.iterations,
             if self.converged { ", converged" } else { ", iteration cap reached" },

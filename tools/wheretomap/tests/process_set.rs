@@ -56,7 +56,8 @@ fn process_set_equals_single_process_and_is_repeatable() {
             assert_eq!(p["copter"][key], f["copter"][key], "copter.{key}, n = {images}");
         }
         assert_eq!(day["initial"]["rover_path"], single["initial"]["rover_path"]);
-        assert_eq!(day["iterations"].as_u64(), single["iterations"].as_u64().map(|n| n + u64::from(single["converged"] == true)));
+        assert_eq!(day["iterations"], single["iterations"], "copter plans made");
+        assert_eq!(day["converged"], single["converged"]);
         let n = p["copter"]["observations"].as_array().map_or(0, Vec::len);
         assert_eq!(day["fused_measurements"].as_u64(), Some(n as u64));
         assert_eq!(day["belief_sha256"].as_str().map(str::len), Some(64));
