@@ -25,6 +25,12 @@ Usage::
 
     python3 tools/belief_client.py --domain NAME [--timeout 20] [--settle 0.5]
 
+A late subscriber receives a service's history sample only when the publisher next updates
+its connections: map-fusion does so on every heartbeat (100 ms), so the current belief arrives
+at once, but rover-nav only when it publishes its next path (after the next fused or
+predicted belief, e.g. ``wheretomap inject --domain NAME --at X,Y,Z``). Until then the client
+waits (up to ``--timeout``).
+
 Exit status: 0 on success, 1 on a timeout or a protocol error (message on stderr), 2 on bad
 arguments. With ``--ready`` it prints ``ready`` on stderr once both subscribers exist (tests
 use it to know when the client can see new samples).
@@ -40,6 +46,7 @@ import argparse
 import ctypes
 import hashlib
 import json
+import os
 import re
 import sys
 import time
@@ -208,6 +215,18 @@ def retry_open(what: str, deadline: float, fn):
             time.sleep(0.1)
 
 
+def wait_for_domain(domain: str, config, deadline: float) -> None:
+    """Waits until the domain has a live node. Creating a node in a domain nobody uses would
+    leave iceoryx2's 16-byte node-counter segment behind in /dev/shm (only the supervisor's
+    shutdown cleanup removes it); listing nodes creates nothing."""
+    while True:
+        if any(type(state).__name__ == "Alive" for state in iox2.Node.list(iox2.ServiceType.Ipc, config)):
+            return
+        if time.monotonic() >= deadline:
+            raise ClientError(f"no process runs in domain {domain} (start the set: wheretomap launch --serve)")
+        time.sleep(0.1)
+
+
 def read_belief(sample) -> dict:
     """Checks a belief sample and returns its header fields and fingerprint, read in place."""
     h = sample.user_header().contents
@@ -257,9 +276,10 @@ def run(domain: str, timeout: float, settle: float, ready: bool) -> dict:
     deadline = time.monotonic() + timeout
     config = config_for_domain(domain)
     iox2.set_log_level_from_env_or(iox2.LogLevel.Warn)
+    wait_for_domain(domain, config, deadline)
     node = (
         iox2.NodeBuilder.new()
-        .name(iox2.NodeName.new(f"belief-client-{__import__('os').getpid()}"))
+        .name(iox2.NodeName.new(f"belief-client-{os.getpid()}"))
         .config(config)
         .create(iox2.ServiceType.Ipc)
     )
@@ -287,20 +307,19 @@ def run(domain: str, timeout: float, settle: float, ready: bool) -> dict:
     path = None
     last_new = time.monotonic()
     while True:
-        # Drain first: history samples arrive without a notification of their own.
+        # Drain first: history samples arrive without a notification of their own. Each
+        # sample is released (delete()) before the next receive(): the services allow one
+        # borrowed sample per subscriber, and a Python reference would keep it borrowed.
         got_new = False
-        while True:
-            sample = belief_sub.receive()
-            if sample is None:
-                break
-            belief = read_belief(sample)  # the newest wins; the sample is released here
+        while (sample := belief_sub.receive()) is not None:
+            belief = read_belief(sample)  # the newest wins
+            sample.delete()
             got_new = True
-        while True:
-            sample = path_sub.receive()
-            if sample is None:
-                break
+        while (sample := path_sub.receive()) is not None:
             path = read_path(sample)
+            sample.delete()
             got_new = True
+        sample = None
         now = time.monotonic()
         if got_new:
             last_new = now

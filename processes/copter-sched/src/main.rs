@@ -20,7 +20,7 @@ use wtm_ipc::{
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
-use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
+use wtm_runtime::{CommonArgs, Flow, Harness, wtm_log};
 
 wtm_runtime::install_counting_allocator!();
 
@@ -102,12 +102,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut seq = 0u64;
     harness.startup_complete();
 
-    let exit = harness.run(&[&path_listen], |cycle, wake| {
-        if matches!(wake, Wake::Heartbeat) {
-            return Flow::Continue;
-        }
-        cycle.set_state(process_state::BUSY);
+    // Every wake-up, the heartbeat's too, looks at the input: a sample can arrive without a
+    // notification (sent while a restarted peer was still connecting).
+    let exit = harness.run(&[&path_listen], |cycle, _wake| {
         while let Ok(Some(path_sample)) = path_sub.receive() {
+            cycle.set_state(process_state::BUSY);
             let path: &RoverPath = path_sample.payload();
             if !path.is_current_version() || path.status != plan_status::OK {
                 continue;

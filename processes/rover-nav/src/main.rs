@@ -16,6 +16,7 @@ use wtm_ipc::{
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::RoverPlanner;
+use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
 
 wtm_runtime::install_counting_allocator!();
@@ -112,9 +113,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         cycle.set_state(process_state::IDLE);
     };
 
+    // Every wake-up, the heartbeat's too, looks at both inputs: a sample can arrive without a
+    // notification (sent while a restarted peer was still connecting).
     let exit = harness.run(&[&belief_listen, &predicted_listen], |cycle, wake| {
         if matches!(wake, Wake::Heartbeat) {
-            return Flow::Continue;
+            // A late reader (a tool, a restarted copter-sched) gets the current path only
+            // when the publisher next touches its connections.
+            let _ = path_pub.update_connections();
         }
         // Fused beliefs first: a new one makes every older prediction stale.
         if let Some(s) = newest(&belief_sub, grid.cells()) {

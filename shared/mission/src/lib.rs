@@ -9,10 +9,14 @@
 use std::path::{Path, PathBuf};
 
 use wtm_belief::{BeliefCell, CameraModel, Grid, GridError};
-use wtm_planner::copter::{CandidateLattice, CopterCapacities, CopterSolverKind, FlightConstraints, SolverOptions};
-use wtm_planner::iteration::{IterationError, IterationSettings, MissionCapacities, MissionInputs};
-use wtm_planner::rover::RoverObjective;
 use wtm_planner::CostModel;
+use wtm_planner::copter::{
+    CandidateLattice, CopterCapacities, CopterSolverKind, FlightConstraints, MAX_IMAGES, SolverOptions,
+};
+use wtm_planner::iteration::{
+    IterationError, IterationSettings, MAX_ITERATIONS, MissionCapacities, MissionInputs,
+};
+use wtm_planner::rover::RoverObjective;
 use wtm_scenario::{Scenario, ScenarioError, Site};
 
 /// The default scenario file, relative to the repository root.
@@ -62,6 +66,21 @@ pub enum MissionError {
     /// The planners refused the setup.
     #[error("{0}")]
     Iteration(#[from] IterationError),
+    /// The scenario needs more than a fixed capacity of the planners or of the process set's
+    /// messages allows (docs/capacities.md lists them all).
+    #[error("{what} is {needed}, more than the fixed capacity {capacity_name} = {capacity}: {hint}")]
+    Capacity {
+        /// What the scenario needs, with the keys it comes from.
+        what: String,
+        /// How much of it.
+        needed: u64,
+        /// The capacity's name in code or configuration.
+        capacity_name: &'static str,
+        /// The capacity's value.
+        capacity: u64,
+        /// What to change.
+        hint: &'static str,
+    },
 }
 
 /// A scenario with its site built and every planner input derived.
@@ -132,7 +151,12 @@ impl MissionSetup {
 
     /// The same from scenario text; `origin` names it in errors and relative raster paths
     /// start at `base_dir`.
-    pub fn from_toml(text: &str, origin: &str, base_dir: &Path, overrides: &Overrides) -> Result<Self, MissionError> {
+    pub fn from_toml(
+        text: &str,
+        origin: &str,
+        base_dir: &Path,
+        overrides: &Overrides,
+    ) -> Result<Self, MissionError> {
         let scenario = apply_overrides(Scenario::from_toml_str(text, origin)?, overrides)?;
         let site = Site::build(&scenario, base_dir)?;
         Self::from_parts(scenario, PathBuf::from(origin), site, overrides.objective)
@@ -159,7 +183,9 @@ impl MissionSetup {
         let camera = scenario.camera(&scenario.copter.camera)?;
         let constraints = scenario.flight_constraints(scenario.copter.max_images)?;
         let lattice = scenario.lattice();
-        let cell = |what, p: [f64; 2]| grid.index_at(p[0], p[1]).map_err(|source| MissionError::Position { what, source });
+        let cell = |what, p: [f64; 2]| {
+            grid.index_at(p[0], p[1]).map_err(|source| MissionError::Position { what, source })
+        };
         let rover_start = cell("rover start", scenario.rover.start_m)?;
         let rover_goal = cell("rover goal", scenario.rover.goal_m)?;
         let options = SolverOptions {
@@ -183,6 +209,7 @@ impl MissionSetup {
             ..CopterCapacities::default()
         };
         let capacities = MissionCapacities { max_path_cells: caps.max_path_cells as usize, copter };
+        check_fixed_capacities(&scenario, &grid, &camera, &settings, rover_start, rover_goal)?;
         Ok(Self {
             scenario,
             scenario_path,
@@ -202,7 +229,11 @@ impl MissionSetup {
     /// The setup of a process of the set: the scenario its supervisor names (or the built-in
     /// one), the seed override, and the overrides in the process's own flags
     /// ([`Overrides::from_args`]).
-    pub fn for_process(scenario: Option<&Path>, seed: Option<u64>, args: &[String]) -> Result<Self, ProcessSetupError> {
+    pub fn for_process(
+        scenario: Option<&Path>,
+        seed: Option<u64>,
+        args: &[String],
+    ) -> Result<Self, ProcessSetupError> {
         let mut overrides = Overrides::from_args(args)?;
         overrides.seed = seed.or(overrides.seed);
         Ok(Self::load_or_default(scenario, &overrides)?)
@@ -234,6 +265,98 @@ impl MissionSetup {
             rover_goal: self.rover_goal,
         }
     }
+}
+
+/// Most cells whose centres an axis-aligned square footprint of side `side_m` can hold on a
+/// grid of `resolution_m` (centres on the boundary count): `floor(side / res) + 1` per axis.
+/// The quotient is rounded up by a relative 1e-9 first, so a side that is a whole number of
+/// cells in decimal (26 m / 0.2 m = 129.99999999999997 in f64) counts as that whole number:
+/// the bound stays conservative against the footprint's own floating-point edge tests.
+pub fn worst_case_footprint_cells(side_m: f64, resolution_m: f64) -> u64 {
+    let q = side_m / resolution_m;
+    let per_axis = (q + q.abs() * 1e-9).floor().max(0.0).min(u32::MAX as f64) as u64 + 1;
+    per_axis.saturating_mul(per_axis)
+}
+
+/// The cross-checks of a scenario against the compile-time capacities that
+/// `Scenario::validate` cannot see (the scenario crate does not depend on the planners'
+/// constants or on wtm-ipc's message layouts). Run by every [`MissionSetup`] constructor.
+fn check_fixed_capacities(
+    scenario: &Scenario,
+    grid: &Grid,
+    camera: &CameraModel,
+    settings: &IterationSettings,
+    rover_start: u32,
+    rover_goal: u32,
+) -> Result<(), MissionError> {
+    let over =
+        |what: String, needed: u64, capacity_name: &'static str, capacity: usize, hint: &'static str| {
+            Err(MissionError::Capacity { what, needed, capacity_name, capacity: capacity as u64, hint })
+        };
+    // Images: the copter planner's fixed arrays and the copter-plan message.
+    let images = scenario.capacities.max_images;
+    if images > MAX_IMAGES {
+        return over(
+            "capacities.max_images".into(),
+            images as u64,
+            "wtm_planner::copter::MAX_IMAGES",
+            MAX_IMAGES,
+            "lower capacities.max_images",
+        );
+    }
+    if images > wtm_ipc::MAX_IMAGES {
+        return over(
+            "capacities.max_images".into(),
+            images as u64,
+            "wtm_ipc::MAX_IMAGES (CopterPlan.observations)",
+            wtm_ipc::MAX_IMAGES,
+            "lower capacities.max_images",
+        );
+    }
+    // Cells per measurement: the largest footprint the copter can take (at
+    // copter.altitude_max_m, with the camera in use) must fit one CopterMeasurement.
+    let z = scenario.copter.altitude_max_m;
+    let side = camera.footprint_side_m(z).map_err(|source| ScenarioError::Camera {
+        key: format!("cameras['{}'] at copter.altitude_max_m = {z} m", camera.name),
+        source,
+    })?;
+    let cells = worst_case_footprint_cells(side, grid.resolution_m);
+    if cells > wtm_ipc::MAX_CELLS_PER_MEASUREMENT as u64 {
+        return over(
+            format!(
+                "the footprint of camera '{}' at copter.altitude_max_m = {z} m ({side:.2} m square on {} m cells: up to {cells} cells)",
+                camera.name, grid.resolution_m
+            ),
+            cells,
+            "wtm_ipc::MAX_CELLS_PER_MEASUREMENT (cells per measurement)",
+            wtm_ipc::MAX_CELLS_PER_MEASUREMENT,
+            "lower copter.altitude_max_m, narrow the camera's fov_deg or coarsen site.resolution_m",
+        );
+    }
+    // Path cells: the process set sends the rover path in a RoverPath message; the shortest
+    // possible path (the Chebyshev distance, start included) must fit it.
+    let ((sx, sy), (gx, gy)) = (grid.coords(rover_start), grid.coords(rover_goal));
+    let shortest = sx.abs_diff(gx).max(sy.abs_diff(gy)) as u64 + 1;
+    if shortest > wtm_ipc::MAX_PATH_CELLS as u64 {
+        return over(
+            "the shortest rover path from rover.start_m to rover.goal_m".into(),
+            shortest,
+            "wtm_ipc::MAX_PATH_CELLS (RoverPath.cells)",
+            wtm_ipc::MAX_PATH_CELLS,
+            "move rover.start_m and rover.goal_m closer or coarsen site.resolution_m",
+        );
+    }
+    // The iteration's trace.
+    if settings.iteration_cap > MAX_ITERATIONS {
+        return over(
+            "planner.iteration_cap".into(),
+            settings.iteration_cap as u64,
+            "wtm_planner::iteration::MAX_ITERATIONS",
+            MAX_ITERATIONS,
+            "lower planner.iteration_cap",
+        );
+    }
+    Ok(())
 }
 
 /// Why a process could not set its mission up.
@@ -332,7 +455,8 @@ impl Overrides {
         let mut o = Overrides::default();
         let mut it = args.iter();
         while let Some(flag) = it.next() {
-            let mut value = || it.next().cloned().ok_or_else(|| OverrideArgsError::MissingValue(flag.clone()));
+            let mut value =
+                || it.next().cloned().ok_or_else(|| OverrideArgsError::MissingValue(flag.clone()));
             match flag.as_str() {
                 "--images" => {
                     let v = value()?;

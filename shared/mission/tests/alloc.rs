@@ -61,7 +61,12 @@ fn default_scenario_greedy_surrogate_iteration_allocates_nothing() {
 
 #[test]
 fn small_scenario_iteration_allocates_nothing_for_every_solver_and_objective() {
-    for solver in [CopterSolverKind::Exact, CopterSolverKind::Greedy, CopterSolverKind::Sampling, CopterSolverKind::Random] {
+    for solver in [
+        CopterSolverKind::Exact,
+        CopterSolverKind::Greedy,
+        CopterSolverKind::Sampling,
+        CopterSolverKind::Random,
+    ] {
         for objective in [RoverObjective::Quantile, RoverObjective::Surrogate] {
             for images in [1, 3] {
                 let o = Overrides {
@@ -88,8 +93,9 @@ fn default_scenario_stages_allocate_nothing() {
     use wtm_planner::rover::RoverPlanner;
 
     assert!(counting_installed());
-    let setup = MissionSetup::load(&scenario("jezero.toml"), &Overrides { images: Some(3), ..Overrides::default() })
-        .expect("scenario loads");
+    let setup =
+        MissionSetup::load(&scenario("jezero.toml"), &Overrides { images: Some(3), ..Overrides::default() })
+            .expect("scenario loads");
     let grid = *setup.grid();
     let prior = setup.site.prior.cells();
     let mut mask = vec![0u8; grid.cells()];
@@ -100,7 +106,8 @@ fn default_scenario_stages_allocate_nothing() {
     let mut path = Vec::new();
     for objective in [RoverObjective::Surrogate, RoverObjective::Quantile] {
         let plan = |r: &mut RoverPlanner| {
-            r.plan(&setup.cost, prior, &mask, setup.rover_start, setup.rover_goal, objective).map(|s| s.probes)
+            r.plan(&setup.cost, prior, &mask, setup.rover_start, setup.rover_goal, objective)
+                .map(|s| s.probes)
         };
         plan(&mut rover).expect("warm-up");
         let probe = AllocationProbe::thread();
@@ -128,7 +135,12 @@ fn default_scenario_stages_allocate_nothing() {
         options: setup.options,
     };
     let mut predicted = vec![wtm_belief::BeliefCell::default(); grid.cells()];
-    for solver in [CopterSolverKind::Exact, CopterSolverKind::Greedy, CopterSolverKind::Sampling, CopterSolverKind::Random] {
+    for solver in [
+        CopterSolverKind::Exact,
+        CopterSolverKind::Greedy,
+        CopterSolverKind::Sampling,
+        CopterSolverKind::Random,
+    ] {
         copter.plan(&problem, solver, 7).expect("warm-up");
         let probe = AllocationProbe::thread();
         let plan = *copter.plan(&problem, solver, 7).expect("copter plan");
@@ -147,7 +159,8 @@ fn default_scenario_stages_allocate_nothing() {
 
     // Fusion of one measurement: a 20 m footprint at 10 m altitude (10,000 readings), into a
     // reading buffer sized once, as map-fusion holds it.
-    let footprint = setup.camera.footprint(80.0, 80.0, setup.constraints.altitude_max_m, 0.0).expect("footprint");
+    let footprint =
+        setup.camera.footprint(80.0, 80.0, setup.constraints.altitude_max_m, 0.0).expect("footprint");
     let w = setup.camera.noise_var(setup.constraints.altitude_max_m).expect("noise") as f32;
     let mut readings: Vec<CellReading> = Vec::with_capacity(footprint.cell_count(&grid));
     let mut belief = prior.to_vec();

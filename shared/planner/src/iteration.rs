@@ -261,6 +261,8 @@ impl Mission {
     }
 
     /// Runs the iteration. Allocates nothing.
+    // Out of line so `wheretomap bench flight` can attribute its instructions.
+    #[inline(never)]
     pub fn run(
         &mut self,
         inputs: &MissionInputs<'_>,

@@ -1,39 +1,15 @@
 //! (7) The rover planner on an 800 x 800 map with a realistic belief, and the no-allocation
-//! promise of `plan`, checked with a counting global allocator.
+//! promise of `plan` (both objectives; the quantile one is the hull search), checked after
+//! one warm-up call with wtm_runtime's counting global allocator (thread probe). Debug and
+//! release.
+
+wtm_runtime::install_counting_allocator!();
 
 mod rover_support;
 
-use std::alloc::{GlobalAlloc, Layout, System};
-use std::sync::atomic::{AtomicUsize, Ordering};
-
 use rover_support::{model, move_allowed, realistic_map};
 use wtm_planner::rover::{RoverObjective, RoverPlanner};
-
-/// Counts every allocation of this test binary.
-struct Counting;
-
-static ALLOCATIONS: AtomicUsize = AtomicUsize::new(0);
-
-// SAFETY: forwards to the system allocator unchanged; only counts calls.
-unsafe impl GlobalAlloc for Counting {
-    unsafe fn alloc(&self, layout: Layout) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.alloc(layout) }
-    }
-    unsafe fn dealloc(&self, ptr: *mut u8, layout: Layout) {
-        // SAFETY: same contract as the caller's.
-        unsafe { System.dealloc(ptr, layout) }
-    }
-    unsafe fn realloc(&self, ptr: *mut u8, layout: Layout, new_size: usize) -> *mut u8 {
-        ALLOCATIONS.fetch_add(1, Ordering::Relaxed);
-        // SAFETY: same contract as the caller's.
-        unsafe { System.realloc(ptr, layout, new_size) }
-    }
-}
-
-#[global_allocator]
-static GLOBAL: Counting = Counting;
+use wtm_runtime::alloc::{AllocationProbe, counting_installed};
 
 #[test]
 fn full_map_solve_is_a_legal_path_and_allocates_nothing() {
@@ -43,13 +19,14 @@ fn full_map_solve_is_a_legal_path_and_allocates_nothing() {
     let goal = grid.index_at(140.0, 140.0).expect("in map");
     let mut planner = RoverPlanner::new(grid, 4 * 800);
     let mut surrogate_j = f64::NAN;
+    assert!(counting_installed(), "the counting allocator is not the global allocator");
     for objective in [RoverObjective::Surrogate, RoverObjective::Quantile] {
-        // Other test threads may allocate concurrently; this is the only test in the
-        // binary, so the count is this thread's.
-        let before = ALLOCATIONS.load(Ordering::SeqCst);
+        // Warm-up: the same call once, uncounted.
+        planner.plan(&m, &cells, &passable, start, goal, objective).expect("reachable");
+        let probe = AllocationProbe::thread();
         let sol = planner.plan(&m, &cells, &passable, start, goal, objective).expect("reachable");
-        let after = ALLOCATIONS.load(Ordering::SeqCst);
-        assert_eq!(after, before, "{objective:?}: plan allocated {} times", after - before);
+        let n = probe.allocations();
+        assert_eq!(n, 0, "{objective:?}: plan allocated {n} times");
         assert_eq!(sol.path.first(), Some(&start));
         assert_eq!(sol.path.last(), Some(&goal));
         for w in sol.path.windows(2) {

@@ -198,6 +198,16 @@ impl Injector {
         }
     }
 
+    /// `(belief seq, last fused measurement seq)` of the newest fused belief received since
+    /// the last call, if any.
+    pub fn latest_belief_seq(&self) -> Option<(u64, u64)> {
+        let mut last = None;
+        while let Ok(Some(s)) = self.belief.receive() {
+            last = Some((s.user_header().seq, s.user_header().source_measurement_seq));
+        }
+        last
+    }
+
     /// The newest copter plan of the domain, waiting up to `timeout`.
     pub fn latest_plan(&self, timeout: Duration) -> Option<CopterPlan> {
         let until = Instant::now() + timeout;

@@ -259,8 +259,14 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
         sup.stop()
     };
     let (summary, initial_cells, replanned_cells, observations, flight) = result?;
-    if let Err(e) = shutdown {
-        eprintln!("wheretomap: shutdown: {e}");
+    match shutdown {
+        // A fresh domain's journal is of no further use; a named domain keeps its journal, so
+        // the next launch in it continues from the belief fused so far.
+        Ok(_) if opts.domain.is_none() => {
+            let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
+        }
+        Ok(_) => {}
+        Err(e) => eprintln!("wheretomap: shutdown: {e}"),
     }
     if let Some(path) = &opts.json {
         let text = serde_json::to_string_pretty(&summary)
@@ -303,20 +309,23 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
     let path_service = wtm_ipc::open_service::<RoverPath>(injector.node(), &ROVER_PATH)?;
     let mut watch = PathWatch { sub: wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?, paths: BTreeMap::new() };
 
-    // 1. The iteration across the processes, on the prior (belief 1).
+    // 1. The iteration across the processes, on the belief map-fusion starts from.
+    let (base, fused_before) = wait_for(sup, "map-fusion's first belief", timeout, || Ok(injector.latest_belief_seq()))?;
     let final_plan = wait_for(sup, "the rover-copter iteration", timeout, || {
         watch.poll()?;
-        Ok(injector.latest_plan(Duration::ZERO).filter(|p| p.iteration_state != iteration_state::CONTINUE && p.belief_seq == 1))
+        Ok(injector
+            .latest_plan(Duration::ZERO)
+            .filter(|p| p.iteration_state != iteration_state::CONTINUE && p.belief_seq == base))
     })?;
     let converge_ms = started.elapsed().as_secs_f64() * 1e3;
     watch.poll()?;
     let initial = watch
         .paths
         .values()
-        .find(|p| !p.predicted && p.belief_seq == 1)
+        .find(|p| !p.predicted && p.belief_seq == base)
         .cloned()
-        .ok_or(LaunchError::NoRoverPath(1))?;
-    let final_path = watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(1))?;
+        .ok_or(LaunchError::NoRoverPath(base))?;
+    let final_path = watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(base))?;
     let observations: Vec<Observation> = final_plan
         .planned()
         .iter()
@@ -342,7 +351,7 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
 
     // 2. The flight: one image at each planned observation.
     let t_inject = Instant::now();
-    let first_seq = injector.last_fused_seq(timeout).unwrap_or(0) + 1;
+    let first_seq = fused_before + 1;
     let requests: Vec<ImageRequest> = observations
         .iter()
         .enumerate()

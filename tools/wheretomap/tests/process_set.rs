@@ -25,6 +25,7 @@ fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
     let out = Command::new(wheretomap()).args(&args).output().expect("launch runs");
     assert!(out.status.success(), "launch failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(domain_shm_files(&d).is_empty(), "shared memory left: {:?}", domain_shm_files(&d));
+    remove_journal(&d);
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
     assert!(std::fs::metadata(&png).is_ok_and(|m| m.len() > 1000), "picture written");
     let _ = std::fs::remove_file(&json);
@@ -110,6 +111,7 @@ impl Served {
         let status = self.child.wait().expect("launcher exits");
         assert!(status.success(), "launcher exit: {status:?}");
         assert!(domain_shm_files(&self.domain).is_empty(), "left: {:?}", domain_shm_files(&self.domain));
+        remove_journal(&self.domain);
     }
 }
 

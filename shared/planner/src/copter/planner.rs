@@ -261,6 +261,8 @@ impl CopterPlanner {
     ///
     /// A plan without images is a valid result (see [`PlanStatus`]); errors are reserved
     /// for invalid problems and exceeded capacities.
+    // Out of line so `wheretomap bench flight` can attribute its instructions.
+    #[inline(never)]
     pub fn plan(
         &mut self,
         problem: &CopterProblem<'_>,

@@ -36,6 +36,8 @@ fn in_box(b: Option<(u32, u32, u32, u32)>, ix: u32, iy: u32) -> bool {
 /// Validates everything before writing, so on error `out` is untouched. Allocation-free:
 /// for each image's cells it asks the other images (at most
 /// [`MAX_IMAGES`](super::MAX_IMAGES)) whether one of them sees the cell with less noise.
+// Out of line so `wheretomap bench flight` can attribute its instructions.
+#[inline(never)]
 pub fn predict_belief(
     prior: &[BeliefCell],
     texture: Option<&[f32]>,

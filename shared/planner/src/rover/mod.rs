@@ -302,7 +302,9 @@ impl RoverPlanner {
     /// `cells` is the map belief and `passable` the mask (`0` = keep-out or hazard, any
     /// other value = passable), both one entry per grid cell. Every passable cell's belief
     /// must have a finite mean >= 0 and a finite variance >= 0 (checked up front: a negative
-    /// step weight would break Dijkstra). Allocates nothing.
+    /// step weight would break Dijkstra). Allocates nothing. Kept out of line so instruction
+    /// counts (`wheretomap bench flight`) can attribute it.
+    #[inline(never)]
     pub fn plan(
         &mut self,
         model: &CostModel,
@@ -338,14 +340,40 @@ impl RoverPlanner {
             });
         }
 
+        let (best, proven, hull_searches, hull_settled) = self.hull_search(&q, &least, surrogate)?;
+        probes += hull_searches;
+        settled += hull_settled;
+        Ok(RoverSolution {
+            path: &self.best,
+            cost: best,
+            probes,
+            surrogate_cost: Some(surrogate),
+            proven_optimal: proven,
+            settled_cells: settled,
+        })
+    }
+
+    /// The exact-quantile part of [`plan`](Self::plan): the two hull end probes and the
+    /// dichotomic `lambda` search, with the surrogate path's cost as the incumbent. Returns
+    /// the best cost, whether it is proven optimal, and the searches and settled cells it
+    /// took. Kept out of line so instruction counts (`wheretomap bench flight`) can
+    /// attribute it.
+    #[inline(never)]
+    fn hull_search(
+        &mut self,
+        q: &Query<'_>,
+        least: &LeastBelief,
+        surrogate: PathCost,
+    ) -> Result<(PathCost, bool, u32, u64), RoverError> {
         let mut best = surrogate;
-        let z = model.z_p();
-        let (a, start_mean) = self.probe_backward(&q, Weighting::Lambda(0.0), &least, Record::Mean)?;
+        let z = q.model.z_p();
+        let (mut probes, mut settled) = (0u32, 0u64);
+        let (a, start_mean) = self.probe_backward(q, Weighting::Lambda(0.0), least, Record::Mean)?;
         self.sums_mean.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
         self.keep_if_better(a, &mut best);
-        let (b, start_var) = self.probe_backward(&q, Weighting::VarianceOnly, &least, Record::Var)?;
+        let (b, start_var) = self.probe_backward(q, Weighting::VarianceOnly, least, Record::Var)?;
         self.sums_var.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
@@ -379,7 +407,7 @@ impl RoverPlanner {
             }
             self.segments.swap_remove(i);
             let lambda = (seg.b.mean - seg.a.mean) / (seg.a.var - seg.b.var);
-            let c = self.probe_hull(&q, lambda, start_mean, start_var)?;
+            let c = self.probe_hull(q, lambda, start_mean, start_var)?;
             probes += 1;
             hull_probes += 1;
             settled += self.search.settled;
@@ -407,14 +435,7 @@ impl RoverPlanner {
                 }
             }
         }
-        Ok(RoverSolution {
-            path: &self.best,
-            cost: best,
-            probes,
-            surrogate_cost: Some(surrogate),
-            proven_optimal: proven,
-            settled_cells: settled,
-        })
+        Ok((best, proven, probes, settled))
     }
 
     /// Keeps the last probe's path if its `J` is strictly the least so far (the first found

@@ -1,7 +1,10 @@
 //! Benchmarks of `wheretomap bench ...`: each runs in one process and prints its figures;
 //! none asserts a time.
 
+pub mod ipc;
 pub mod rover;
+pub mod flight;
+pub mod copter;
 
 use std::path::PathBuf;
 
@@ -37,6 +40,50 @@ pub enum BenchCommand {
         #[arg(long, hide = true, value_name = "N")]
         only_sweep_size: Option<u32>,
     },
+    /// iceoryx2 latencies: injected measurement to fused belief and to replanned rover path on
+    /// a running set; the full belief against 4 KiB, and against a Unix domain socket.
+    Ipc {
+        /// Write the report as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// The small scenario, few samples (CI).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// Instructions of one full rover-copter iteration (n = 3, default scenario) per stage,
+    /// counted by valgrind's callgrind in a child process, with the equivalent seconds on a
+    /// 300-MIPS RAD750-class computer and a Snapdragon 801 core.
+    Flight {
+        /// Write the report as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// config/small.toml instead of the default scenario (CI).
+        #[arg(long)]
+        quick: bool,
+        /// Internal: run the measured iteration once (the callgrind child).
+        #[arg(long, hide = true)]
+        callgrind_child: bool,
+    },
+    /// The copter solvers on the default scenario's initial rover path: exact for n = 1..3,
+    /// greedy for n = 1..8 with its gap to exact where exact is feasible, sampling and random.
+    Copter {
+        /// Write the report as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// config/small.toml, fewer images and repetitions (CI).
+        #[arg(long)]
+        quick: bool,
+    },
+    /// Internal: the subscriber process of `bench ipc` (started by the bench itself).
+    #[command(hide = true)]
+    IpcPeer {
+        /// The bench's private iceoryx2 domain.
+        #[arg(long, value_name = "NAME")]
+        domain: String,
+        /// The bench's Unix socket.
+        #[arg(long, value_name = "PATH")]
+        socket: PathBuf,
+    },
 }
 
 /// Runs a benchmark and prints its report.
@@ -56,6 +103,30 @@ pub fn run(cmd: BenchCommand) -> Result<(), String> {
             let report = rover::run_rover_bench(&opts).map_err(|e| e.to_string())?;
             print!("{report}");
             Ok(())
+        }
+        BenchCommand::Ipc { json, quick } => {
+            let opts = ipc::IpcBenchOptions { quick, json, ..ipc::IpcBenchOptions::default() };
+            let report = ipc::run_ipc_bench(&opts).map_err(|e| e.to_string())?;
+            print!("{report}");
+            Ok(())
+        }
+        BenchCommand::Flight { json, quick, callgrind_child } => {
+            if callgrind_child {
+                return flight::run_callgrind_child(quick).map_err(|e| e.to_string());
+            }
+            let opts = flight::FlightBenchOptions { quick, json, exe: None };
+            let report = flight::run_flight_bench(&opts).map_err(|e| e.to_string())?;
+            print!("{report}");
+            Ok(())
+        }
+        BenchCommand::Copter { json, quick } => {
+            let opts = copter::CopterBenchOptions { quick, json };
+            let report = copter::run_copter_bench(&opts).map_err(|e| e.to_string())?;
+            print!("{report}");
+            Ok(())
+        }
+        BenchCommand::IpcPeer { domain, socket } => {
+            ipc::run_ipc_peer(&domain, &socket).map_err(|e| e.to_string())
         }
     }
 }
@@ -86,4 +157,7 @@ pub enum BenchError {
     /// The callgrind child process failed or printed no total.
     #[error("callgrind: {0}")]
     Callgrind(String),
+    /// The IPC bench failed (iceoryx2, the process set, the peer process or the socket).
+    #[error("ipc bench: {0}")]
+    Ipc(#[from] ipc::IpcBenchError),
 }

@@ -43,5 +43,14 @@ pub fn ensure_process_binaries() {
 
 /// A domain name no other test uses.
 pub fn domain(tag: &str) -> String {
-    format!("wtmt_{tag}_{}_{}", std::process::id(), std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos()))
+    format!(
+        "wtmt_{tag}_{}_{}",
+        std::process::id(),
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.subsec_nanos())
+    )
+}
+
+/// Removes map-fusion's journal of a test domain (named domains keep theirs on purpose).
+pub fn remove_journal(domain: &str) {
+    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
 }

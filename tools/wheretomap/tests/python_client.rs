@@ -1,0 +1,356 @@
+//! The Python client (`tools/belief_client.py`, iceoryx2's Python bindings 0.10.0) reads what
+//! the processes publish: the same belief fingerprint and the same rover path a Rust
+//! subscriber sees.
+//!
+//! The test makes (or reuses) a virtual environment at `<target dir>/python-venv` and
+//! `pip install`s `iceoryx2==0.10.0` into it. If that fails the test fails, saying why,
+//! unless `WTM_SKIP_PYTHON=1` is set (then it is skipped with a note on stderr).
+//!
+//! Flow: `wheretomap launch --serve` on config/small.toml in a unique domain; once it serves,
+//! the client is started and, when it has subscribed, one measurement is injected, so
+//! map-fusion publishes a new belief and rover-nav a new path while the client listens
+//! (rover-nav refreshes its history sample only when it publishes, so a path published
+//! before the client subscribed would never reach it). The client prints the newest belief
+//! and path once the set is quiet; then a Rust subscriber reads the same and the two are
+//! compared. Finally the launcher gets SIGTERM and must exit 0 leaving no shared memory.
+
+mod common;
+
+use std::io::{BufRead, BufReader};
+use std::path::{Path, PathBuf};
+use std::process::{Child, Command, Stdio};
+use std::sync::mpsc::{Receiver, channel};
+use std::time::{Duration, Instant};
+
+use common::*;
+use iceoryx2::prelude::*;
+use wheretomap::inject::{ImageRequest, camera_id, synthesize};
+use wheretomap::supervisor::domain_shm_files;
+use wtm_ipc::{BELIEF, CopterMeasurement, MEASUREMENTS, ROVER_PATH, RoverPath};
+use wtm_mission::{MissionSetup, Overrides};
+
+/// The iceoryx2 Python package the client needs.
+const PYPI_PACKAGE: &str = "iceoryx2==0.10.0";
+
+/// `<target dir>` (the wheretomap binary is `<target dir>/<profile>/wheretomap`).
+fn target_dir() -> PathBuf {
+    wheretomap()
+        .parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| root().join("target"))
+}
+
+fn run_quiet(cmd: &mut Command) -> Result<(), String> {
+    let out = cmd.output().map_err(|e| format!("cannot run {cmd:?}: {e}"))?;
+    if out.status.success() {
+        Ok(())
+    } else {
+        Err(format!(
+            "{cmd:?} failed ({}):\n{}{}",
+            out.status,
+            String::from_utf8_lossy(&out.stdout),
+            String::from_utf8_lossy(&out.stderr)
+        ))
+    }
+}
+
+/// The venv's python with `iceoryx2==0.10.0` importable, creating or completing the venv.
+fn venv_python() -> Result<PathBuf, String> {
+    let venv = target_dir().join("python-venv");
+    let python = venv.join("bin/python");
+    let has_package = |py: &Path| {
+        Command::new(py)
+            .args([
+                "-c",
+                "import importlib.metadata as m, iceoryx2; assert m.version('iceoryx2') == '0.10.0'",
+            ])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .status()
+            .is_ok_and(|s| s.success())
+    };
+    if python.is_file() && has_package(&python) {
+        return Ok(python);
+    }
+    if !python.is_file() {
+        let base = std::env::var("WTM_PYTHON").unwrap_or_else(|_| "python3".to_string());
+        run_quiet(Command::new(&base).arg("-m").arg("venv").arg(&venv))?;
+    }
+    run_quiet(Command::new(&python).args([
+        "-m",
+        "pip",
+        "install",
+        "--disable-pip-version-check",
+        "--quiet",
+        PYPI_PACKAGE,
+    ]))?;
+    if has_package(&python) {
+        Ok(python)
+    } else {
+        Err(format!("{PYPI_PACKAGE} installed but `import iceoryx2` fails in {}", python.display()))
+    }
+}
+
+/// Lines of a child's pipe, read on a thread.
+fn lines_of(pipe: impl std::io::Read + Send + 'static) -> Receiver<String> {
+    let (tx, rx) = channel();
+    std::thread::spawn(move || {
+        for line in BufReader::new(pipe).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    rx
+}
+
+/// Waits for a line containing `needle`; every line seen is kept in `log`.
+fn wait_line(
+    rx: &Receiver<String>,
+    needle: &str,
+    timeout: Duration,
+    log: &mut Vec<String>,
+    mut tick: impl FnMut(),
+) -> bool {
+    let until = Instant::now() + timeout;
+    while Instant::now() < until {
+        match rx.recv_timeout(Duration::from_millis(200)) {
+            Ok(line) => {
+                let hit = line.contains(needle);
+                log.push(line);
+                if hit {
+                    return true;
+                }
+            }
+            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => tick(),
+            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return false,
+        }
+    }
+    false
+}
+
+/// The launcher: SIGTERM and reap on drop (a failing test leaves nothing running).
+struct Launcher {
+    child: Option<Child>,
+    domain: String,
+}
+
+impl Launcher {
+    /// SIGTERM, then waits up to 15 s (SIGKILL after); returns whether it exited 0.
+    fn stop(&mut self) -> bool {
+        let Some(mut child) = self.child.take() else { return false };
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+        let until = Instant::now() + Duration::from_secs(15);
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => return status.success(),
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
+                _ => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return false;
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        self.stop();
+        remove_journal(&self.domain);
+    }
+}
+
+/// The newest rover path of `sub` (by sequence) among what it has buffered.
+fn newest_path(sub: &wtm_ipc::TypedSubscriber<RoverPath>, newest: &mut Option<RoverPath>) {
+    while let Ok(Some(s)) = sub.receive() {
+        let p: &RoverPath = s.payload();
+        if newest.as_ref().is_none_or(|n| p.seq > n.seq) {
+            *newest = Some(*p);
+        }
+    }
+}
+
+/// (seq, source measurement seq, width, height, fingerprint hex) of the belief a fresh
+/// subscriber gets from the service's history.
+fn rust_belief(node: &wtm_ipc::IpcNode, timeout: Duration) -> (u64, u64, u32, u32, String) {
+    let service = wtm_ipc::open_belief_service(node, &BELIEF).expect("belief service");
+    let sub = wtm_ipc::belief_subscriber(&service, &BELIEF).expect("belief subscriber (a free slot)");
+    let until = Instant::now() + timeout;
+    let mut newest = None;
+    // The history sample arrives at map-fusion's next heartbeat (it updates its connections).
+    while Instant::now() < until {
+        while let Ok(Some(s)) = sub.receive() {
+            wtm_ipc::check_belief(&s).expect("a valid belief");
+            let h = *s.user_header();
+            let digest = wtm_belief::fingerprint(wtm_ipc::cells_as_belief(s.payload()));
+            newest = Some((
+                h.seq,
+                h.source_measurement_seq,
+                h.width,
+                h.height,
+                wtm_belief::fingerprint_hex(&digest),
+            ));
+        }
+        if newest.is_some() {
+            break;
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    }
+    newest.expect("no belief from the service's history within the timeout")
+}
+
+#[test]
+fn python_client_reads_the_belief_and_rover_path() {
+    if std::env::var("WTM_SKIP_PYTHON").is_ok_and(|v| v == "1") {
+        eprintln!("python_client: skipped (WTM_SKIP_PYTHON=1)");
+        return;
+    }
+    let started = Instant::now();
+    let python = venv_python().unwrap_or_else(|e| {
+        panic!(
+            "cannot provide {PYPI_PACKAGE} in {}: {e}\n(set WTM_SKIP_PYTHON=1 to skip this test)",
+            target_dir().join("python-venv").display()
+        )
+    });
+    ensure_process_binaries();
+    let d = domain("py");
+    let png = std::env::temp_dir().join(format!("wtm-py-{d}.png"));
+
+    // 1. The set, serving after its mission day.
+    let mut child = Command::new(wheretomap())
+        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .args([
+            "launch",
+            "--serve",
+            "--domain",
+            &d,
+            "--scenario",
+            "../../config/small.toml",
+            // Each phase of the small day takes well under a second; a short phase timeout
+            // keeps a stuck day (or a phase that waits its whole timeout) from eating the
+            // test's time.
+            "--timeout",
+            "10",
+        ])
+        .arg("--png")
+        .arg(&png)
+        .stdin(Stdio::null())
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("launcher spawns");
+    let launcher_log = lines_of(child.stderr.take().expect("stderr piped"));
+    let mut launcher = Launcher { child: Some(child), domain: d.clone() };
+    let mut log = Vec::new();
+    // Our node may exist only after the supervisor's start-up cleanup of the domain (which
+    // refuses a live foreign node): wait until it has spawned the processes.
+    assert!(
+        wait_line(&launcher_log, "rover-nav[", Duration::from_secs(20), &mut log, || {}),
+        "the set did not start:\n{}",
+        log.join("\n")
+    );
+    let config = wtm_ipc::config_for_domain(&d).expect("domain");
+    let node =
+        wtm_ipc::create_node(&config, "python-client-test", SignalHandlingMode::Disabled).expect("node");
+    // rover-nav plans only when notified of a belief; if map-fusion published the prior
+    // before rover-nav subscribed, the sample arrives without a notification and the day
+    // never starts. Notify the belief event until the day is over (a spare notification
+    // only makes rover-nav look for a new belief and find none).
+    let belief_event = wtm_ipc::open_event(&node, BELIEF.name).expect("belief event");
+    let nudge = wtm_ipc::create_notifier(&belief_event, BELIEF.name).expect("notifier");
+    assert!(
+        wait_line(&launcher_log, "serving in domain", Duration::from_secs(30), &mut log, || {
+            let _ = nudge.notify();
+        }),
+        "the mission day did not finish:\n{}",
+        log.join("\n")
+    );
+    drop(nudge);
+    drop(belief_event);
+
+    // 2. What the set holds now, and our rover-path subscriber (kept to the end).
+    let (_, fused_before, ..) = rust_belief(&node, Duration::from_secs(5));
+    let path_service = wtm_ipc::open_service::<RoverPath>(&node, &ROVER_PATH).expect("rover path service");
+    let path_sub = wtm_ipc::create_subscriber(&path_service, &ROVER_PATH).expect("rover path subscriber");
+
+    // 3. The client; once it has subscribed, one more measurement.
+    let script = root().join("tools/belief_client.py");
+    let mut client = Command::new(&python)
+        .arg(&script)
+        .args(["--domain", &d, "--timeout", "30", "--settle", "1.5", "--ready"])
+        .stdin(Stdio::null())
+        .stdout(Stdio::piped())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("python client spawns");
+    let client_out = lines_of(client.stdout.take().expect("stdout piped"));
+    let client_err = lines_of(client.stderr.take().expect("stderr piped"));
+    let mut err_log = Vec::new();
+    if !wait_line(&client_err, "ready", Duration::from_secs(20), &mut err_log, || {}) {
+        let _ = client.kill();
+        let _ = client.wait();
+        panic!("the Python client did not subscribe:\n{}", err_log.join("\n"));
+    }
+    let setup =
+        MissionSetup::load(&root().join("config/small.toml"), &Overrides::default()).expect("small scenario");
+    let m_service = wtm_ipc::open_service::<CopterMeasurement>(&node, &MEASUREMENTS).expect("measurements");
+    let m_pub = wtm_ipc::create_publisher(&m_service, &MEASUREMENTS).expect("measurement publisher");
+    let m_notify = wtm_ipc::create_notifier(
+        &wtm_ipc::open_event(&node, MEASUREMENTS.name).expect("measurement event"),
+        MEASUREMENTS.name,
+    )
+    .expect("notifier");
+    let req = ImageRequest { seq: fused_before + 1, x: 20.0, y: 20.0, z: 5.0 };
+    let mut sample = wtm_ipc::loan_zeroed(&m_pub).expect("loan");
+    synthesize(&setup, camera_id(&setup), &req, 7, sample.payload_mut()).expect("synthetic measurement");
+    sample.send().expect("send");
+    m_notify.notify().expect("notify");
+
+    // 4. The client's answer.
+    let until = Instant::now() + Duration::from_secs(40);
+    let status = loop {
+        if let Some(st) = client.try_wait().expect("wait") {
+            break st;
+        }
+        if Instant::now() >= until {
+            let _ = client.kill();
+            let _ = client.wait();
+            panic!("the Python client did not finish within 40 s");
+        }
+        std::thread::sleep(Duration::from_millis(20));
+    };
+    err_log.extend(client_err.try_iter());
+    let stdout: Vec<String> = client_out.try_iter().collect();
+    assert!(status.success(), "the Python client failed ({status}):\n{}", err_log.join("\n"));
+    let json_line = stdout.last().unwrap_or_else(|| panic!("no output; stderr:\n{}", err_log.join("\n")));
+    let py: serde_json::Value = serde_json::from_str(json_line).expect("the client prints JSON");
+    eprintln!("python client: {json_line}");
+
+    // 5. The same as seen from Rust.
+    let mut path = None;
+    newest_path(&path_sub, &mut path);
+    let path = path.expect("rover-nav published a path after the injection");
+    let (seq, fused, width, height, fingerprint) = rust_belief(&node, Duration::from_secs(5));
+    assert_eq!(fused, req.seq, "the injected measurement was fused");
+    assert_eq!(py["belief_seq"], seq, "belief seq");
+    assert_eq!(py["source_measurement_seq"], fused, "source measurement seq");
+    assert_eq!((py["width"].as_u64(), py["height"].as_u64()), (Some(width.into()), Some(height.into())));
+    assert_eq!(py["fingerprint"].as_str(), Some(fingerprint.as_str()), "belief fingerprint");
+    assert_eq!(py["rover_path_seq"], path.seq, "rover path seq");
+    assert_eq!(py["rover_path_len"], path.len, "rover path length");
+    assert_eq!(py["rover_j"].as_f64().map(f64::to_bits), Some(path.j.to_bits()), "rover J, bit for bit");
+    assert_eq!(py["rover_path_belief_seq"], path.belief_seq, "belief the path was planned on");
+    assert_eq!(py["rover_path_start"], path.path().first().copied().unwrap_or_default());
+    assert_eq!(py["rover_path_goal"], path.path().last().copied().unwrap_or_default());
+
+    // 6. Shutdown: SIGTERM, exit 0, nothing left behind.
+    drop((m_notify, m_pub, m_service, path_sub, path_service, node));
+    assert!(launcher.stop(), "the launcher did not exit 0 on SIGTERM");
+    assert!(domain_shm_files(&d).is_empty(), "shared memory left: {:?}", domain_shm_files(&d));
+    let _ = std::fs::remove_file(&png);
+    eprintln!("python_client: {:.1} s", started.elapsed().as_secs_f64());
+}
