@@ -49,11 +49,26 @@ fn more_images_help_and_high_res_beats_low_res() {
         for n in 1..=3 {
             let mut r = [0.0; 2];
             for (k, camera) in ["high-res", "low-res"].iter().enumerate() {
-                let s = variant(&base, &Overrides { images: Some(n), camera: Some(camera.to_string()), ..Overrides::default() });
+                let s = variant(
+                    &base,
+                    &Overrides { images: Some(n), camera: Some(camera.to_string()), ..Overrides::default() },
+                );
                 r[k] = reduction(&s);
-                assert!(r[k] >= last[k] - 1e-9, "seed {}: {camera} n = {n} gives {} % < {} % at n - 1", base.scenario.site.seed, r[k], last[k]);
+                assert!(
+                    r[k] >= last[k] - 1e-9,
+                    "seed {}: {camera} n = {n} gives {} % < {} % at n - 1",
+                    base.scenario.site.seed,
+                    r[k],
+                    last[k]
+                );
             }
-            assert!(r[0] > r[1], "seed {} n = {n}: high-res {} % must beat low-res {} %", base.scenario.site.seed, r[0], r[1]);
+            assert!(
+                r[0] > r[1],
+                "seed {} n = {n}: high-res {} % must beat low-res {} %",
+                base.scenario.site.seed,
+                r[0],
+                r[1]
+            );
             assert!(r[0] > 0.0);
             last = r;
         }
@@ -94,8 +109,10 @@ fn exact_copter_solver_is_never_beaten_on_the_same_rover_path() {
 fn proposed_beats_the_random_baseline_by_a_wide_margin() {
     for base in cases() {
         let proposed = reduction(&variant(&base, &Overrides { images: Some(1), ..Overrides::default() }));
-        let mut random =
-            variant(&base, &Overrides { images: Some(1), solver: Some(CopterSolverKind::Random), ..Overrides::default() });
+        let mut random = variant(
+            &base,
+            &Overrides { images: Some(1), solver: Some(CopterSolverKind::Random), ..Overrides::default() },
+        );
         random.settings.iteration_cap = 1;
         let runs = 20;
         let mean = (0..runs)
@@ -105,15 +122,21 @@ fn proposed_beats_the_random_baseline_by_a_wide_margin() {
             })
             .sum::<f64>()
             / runs as f64;
-        assert!(proposed > 1.5 * mean, "seed {}: proposed {proposed} % vs random {mean} %", base.scenario.site.seed);
+        assert!(
+            proposed > 1.5 * mean,
+            "seed {}: proposed {proposed} % vs random {mean} %",
+            base.scenario.site.seed
+        );
     }
 }
 
 #[test]
 fn quantile_objective_is_never_above_the_surrogate() {
     for base in cases() {
-        let q = variant(&base, &Overrides { objective: Some(RoverObjective::Quantile), ..Overrides::default() });
-        let s = variant(&base, &Overrides { objective: Some(RoverObjective::Surrogate), ..Overrides::default() });
+        let q =
+            variant(&base, &Overrides { objective: Some(RoverObjective::Quantile), ..Overrides::default() });
+        let s =
+            variant(&base, &Overrides { objective: Some(RoverObjective::Surrogate), ..Overrides::default() });
         let mut mq = Mission::new(*q.grid(), q.capacities).expect("mission");
         let oq = mq.run(&q.inputs(), &q.settings).expect("plans");
         let sur = oq.initial_surrogate_cost.expect("quantile reports the surrogate");
@@ -123,7 +146,10 @@ fn quantile_objective_is_never_above_the_surrogate() {
         let os = ms.run(&s.inputs(), &s.settings).expect("plans");
         // On the prior both search the same belief: the exact quantile path can't be worse.
         assert!(jq_initial <= os.initial_cost.j + 1e-12, "{jq_initial} > {}", os.initial_cost.j);
-        assert!((sur.j - os.initial_cost.j).abs() < 1e-9, "the reported surrogate is the surrogate planner's path");
+        assert!(
+            (sur.j - os.initial_cost.j).abs() < 1e-9,
+            "the reported surrogate is the surrogate planner's path"
+        );
         assert!(jq_final.is_finite() && os.final_cost.j.is_finite());
     }
 }
@@ -133,7 +159,12 @@ fn quantile_objective_is_never_above_the_surrogate() {
 fn default_scenario_orderings() {
     let base = MissionSetup::load_or_default(None, &Overrides::default()).expect("built-in scenario");
     assert_eq!((base.grid().width, base.grid().height), (800, 800));
-    let r: Vec<f64> = (1..=2).map(|n| reduction(&variant(&base, &Overrides { images: Some(n), ..Overrides::default() }))).collect();
-    let low = reduction(&variant(&base, &Overrides { images: Some(1), camera: Some("low-res".into()), ..Overrides::default() }));
+    let r: Vec<f64> = (1..=2)
+        .map(|n| reduction(&variant(&base, &Overrides { images: Some(n), ..Overrides::default() })))
+        .collect();
+    let low = reduction(&variant(
+        &base,
+        &Overrides { images: Some(1), camera: Some("low-res".into()), ..Overrides::default() },
+    ));
     assert!(r[1] > r[0] && r[0] > low && low > 0.0, "n=1 {} %, n=2 {} %, low-res n=1 {low} %", r[0], r[1]);
 }

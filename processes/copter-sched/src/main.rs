@@ -15,8 +15,8 @@
 use std::process::ExitCode;
 
 use wtm_ipc::{
-    BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath, Versioned,
-    cells_as_belief, iteration_state, plan_status, process_id, process_state,
+    BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath,
+    Versioned, cells_as_belief, iteration_state, plan_status, process_id, process_state,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
@@ -90,10 +90,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
     let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
     let path_sub = wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?;
-    let path_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+    let path_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
     let plan_service = wtm_ipc::open_service::<CopterPlan>(node, &COPTER_PLAN)?;
     let plan_pub = wtm_ipc::create_publisher(&plan_service, &COPTER_PLAN)?;
-    let plan_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
+    let plan_notify =
+        wtm_ipc::create_notifier(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
 
     let mut planner = CopterPlanner::new(grid, setup.capacities.copter)?;
     let cap = setup.settings.iteration_cap as u32;

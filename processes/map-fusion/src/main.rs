@@ -18,12 +18,12 @@ use std::process::ExitCode;
 
 use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_belief::{BeliefCell, CellReading, validate_readings};
-use wtm_journal::{Journal, JournalMeasurement, JournalOptions};
 use wtm_ipc::{
-    BELIEF, BeliefHeader, BeliefPublisher, COPTER_PLAN, CopterMeasurement, CopterPlan, MAX_CELLS_PER_MEASUREMENT,
-    MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF, Versioned, ack_reason, iteration_state,
-    process_id, process_state,
+    BELIEF, BeliefHeader, BeliefPublisher, COPTER_PLAN, CopterMeasurement, CopterPlan,
+    MAX_CELLS_PER_MEASUREMENT, MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF, Versioned,
+    ack_reason, iteration_state, process_id, process_state,
 };
+use wtm_journal::{Journal, JournalMeasurement, JournalOptions};
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{Observation, predict_belief};
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
@@ -105,16 +105,19 @@ impl Fusion {
         let c = &self.setup.constraints;
         let (x, y, z) = (m.x_m as f64, m.y_m as f64, m.z_m as f64);
         let in_map = x.is_finite() && y.is_finite() && (0.0..=w).contains(&x) && (0.0..=h).contains(&y);
-        if !in_map || !(z.is_finite() && z >= c.altitude_min_m && z <= c.altitude_max_m) || !m.yaw_rad.is_finite() {
+        let in_altitude_range = (c.altitude_min_m..=c.altitude_max_m).contains(&z);
+        if !(in_map && in_altitude_range && m.yaw_rad.is_finite()) {
             return ack_reason::BAD_POSE;
         }
         if m.cell_count == 0 || m.cell_count as usize > MAX_CELLS_PER_MEASUREMENT {
             return ack_reason::EMPTY;
         }
         self.readings.clear();
-        self.readings.extend(
-            m.valid_cells().iter().map(|c| CellReading { index: c.index, value: c.reading, noise_var: c.noise_var }),
-        );
+        self.readings.extend(m.valid_cells().iter().map(|c| CellReading {
+            index: c.index,
+            value: c.reading,
+            noise_var: c.noise_var,
+        }));
         match validate_readings(&self.readings, self.belief.len()) {
             Ok(()) => {}
             Err(wtm_belief::BeliefError::CellOutOfMap { .. }) => return ack_reason::OUT_OF_BOUNDS,
@@ -141,14 +144,22 @@ impl Fusion {
                 ack_reason::OK
             }
             Err(e) => {
-                wtm_log!(NAME, "journal refused measurement {}: {e}; not acknowledged, the injector resends", m.seq);
+                wtm_log!(
+                    NAME,
+                    "journal refused measurement {}: {e}; not acknowledged, the injector resends",
+                    m.seq
+                );
                 NOT_DURABLE
             }
         }
     }
 }
 
-fn publish(publisher: &BeliefPublisher, header: &BeliefHeader, cells: &[BeliefCell]) -> Result<(), wtm_ipc::IpcError> {
+fn publish(
+    publisher: &BeliefPublisher,
+    header: &BeliefHeader,
+    cells: &[BeliefCell],
+) -> Result<(), wtm_ipc::IpcError> {
     wtm_ipc::send_belief(publisher, header, cells)
 }
 
@@ -171,7 +182,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     if let Some(parent) = journal_dir.parent() {
         std::fs::create_dir_all(parent)?;
     }
-    let (journal, recovery) = Journal::open(&journal_dir, setup.site.prior.cells(), JournalOptions::default())?;
+    let (journal, recovery) =
+        Journal::open(&journal_dir, setup.site.prior.cells(), JournalOptions::default())?;
     if recovery.records_replayed > 0 || !recovery.is_clean() {
         wtm_log!(NAME, "recovered from {}: {recovery}", journal_dir.display());
     }
@@ -186,13 +198,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         wtm_ipc::create_notifier(&wtm_ipc::open_event(node, PREDICTED_BELIEF.name)?, PREDICTED_BELIEF.name)?;
     let measurement_service = wtm_ipc::open_service::<CopterMeasurement>(node, &MEASUREMENTS)?;
     let measurement_sub = wtm_ipc::create_subscriber(&measurement_service, &MEASUREMENTS)?;
-    let measurement_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, MEASUREMENTS.name)?, MEASUREMENTS.name)?;
+    let measurement_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, MEASUREMENTS.name)?, MEASUREMENTS.name)?;
     let ack_service = wtm_ipc::open_service::<MeasurementAck>(node, &MEASUREMENT_ACK)?;
     let ack_pub = wtm_ipc::create_publisher(&ack_service, &MEASUREMENT_ACK)?;
-    let ack_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, MEASUREMENT_ACK.name)?, MEASUREMENT_ACK.name)?;
+    let ack_notify =
+        wtm_ipc::create_notifier(&wtm_ipc::open_event(node, MEASUREMENT_ACK.name)?, MEASUREMENT_ACK.name)?;
     let plan_service = wtm_ipc::open_service::<CopterPlan>(node, &COPTER_PLAN)?;
     let plan_sub = wtm_ipc::create_subscriber(&plan_service, &COPTER_PLAN)?;
-    let plan_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
+    let plan_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
 
     let last_measurement = recovery.last_seq;
     let mut f = Fusion {
@@ -251,8 +266,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 f.rejected += 1;
                 wtm_log!(NAME, "rejected measurement {}: {}", m.seq, ack_reason::name(reason));
             }
-            let ack =
-                MeasurementAck { version: MeasurementAck::VERSION, accepted: accepted as u32, seq: m.seq, reason, _reserved: 0 };
+            let ack = MeasurementAck {
+                version: MeasurementAck::VERSION,
+                accepted: accepted as u32,
+                seq: m.seq,
+                reason,
+                _reserved: 0,
+            };
             if let Ok(s) = ack_pub.loan_uninit() {
                 let _ = s.write_payload(ack).send();
             }
@@ -270,13 +290,27 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 continue;
             }
             cycle.set_state(process_state::BUSY);
-            let mut obs = [Observation { x: 0.0, y: 0.0, z: 0.0, footprint_side_m: 0.0, noise_var: 0.0 }; wtm_ipc::MAX_IMAGES];
+            let mut obs = [Observation { x: 0.0, y: 0.0, z: 0.0, footprint_side_m: 0.0, noise_var: 0.0 };
+                wtm_ipc::MAX_IMAGES];
             let n = plan.planned().len();
             for (o, p) in obs.iter_mut().zip(plan.planned()) {
-                *o = Observation { x: p.x_m, y: p.y_m, z: p.z_m, footprint_side_m: p.footprint_side_m, noise_var: p.noise_var };
+                *o = Observation {
+                    x: p.x_m,
+                    y: p.y_m,
+                    z: p.z_m,
+                    footprint_side_m: p.footprint_side_m,
+                    noise_var: p.noise_var,
+                };
             }
             let s = &f.setup;
-            match predict_belief(&f.belief, Some(&s.site.texture), s.grid(), &s.camera, &obs[..n], &mut f.predicted) {
+            match predict_belief(
+                &f.belief,
+                Some(&s.site.texture),
+                s.grid(),
+                &s.camera,
+                &obs[..n],
+                &mut f.predicted,
+            ) {
                 Ok(()) => {
                     f.seq += 1;
                     let header = f.header(f.seq, true, plan.seq);

@@ -9,6 +9,7 @@
 
 use std::process::ExitCode;
 
+use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
     plan_status, process_id, process_state,
@@ -16,7 +17,6 @@ use wtm_ipc::{
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::RoverPlanner;
-use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
 
 wtm_runtime::install_counting_allocator!();
@@ -62,7 +62,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         wtm_ipc::create_listener(&wtm_ipc::open_event(node, PREDICTED_BELIEF.name)?, PREDICTED_BELIEF.name)?;
     let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
     let path_pub = wtm_ipc::create_publisher(&path_service, &ROVER_PATH)?;
-    let path_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+    let path_notify =
+        wtm_ipc::create_notifier(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
 
     let max_path = (setup.capacities.max_path_cells).min(MAX_PATH_CELLS);
     let mut planner = RoverPlanner::new(grid, max_path);
@@ -79,7 +80,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         let h = *sample.user_header();
         let cells = cells_as_belief(sample.payload());
         seq += 1;
-        let result = planner.plan(&setup.cost, cells, &mask, setup.rover_start, setup.rover_goal, setup.settings.objective);
+        let result = planner.plan(
+            &setup.cost,
+            cells,
+            &mask,
+            setup.rover_start,
+            setup.rover_goal,
+            setup.settings.objective,
+        );
         match wtm_ipc::loan_zeroed(&path_pub) {
             Ok(mut out) => {
                 let p: &mut RoverPath = out.payload_mut();

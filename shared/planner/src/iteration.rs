@@ -127,8 +127,10 @@ pub fn landing_keep_out(
     let r = grid.resolution_m;
     // Only the cells in the disk's bounding box can be inside it.
     let clamp = |v: f64, n: u32| v.max(0.0).min(n as f64 - 1.0) as u32;
-    let (ix0, ix1) = (clamp(((lx - delta) / r).floor(), grid.width), clamp(((lx + delta) / r).ceil(), grid.width));
-    let (iy0, iy1) = (clamp(((ly - delta) / r).floor(), grid.height), clamp(((ly + delta) / r).ceil(), grid.height));
+    let (ix0, ix1) =
+        (clamp(((lx - delta) / r).floor(), grid.width), clamp(((lx + delta) / r).ceil(), grid.width));
+    let (iy0, iy1) =
+        (clamp(((ly - delta) / r).floor(), grid.height), clamp(((ly + delta) / r).ceil(), grid.height));
     for iy in iy0..=iy1 {
         for ix in ix0..=ix1 {
             let (cx, cy) = grid.centre(ix, iy);
@@ -228,7 +230,8 @@ pub struct Mission {
 }
 
 fn same_images(a: &CopterPlan, b: &CopterPlan) -> bool {
-    let key = |p: &CopterPlan| p.observations().iter().map(|o| (o.x, o.y, o.z)).collect::<heapless::Vec<_, 16>>();
+    let key =
+        |p: &CopterPlan| p.observations().iter().map(|o| (o.x, o.y, o.z)).collect::<heapless::Vec<_, 16>>();
     a.status == b.status && key(a) == key(b)
 }
 

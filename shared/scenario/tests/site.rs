@@ -231,7 +231,10 @@ fn truth_is_drawn_from_the_prior() {
         // The truth is max(N(pm, pv), TRUTH_FLOOR): compare with that clamped normal's moments,
         // integrated numerically (the floor matters when the sd is as large as the mean).
         let (cm, cv) = clamped_normal_moments(pm, pv.sqrt(), TRUTH_FLOOR as f64);
-        eprintln!("{:>13}: truth mean {mean:.3} (clamped prior {cm:.3}), var {var:.4} (clamped prior {cv:.4})", class.name);
+        eprintln!(
+            "{:>13}: truth mean {mean:.3} (clamped prior {cm:.3}), var {var:.4} (clamped prior {cv:.4})",
+            class.name
+        );
         let sd = pv.sqrt();
         assert!((mean - cm).abs() < 0.1 * sd, "{}: truth mean {mean} vs clamped prior {cm}", class.name);
         assert!((var / cv - 1.0).abs() < 0.2, "{}: truth var {var} vs clamped prior {cv}", class.name);
@@ -246,7 +249,13 @@ fn clamped_normal_moments(mean: f64, sd: f64, floor: f64) -> (f64, f64) {
     let (mut m1, mut m2) = (0.0, 0.0);
     for k in 0..=n {
         let x = lo + k as f64 * h;
-        let w = if k == 0 || k == n { 1.0 } else if k % 2 == 1 { 4.0 } else { 2.0 };
+        let w = if k == 0 || k == n {
+            1.0
+        } else if k % 2 == 1 {
+            4.0
+        } else {
+            2.0
+        };
         let pdf = (-0.5 * ((x - mean) / sd).powi(2)).exp() / (sd * (2.0 * std::f64::consts::PI).sqrt());
         let y = x.max(floor);
         m1 += w * pdf * y;

@@ -74,7 +74,9 @@ pub enum InjectError {
         z: f64,
     },
     /// No acknowledgement came in time.
-    #[error("no acknowledgement for measurement(s) {pending:?} within {timeout_s} s (is map-fusion running in this domain?)")]
+    #[error(
+        "no acknowledgement for measurement(s) {pending:?} within {timeout_s} s (is map-fusion running in this domain?)"
+    )]
     Timeout {
         /// Sequences still unacknowledged.
         pending: Vec<u64>,
@@ -148,6 +150,17 @@ pub struct Injector {
     pub resends: u64,
 }
 
+/// How [`Injector::send_all`] paces its sends and how long it waits.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct Pacing {
+    /// Time between two images.
+    pub interval: Duration,
+    /// Resend what has had no answer for this long.
+    pub resend_after: Duration,
+    /// Give up after this long.
+    pub timeout: Duration,
+}
+
 /// What [`Injector::send_all`] saw.
 #[derive(Debug, Clone, Default, PartialEq, serde::Serialize)]
 pub struct InjectReport {
@@ -167,7 +180,8 @@ impl Injector {
         let node = wtm_ipc::create_node(&config, &name, iceoryx2::prelude::SignalHandlingMode::Disabled)?;
         let service = wtm_ipc::open_service::<CopterMeasurement>(&node, &MEASUREMENTS)?;
         let publisher = wtm_ipc::create_publisher(&service, &MEASUREMENTS)?;
-        let notifier = wtm_ipc::create_notifier(&wtm_ipc::open_event(&node, MEASUREMENTS.name)?, MEASUREMENTS.name)?;
+        let notifier =
+            wtm_ipc::create_notifier(&wtm_ipc::open_event(&node, MEASUREMENTS.name)?, MEASUREMENTS.name)?;
         let ack_service = wtm_ipc::open_service::<MeasurementAck>(&node, &MEASUREMENT_ACK)?;
         let acks = wtm_ipc::create_subscriber(&ack_service, &MEASUREMENT_ACK)?;
         let belief_service = wtm_ipc::open_belief_service(&node, &BELIEF)?;
@@ -242,11 +256,10 @@ impl Injector {
         setup: &MissionSetup,
         requests: &[ImageRequest],
         seed: u64,
-        interval: Duration,
-        resend_after: Duration,
-        timeout: Duration,
+        pacing: Pacing,
         mut idle: impl FnMut(),
     ) -> Result<InjectReport, InjectError> {
+        let Pacing { interval, resend_after, timeout } = pacing;
         let mut report = InjectReport::default();
         let started = Instant::now();
         // pending: index into requests, time last sent
@@ -286,7 +299,12 @@ impl Injector {
         Ok(report)
     }
 
-    fn collect_acks(&mut self, requests: &[ImageRequest], pending: &mut Vec<(usize, Instant)>, report: &mut InjectReport) {
+    fn collect_acks(
+        &mut self,
+        requests: &[ImageRequest],
+        pending: &mut Vec<(usize, Instant)>,
+        report: &mut InjectReport,
+    ) {
         while let Ok(Some(s)) = self.acks.receive() {
             let ack = *s.payload();
             self.received_acks.push(ack);
@@ -358,10 +376,9 @@ pub fn run_inject(opts: &InjectOptions) -> Result<InjectReport, InjectRunError> 
     use rand::Rng;
     let setup = MissionSetup::load_or_default(opts.scenario.as_deref(), &opts.overrides)?;
     let mut injector = Injector::connect(&opts.domain)?;
-    let first = injector
-        .last_fused_seq(opts.timeout.min(Duration::from_secs(5)))
-        .ok_or_else(|| InjectError::Nothing(format!("no belief is published in domain {}: is the set running?", opts.domain)))?
-        + 1;
+    let first = injector.last_fused_seq(opts.timeout.min(Duration::from_secs(5))).ok_or_else(|| {
+        InjectError::Nothing(format!("no belief is published in domain {}: is the set running?", opts.domain))
+    })? + 1;
     let (positions, interval): (Vec<[f64; 3]>, Duration) = match opts.target {
         InjectTarget::Plan => {
             let plan = injector
@@ -394,5 +411,6 @@ pub fn run_inject(opts: &InjectOptions) -> Result<InjectReport, InjectRunError> 
         .enumerate()
         .map(|(k, p)| ImageRequest { seq: first + k as u64, x: p[0], y: p[1], z: p[2] })
         .collect();
-    Ok(injector.send_all(&setup, &requests, opts.seed, interval, Duration::from_secs(3), opts.timeout, || {})?)
+    let pacing = Pacing { interval, resend_after: Duration::from_secs(3), timeout: opts.timeout };
+    Ok(injector.send_all(&setup, &requests, opts.seed, pacing, || {})?)
 }

@@ -2,11 +2,11 @@
 //! can call it without a shell.
 #![deny(missing_docs)]
 
-pub mod render;
-pub mod supervisor;
 pub mod bench;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;
+pub mod render;
 pub mod report;
+pub mod supervisor;
 pub mod tables;

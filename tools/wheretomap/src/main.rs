@@ -276,7 +276,8 @@ fn run(cli: Cli) -> Result<(), String> {
                 copter_goal,
             };
             let outputs = PlanOutputs { json, png, export };
-            let report = run_plan(scenario.scenario.as_deref(), &overrides, &outputs).map_err(|e| e.to_string())?;
+            let report =
+                run_plan(scenario.scenario.as_deref(), &overrides, &outputs).map_err(|e| e.to_string())?;
             print!("{}", report.summary());
             Ok(())
         }
@@ -347,7 +348,8 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Tables { scenario, json, runs } => {
             let overrides = Overrides { seed: scenario.seed, ..Overrides::default() };
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
-            let tables = run_tables(scenario.scenario.as_deref(), &overrides, runs, progress).map_err(|e| e.to_string())?;
+            let tables = run_tables(scenario.scenario.as_deref(), &overrides, runs, progress)
+                .map_err(|e| e.to_string())?;
             print!("{}", tables.render());
             if let Some(path) = json {
                 write_json(&path, &tables)?;

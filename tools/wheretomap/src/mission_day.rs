@@ -12,7 +12,7 @@ use wtm_ipc::{ROVER_PATH, RoverPath, TypedSubscriber, Versioned, iteration_state
 use wtm_mission::{MissionError, MissionSetup, Overrides};
 use wtm_planner::copter::Observation;
 
-use crate::inject::{ImageRequest, InjectError, Injector};
+use crate::inject::{ImageRequest, InjectError, Injector, Pacing};
 use crate::render::{PlanPicture, RenderError, write_png};
 use crate::report::{CopterJson, CostJson, FinalJson, ObservationJson, RoverJson, path_metres};
 use crate::supervisor::{SetStatus, Supervisor, SupervisorError, SupervisorOptions};
@@ -277,7 +277,10 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
     if let Some(path) = &opts.png {
         let title = format!(
             "{}: mission day, {} image(s) fused, J {:.4} -> {:.4}",
-            setup.scenario.site.name, summary.fused_measurements, summary.initial.cost.j, summary.replanned.cost.j
+            setup.scenario.site.name,
+            summary.fused_measurements,
+            summary.initial.cost.j,
+            summary.replanned.cost.j
         );
         let mut mask = vec![0u8; grid.cells()];
         wtm_planner::iteration::landing_keep_out(&grid, &setup.site.passable, &setup.constraints, &mut mask)
@@ -302,15 +305,22 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
 
 type DayResult = (MissionDaySummary, Vec<u32>, Vec<u32>, Vec<Observation>, Vec<[f64; 3]>);
 
-fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started: Instant) -> Result<DayResult, LaunchError> {
+fn day(
+    sup: &mut Supervisor,
+    setup: &MissionSetup,
+    opts: &LaunchOptions,
+    started: Instant,
+) -> Result<DayResult, LaunchError> {
     let grid = *setup.grid();
     let timeout = opts.phase_timeout;
     let mut injector = Injector::connect(sup.domain())?;
     let path_service = wtm_ipc::open_service::<RoverPath>(injector.node(), &ROVER_PATH)?;
-    let mut watch = PathWatch { sub: wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?, paths: BTreeMap::new() };
+    let mut watch =
+        PathWatch { sub: wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?, paths: BTreeMap::new() };
 
     // 1. The iteration across the processes, on the belief map-fusion starts from.
-    let (base, fused_before) = wait_for(sup, "map-fusion's first belief", timeout, || Ok(injector.latest_belief_seq()))?;
+    let (base, fused_before) =
+        wait_for(sup, "map-fusion's first belief", timeout, || Ok(injector.latest_belief_seq()))?;
     let final_plan = wait_for(sup, "the rover-copter iteration", timeout, || {
         watch.poll()?;
         Ok(injector
@@ -325,11 +335,18 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
         .find(|p| !p.predicted && p.belief_seq == base)
         .cloned()
         .ok_or(LaunchError::NoRoverPath(base))?;
-    let final_path = watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(base))?;
+    let final_path =
+        watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(base))?;
     let observations: Vec<Observation> = final_plan
         .planned()
         .iter()
-        .map(|o| Observation { x: o.x_m, y: o.y_m, z: o.z_m, footprint_side_m: o.footprint_side_m, noise_var: o.noise_var })
+        .map(|o| Observation {
+            x: o.x_m,
+            y: o.y_m,
+            z: o.z_m,
+            footprint_side_m: o.footprint_side_m,
+            noise_var: o.noise_var,
+        })
         .collect();
     let flight: Vec<[f64; 3]> = final_plan.flight().to_vec();
     let plan_json = FinalJson {
@@ -343,7 +360,8 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
             max_flight_length_m: None,
             value: final_plan.value,
             solver: None,
-            status: if final_plan.status == plan_status::OK { "planned" } else { "no_feasible_plan" }.to_string(),
+            status: if final_plan.status == plan_status::OK { "planned" } else { "no_feasible_plan" }
+                .to_string(),
             candidates: None,
             proven_optimal: None,
         },
@@ -365,9 +383,7 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
             setup,
             &requests,
             opts.inject_seed,
-            Duration::ZERO,
-            Duration::from_secs(3),
-            timeout,
+            Pacing { interval: Duration::ZERO, resend_after: Duration::from_secs(3), timeout },
             || {
                 if let Err(e) = sup.step(Duration::ZERO) {
                     step_err = Some(e);
@@ -385,7 +401,11 @@ fn day(sup: &mut Supervisor, setup: &MissionSetup, opts: &LaunchOptions, started
     // 3. The fused belief, and rover-nav's path on it.
     let t_replan = Instant::now();
     let config = wtm_ipc::config_for_domain(sup.domain())?;
-    let reader = wtm_ipc::create_node(&config, &format!("day-{}", std::process::id()), iceoryx2::prelude::SignalHandlingMode::Disabled)?;
+    let reader = wtm_ipc::create_node(
+        &config,
+        &format!("day-{}", std::process::id()),
+        iceoryx2::prelude::SignalHandlingMode::Disabled,
+    )?;
     let belief_service = wtm_ipc::open_belief_service(&reader, &wtm_ipc::BELIEF)?;
     let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &wtm_ipc::BELIEF)?;
     let (fused_seq, fingerprint) = wait_for(sup, "fusing the measurements", timeout, || {
@@ -457,7 +477,11 @@ impl MissionDaySummary {
         ));
         s.push_str(&format!(
             "measurements fused {}, rejected {}, resends {}; restarts {}\nbelief sha256 {}\n",
-            self.fused_measurements, self.rejected_measurements, self.resends, self.restarts, self.belief_sha256
+            self.fused_measurements,
+            self.rejected_measurements,
+            self.resends,
+            self.restarts,
+            self.belief_sha256
         ));
         s.push_str(&format!(
             "times: converge {:.0} ms, inject {:.0} ms, replan {:.0} ms, total {:.0} ms\n",

@@ -48,7 +48,11 @@ pub enum PlanError {
 
 /// `wheretomap plan`: loads the scenario, runs the iteration, writes the outputs and returns
 /// the report.
-pub fn run_plan(scenario: Option<&Path>, overrides: &Overrides, outputs: &PlanOutputs) -> Result<PlanReport, PlanError> {
+pub fn run_plan(
+    scenario: Option<&Path>,
+    overrides: &Overrides,
+    outputs: &PlanOutputs,
+) -> Result<PlanReport, PlanError> {
     let t = Instant::now();
     let setup = MissionSetup::load_or_default(scenario, overrides)?;
     let site_ns = t.elapsed().as_nanos() as u64;
@@ -60,7 +64,8 @@ pub fn run_plan(scenario: Option<&Path>, overrides: &Overrides, outputs: &PlanOu
 }
 
 fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlanError> {
-    std::fs::write(path, bytes).map_err(|e| PlanError::Write { path: path.display().to_string(), reason: e.to_string() })
+    std::fs::write(path, bytes)
+        .map_err(|e| PlanError::Write { path: path.display().to_string(), reason: e.to_string() })
 }
 
 fn write_outputs(
@@ -104,7 +109,11 @@ fn write_outputs(
         };
         wtm_scenario::write_npy_f32(&dir.join("prior_mean.npy"), &grid, &column(|c| c.mean, prior))?;
         wtm_scenario::write_npy_f32(&dir.join("prior_var.npy"), &grid, &column(|c| c.var, prior))?;
-        wtm_scenario::write_npy_f32(&dir.join("predicted_var.npy"), &grid, &column(|c| c.var, out.predicted))?;
+        wtm_scenario::write_npy_f32(
+            &dir.join("predicted_var.npy"),
+            &grid,
+            &column(|c| c.var, out.predicted),
+        )?;
         wtm_scenario::write_npy_u8(&dir.join("passable.npy"), &grid, out.rover_mask)?;
     }
     Ok(())

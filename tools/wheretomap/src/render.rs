@@ -203,7 +203,13 @@ pub fn render_png(pic: &PlanPicture<'_>) -> Result<Vec<u8>, RenderError> {
     let copter = rgb(COPTER.0, COPTER.1, COPTER.2);
     for o in pic.observations {
         let h = o.footprint_side_m / 2.0;
-        let corners = [(o.x - h, o.y - h), (o.x + h, o.y - h), (o.x + h, o.y + h), (o.x - h, o.y + h), (o.x - h, o.y - h)];
+        let corners = [
+            (o.x - h, o.y - h),
+            (o.x + h, o.y - h),
+            (o.x + h, o.y + h),
+            (o.x - h, o.y + h),
+            (o.x - h, o.y - h),
+        ];
         let pts: Vec<_> = corners.iter().map(|&(x, y)| cv.to_px(x, y)).collect();
         cv.stroke_polyline(&pts, copter, 2.0, None);
     }

@@ -3,10 +3,10 @@
 
 use serde::{Deserialize, Serialize};
 use wtm_belief::Grid;
+use wtm_mission::{MissionSetup, variant_name};
 use wtm_planner::PathCost;
 use wtm_planner::copter::{CopterPlan, Observation};
 use wtm_planner::iteration::{IterationOutcome, StageTimes};
-use wtm_mission::{MissionSetup, variant_name};
 
 /// `grid`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -128,8 +128,6 @@ impl From<&CopterPlan> for CopterJson {
         }
     }
 }
-
-
 
 /// `final`: the last rover path and the copter plan.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

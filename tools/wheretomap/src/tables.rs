@@ -69,7 +69,12 @@ pub fn table2_starts() -> Vec<[f64; 2]> {
 
 fn variant(base: &MissionSetup, o: &Overrides) -> Result<MissionSetup, MissionError> {
     let scenario = apply_overrides(base.scenario.clone(), o)?;
-    MissionSetup::from_parts(scenario, base.scenario_path.clone(), base.site.clone(), Some(base.settings.objective))
+    MissionSetup::from_parts(
+        scenario,
+        base.scenario_path.clone(),
+        base.site.clone(),
+        Some(base.settings.objective),
+    )
 }
 
 fn reduction(setup: &MissionSetup, mission: &mut Mission) -> Result<(f64, Vec<[f64; 3]>), IterationError> {
@@ -78,7 +83,12 @@ fn reduction(setup: &MissionSetup, mission: &mut Mission) -> Result<(f64, Vec<[f
 }
 
 /// Computes both tables; `progress` shows a bar on the terminal.
-pub fn run_tables(scenario: Option<&Path>, overrides: &Overrides, runs: usize, progress: bool) -> Result<Tables, TablesError> {
+pub fn run_tables(
+    scenario: Option<&Path>,
+    overrides: &Overrides,
+    runs: usize,
+    progress: bool,
+) -> Result<Tables, TablesError> {
     if runs == 0 {
         return Err(TablesError::NoRuns);
     }
@@ -87,7 +97,9 @@ pub fn run_tables(scenario: Option<&Path>, overrides: &Overrides, runs: usize, p
     let starts = table2_starts();
     let bar = if progress {
         let b = ProgressBar::new((cameras.len() * 3 + starts.len() * (1 + runs)) as u64);
-        if let Ok(style) = ProgressStyle::with_template("{prefix:>8} [{bar:40}] {pos}/{len} plans, {elapsed} elapsed, eta {eta}") {
+        if let Ok(style) = ProgressStyle::with_template(
+            "{prefix:>8} [{bar:40}] {pos}/{len} plans, {elapsed} elapsed, eta {eta}",
+        ) {
             b.set_style(style.progress_chars("=> "));
         }
         b
@@ -100,7 +112,10 @@ pub fn run_tables(scenario: Option<&Path>, overrides: &Overrides, runs: usize, p
     let mut table1 = Vec::new();
     for camera in &cameras {
         for n in 1..=3 {
-            let setup = variant(&base, &Overrides { camera: Some(camera.clone()), images: Some(n), ..Overrides::default() })?;
+            let setup = variant(
+                &base,
+                &Overrides { camera: Some(camera.clone()), images: Some(n), ..Overrides::default() },
+            )?;
             let (reduction_rate_pct, observations) = reduction(&setup, &mut mission)?;
             table1.push(Table1Row { camera: camera.clone(), n, observations, reduction_rate_pct });
             bar.inc(1);
@@ -112,7 +127,8 @@ pub fn run_tables(scenario: Option<&Path>, overrides: &Overrides, runs: usize, p
     let setups: Vec<(MissionSetup, MissionSetup)> = starts
         .iter()
         .map(|&s| {
-            let proposed = variant(&base, &Overrides { rover_start: Some(s), images: Some(1), ..Overrides::default() })?;
+            let proposed =
+                variant(&base, &Overrides { rover_start: Some(s), images: Some(1), ..Overrides::default() })?;
             let mut random = variant(
                 &base,
                 &Overrides {
@@ -186,12 +202,22 @@ impl Tables {
         let mut s = String::from("Table I: observation positions (OP) and reduction rates\n");
         s.push_str(&format!("{:<10} {:>2}  {:<54} {:>9}\n", "camera", "n", "OP #1 .. #n [m]", "reduction"));
         for r in &self.table1 {
-            let ops: Vec<String> = r.observations.iter().map(|o| format!("({:.1}, {:.1}, {:.1})", o[0], o[1], o[2])).collect();
+            let ops: Vec<String> =
+                r.observations.iter().map(|o| format!("({:.1}, {:.1}, {:.1})", o[0], o[1], o[2])).collect();
             let ops = if ops.is_empty() { "-".to_string() } else { ops.join(" ") };
-            s.push_str(&format!("{:<10} {:>2}  {:<54} {:>8.2} %\n", r.camera, r.n, ops, r.reduction_rate_pct));
+            s.push_str(&format!(
+                "{:<10} {:>2}  {:<54} {:>8.2} %\n",
+                r.camera, r.n, ops, r.reduction_rate_pct
+            ));
         }
-        s.push_str(&format!("\nTable II: reduction rates, n = 1, baseline averaged over {} runs\n", self.runs));
-        s.push_str(&format!("{:<4} {:<14} {:>10} {:>18}\n", "", "rover start", "proposed", "random baseline"));
+        s.push_str(&format!(
+            "\nTable II: reduction rates, n = 1, baseline averaged over {} runs\n",
+            self.runs
+        ));
+        s.push_str(&format!(
+            "{:<4} {:<14} {:>10} {:>18}\n",
+            "", "rover start", "proposed", "random baseline"
+        ));
         for (k, r) in self.table2.iter().enumerate() {
             s.push_str(&format!(
                 "s{:<3} ({:>5.1}, {:>4.1}) {:>9.2} % {:>9.2} % (sd {:.2})\n",

@@ -6,7 +6,12 @@ use wheretomap::bench::rover::{InstructionSource, RoverBenchOptions, run_rover_b
 #[test]
 fn quick_rover_bench_is_well_formed() {
     let json = std::env::temp_dir().join(format!("wtm-bench-rover-test-{}.json", std::process::id()));
-    let opts = RoverBenchOptions { quick: true, json: Some(json.clone()), instructions: InstructionSource::Auto, only_sweep_size: None };
+    let opts = RoverBenchOptions {
+        quick: true,
+        json: Some(json.clone()),
+        instructions: InstructionSource::Auto,
+        only_sweep_size: None,
+    };
     let report = run_rover_bench(&opts).expect("bench runs");
     assert!(report.same_cost, "ours {} vs pathfinding {}", report.ours_cost, report.pathfinding_cost);
     assert!(report.ours_ms > 0.0 && report.pathfinding_ms > 0.0 && report.hull_ms > 0.0);
@@ -22,7 +27,8 @@ fn quick_rover_bench_is_well_formed() {
     for key in ["ours_ms", "pathfinding_ms", "ratio", "same_cost", "hull/solve", "ns/cell", "instr/cell"] {
         assert!(text.contains(key), "display lacks {key}:\n{text}");
     }
-    let parsed: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
+    let parsed: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
     for key in ["ours_ms", "pathfinding_ms", "ratio", "same_cost", "hull_over_solve", "sweep"] {
         assert!(parsed.get(key).is_some(), "json lacks {key}");
     }
@@ -38,7 +44,12 @@ fn quick_rover_bench_is_well_formed() {
 #[ignore = "full bench; run in release with --ignored --nocapture"]
 fn full_rover_bench() {
     let only_sweep_size = std::env::var("WTM_BENCH_ONLY_SIDE").ok().and_then(|s| s.parse().ok());
-    let opts = RoverBenchOptions { quick: false, json: None, instructions: InstructionSource::Auto, only_sweep_size };
+    let opts = RoverBenchOptions {
+        quick: false,
+        json: None,
+        instructions: InstructionSource::Auto,
+        only_sweep_size,
+    };
     let report = run_rover_bench(&opts).expect("bench runs");
     println!("{report}");
 }

@@ -13,7 +13,6 @@ use rand::{Rng, SeedableRng};
 use wheretomap::supervisor::{StatusReport, domain_shm_files, read_status_with};
 use wtm_ipc::{ROVER_PATH, RoverPath};
 
-
 const MEASUREMENTS: usize = 240;
 
 struct Outcome {
@@ -26,8 +25,11 @@ struct Outcome {
 
 /// Records every rover path planned on a fused belief, from a thread that polls the rover
 /// path service (its buffer is small: a reader that looks only at the end would miss it).
+/// Rover paths planned on fused beliefs: (belief seq, cells).
+type SeenPaths = std::sync::Arc<std::sync::Mutex<Vec<(u64, Vec<u32>)>>>;
+
 struct PathWatcher {
-    paths: std::sync::Arc<std::sync::Mutex<Vec<(u64, Vec<u32>)>>>,
+    paths: SeenPaths,
     stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
     thread: Option<std::thread::JoinHandle<()>>,
 }
@@ -40,18 +42,20 @@ impl PathWatcher {
         let (ready_tx, ready_rx) = std::sync::mpsc::channel();
         let thread = std::thread::spawn(move || {
             let config = wtm_ipc::config_for_domain(&d).expect("domain");
-            let node = wtm_ipc::create_node(&config, "chaos-reader", iceoryx2::prelude::SignalHandlingMode::Disabled)
-                .expect("node");
+            let node = wtm_ipc::create_node(
+                &config,
+                "chaos-reader",
+                iceoryx2::prelude::SignalHandlingMode::Disabled,
+            )
+            .expect("node");
             let service = wtm_ipc::open_service::<RoverPath>(&node, &ROVER_PATH).expect("service");
             let sub = wtm_ipc::create_subscriber(&service, &ROVER_PATH).expect("subscriber");
             let _ = ready_tx.send(());
             while !s.load(std::sync::atomic::Ordering::Relaxed) {
                 while let Ok(Some(sample)) = sub.receive() {
                     let r: &RoverPath = sample.payload();
-                    if r.predicted == 0 {
-                        if let Ok(mut v) = p.lock() {
-                            v.push((r.belief_seq, r.path().to_vec()));
-                        }
+                    if let (0, Ok(mut v)) = (r.predicted, p.lock()) {
+                        v.push((r.belief_seq, r.path().to_vec()));
                     }
                 }
                 std::thread::sleep(Duration::from_millis(2));
@@ -78,6 +82,17 @@ fn status(domain: &str) -> Option<StatusReport> {
     read_status_with(domain, Duration::from_secs(1)).ok()
 }
 
+/// The newest fused belief `(seq, last measurement, fingerprint, restarts)` while every
+/// process is running.
+fn settled(domain: &str) -> Option<(u64, u64, String, u64)> {
+    let s = status(domain)?;
+    let b = s.belief.as_ref().filter(|b| !b.predicted)?;
+    s.processes
+        .iter()
+        .all(|p| p.state.as_str() == "running")
+        .then(|| (b.seq, b.source_measurement_seq, b.fingerprint.clone(), s.total_restarts))
+}
+
 fn run(tag: &str, kills: bool) -> Outcome {
     ensure_process_binaries();
     let domain = domain(tag);
@@ -90,19 +105,15 @@ fn run(tag: &str, kills: bool) -> Outcome {
     // `launch --serve` runs the mission day first (its images are fused), then serves.
     let until = Instant::now() + Duration::from_secs(60);
     let already = loop {
-        if let Some(s) = status(&domain) {
-            if s.processes.iter().all(|p| p.state.as_str() == "running") {
-                if let Some(b) = s.belief.as_ref().filter(|b| b.source_measurement_seq > 0) {
-                    break b.source_measurement_seq;
-                }
-            }
+        if let Some((_, fused, _, _)) = settled(&domain).filter(|s| s.1 > 0) {
+            break fused;
         }
         assert!(Instant::now() < until, "the set did not start");
         std::thread::sleep(Duration::from_millis(100));
     };
     let last = already + MEASUREMENTS as u64;
     let watcher = PathWatcher::start(&domain);
-    let mut injector = Command::new(wheretomap())
+    let injector = Command::new(wheretomap())
         .args(["inject", "--domain", &domain, "--scenario", &small(), "--count", &MEASUREMENTS.to_string()])
         .args(["--rate", "60", "--inject-seed", "5", "--timeout", "240"])
         .stdout(Stdio::piped())
@@ -116,7 +127,9 @@ fn run(tag: &str, kills: bool) -> Outcome {
         for _ in 0..16 {
             std::thread::sleep(Duration::from_millis(rng.random_range(150..700)));
             let victim = names[rng.random_range(0..names.len())];
-            if let Some(pid) = status(&domain).and_then(|s| s.processes.iter().find(|p| p.name == victim).and_then(|p| p.pid)) {
+            if let Some(pid) = status(&domain)
+                .and_then(|s| s.processes.iter().find(|p| p.name == victim).and_then(|p| p.pid))
+            {
                 // SAFETY: kill(2) of a process of our own set.
                 unsafe { libc::kill(pid as i32, libc::SIGKILL) };
                 killed += 1;
@@ -131,12 +144,8 @@ fn run(tag: &str, kills: bool) -> Outcome {
     // Wait for the fused belief with every measurement, and rover-nav's path on it.
     let until = Instant::now() + Duration::from_secs(120);
     let (fingerprint, seq, restarts) = loop {
-        if let Some(s) = status(&domain) {
-            if let Some(b) = s.belief.as_ref().filter(|b| b.source_measurement_seq == last && !b.predicted) {
-                if s.processes.iter().all(|p| p.state.as_str() == "running") {
-                    break (b.fingerprint.clone(), b.seq, s.total_restarts);
-                }
-            }
+        if let Some((seq, _, fingerprint, restarts)) = settled(&domain).filter(|s| s.1 == last) {
+            break (fingerprint, seq, restarts);
         }
         assert!(Instant::now() < until, "the set never fused all measurements");
         std::thread::sleep(Duration::from_millis(100));

@@ -74,7 +74,11 @@ fn picture_and_export_are_written() {
     let dir = temp_dir("export");
     let png = dir.join("plan.png");
     let export = dir.join("rasters");
-    plan_json(&dir, "p", &["--png", png.to_str().expect("utf-8"), "--export", export.to_str().expect("utf-8")]);
+    plan_json(
+        &dir,
+        "p",
+        &["--png", png.to_str().expect("utf-8"), "--export", export.to_str().expect("utf-8")],
+    );
     let bytes = std::fs::read(&png).expect("png written");
     assert_eq!(&bytes[..8], b"\x89PNG\r\n\x1a\n");
     for (name, descr) in [
@@ -120,5 +124,7 @@ fn bad_requests_get_clear_errors() {
         assert!(!err.contains("panicked"), "{args:?} panicked: {err}");
     }
     let out = wheretomap(&["plan", "--scenario", "/nonexistent/scenario.toml"]);
-    assert!(!out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scenario.toml"));
+    assert!(
+        !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scenario.toml")
+    );
 }

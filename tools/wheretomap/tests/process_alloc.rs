@@ -23,7 +23,7 @@ use std::time::{Duration, Instant};
 
 use common::*;
 use iceoryx2::prelude::SignalHandlingMode;
-use wheretomap::inject::{ImageRequest, Injector};
+use wheretomap::inject::{ImageRequest, Injector, Pacing};
 use wheretomap::supervisor::{StatusReport, Supervisor, SupervisorOptions, read_status_with};
 use wtm_ipc::{
     BELIEF, COPTER_PLAN, CopterPlan, HEARTBEAT, Heartbeat, PREDICTED_BELIEF, ROVER_PATH, RoverPath,
@@ -196,9 +196,11 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
             &setup,
             &requests,
             1,
-            Duration::from_millis(300),
-            Duration::from_secs(5),
-            Duration::from_secs(60),
+            Pacing {
+                interval: Duration::from_millis(300),
+                resend_after: Duration::from_secs(5),
+                timeout: Duration::from_secs(60),
+            },
             || {},
         )
         .expect("measurements acknowledged");

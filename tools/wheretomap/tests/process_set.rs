@@ -26,7 +26,8 @@ fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
     assert!(out.status.success(), "launch failed: {}", String::from_utf8_lossy(&out.stderr));
     assert!(domain_shm_files(&d).is_empty(), "shared memory left: {:?}", domain_shm_files(&d));
     remove_journal(&d);
-    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
+    let v: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
     assert!(std::fs::metadata(&png).is_ok_and(|m| m.len() > 1000), "picture written");
     let _ = std::fs::remove_file(&json);
     let _ = std::fs::remove_file(&png);
@@ -92,13 +93,16 @@ impl Served {
         Self { child, domain }
     }
 
-    fn wait_status(&self, what: &str, timeout: Duration, ok: impl Fn(&wheretomap::supervisor::StatusReport) -> bool) {
+    fn wait_status(
+        &self,
+        what: &str,
+        timeout: Duration,
+        ok: impl Fn(&wheretomap::supervisor::StatusReport) -> bool,
+    ) {
         let until = Instant::now() + timeout;
         loop {
-            if let Ok(s) = read_status_with(&self.domain, Duration::from_secs(1)) {
-                if ok(&s) {
-                    return;
-                }
+            if read_status_with(&self.domain, Duration::from_secs(1)).is_ok_and(|s| ok(&s)) {
+                return;
             }
             assert!(Instant::now() < until, "timed out waiting for {what}");
             std::thread::sleep(Duration::from_millis(100));
@@ -146,11 +150,14 @@ fn killed_process_is_restarted_and_the_set_carries_on() {
     let out = inject(&set.domain, &["--at", "20,20,4"]);
     assert!(out.contains("accepted 1"), "{out}");
     set.wait_status("the measurement to be fused", Duration::from_secs(30), |s| {
-        s.measurements_fused.is_some_and(|n| n >= 1) && s.belief.as_ref().is_some_and(|b| b.source_measurement_seq >= 1)
+        s.measurements_fused.is_some_and(|n| n >= 1)
+            && s.belief.as_ref().is_some_and(|b| b.source_measurement_seq >= 1)
     });
     // A bad image (altitude out of range) is rejected and counted, never fused.
     let out = inject(&set.domain, &["--at", "20,20,6"]); // above altitude_max_m = 5
     assert!(out.contains("rejected 1"), "{out}");
-    set.wait_status("the rejection to be counted", Duration::from_secs(30), |s| s.measurements_rejected.is_some_and(|n| n >= 1));
+    set.wait_status("the rejection to be counted", Duration::from_secs(30), |s| {
+        s.measurements_rejected.is_some_and(|n| n >= 1)
+    });
     set.stop();
 }

@@ -325,7 +325,8 @@ impl RoverPlanner {
 
         // The surrogate path: the answer for the surrogate objective, the incumbent (and the
         // reported baseline) for the quantile objective.
-        let (surrogate, _) = self.probe_backward(&q, Weighting::Surrogate { z: model.z_p() }, &least, Record::Nothing)?;
+        let (surrogate, _) =
+            self.probe_backward(&q, Weighting::Surrogate { z: model.z_p() }, &least, Record::Nothing)?;
         probes += 1;
         settled += self.search.settled;
         std::mem::swap(&mut self.scratch, &mut self.best);
@@ -553,7 +554,13 @@ impl RoverPlanner {
     }
 
     /// A forward hull probe at slope `lambda`, guided by the end probes' exact weights.
-    fn probe_hull(&mut self, q: &Query<'_>, lambda: f64, start_mean: f64, start_var: f64) -> Result<PathCost, RoverError> {
+    fn probe_hull(
+        &mut self,
+        q: &Query<'_>,
+        lambda: f64,
+        start_mean: f64,
+        start_var: f64,
+    ) -> Result<PathCost, RoverError> {
         let hb = HullBound { sums_mean: &self.sums_mean, sums_var: &self.sums_var, start_mean, start_var };
         let max_step = self.max_step(Weighting::Lambda(lambda), &self.least);
         if !self.search.forward_hull(q, lambda, &hb, max_step) {

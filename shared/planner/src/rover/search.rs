@@ -178,7 +178,8 @@ const HULL_SCALE: f64 = 1.0 - 1e-9;
 /// The [`HullBound`] at cell `(x, y)` with table entry `t`.
 #[inline(always)]
 fn hull_h(t: ToGoal, plan_stamp: u32, hb: &HullBound<'_>, lambda: f64, x: u32, y: u32) -> f64 {
-    let hm = if t.stamp_mean == plan_stamp { t.mean } else { (hb.start_mean - hb.sums_mean.eval(x, y)).max(0.0) };
+    let hm =
+        if t.stamp_mean == plan_stamp { t.mean } else { (hb.start_mean - hb.sums_mean.eval(x, y)).max(0.0) };
     let hv = if t.stamp_var == plan_stamp { t.var } else { (hb.start_var - hb.sums_var.eval(x, y)).max(0.0) };
     HULL_SCALE * (hm + lambda * hv)
 }
@@ -488,17 +489,29 @@ impl Search {
         // Monomorphise the hot loop per weighting, so the weight is inlined branch-free.
         match (weighting, record) {
             (Weighting::Surrogate { z }, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, max_step, move |c, s| Weighting::Surrogate { z }.coefficients(c, s))
+                self.backward_with::<0>(q, towards_start, max_step, move |c, s| {
+                    Weighting::Surrogate { z }.coefficients(c, s)
+                })
             }
             (Weighting::Lambda(l), Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, max_step, move |c, s| Weighting::Lambda(l).coefficients(c, s))
+                self.backward_with::<1>(q, towards_start, max_step, move |c, s| {
+                    Weighting::Lambda(l).coefficients(c, s)
+                })
             }
             (Weighting::VarianceOnly, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, max_step, |c, s| Weighting::VarianceOnly.coefficients(c, s))
+                self.backward_with::<2>(q, towards_start, max_step, |c, s| {
+                    Weighting::VarianceOnly.coefficients(c, s)
+                })
             }
-            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
-            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
-            (w, Record::Var) => self.backward_with::<2>(q, towards_start, max_step, move |c, s| w.coefficients(c, s)),
+            (w, Record::Nothing) => {
+                self.backward_with::<0>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+            }
+            (w, Record::Mean) => {
+                self.backward_with::<1>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+            }
+            (w, Record::Var) => {
+                self.backward_with::<2>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+            }
         }
     }
 
@@ -588,7 +601,13 @@ impl Search {
     /// A forward hull probe for weight `c mu + lambda c^2 var`, guided by the end probes'
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`].
-    pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>, max_step: f64) -> bool {
+    pub(crate) fn forward_hull(
+        &mut self,
+        q: &Query<'_>,
+        lambda: f64,
+        hb: &HullBound<'_>,
+        max_step: f64,
+    ) -> bool {
         self.next_generation();
         let open = self.generation << 1;
         let closed = open | 1;

@@ -1,10 +1,10 @@
 //! Benchmarks of `wheretomap bench ...`: each runs in one process and prints its figures;
 //! none asserts a time.
 
+pub mod copter;
+pub mod flight;
 pub mod ipc;
 pub mod rover;
-pub mod flight;
-pub mod copter;
 
 use std::path::PathBuf;
 

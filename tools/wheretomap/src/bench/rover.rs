@@ -186,15 +186,17 @@ pub fn synthetic_site(seed: u64, side: u32) -> Result<SyntheticSite, BenchError>
         .collect();
     let extent = side as f64 * res;
     let count = (25 * grid.cells() / 640_000).max(1);
-    let hazards: Vec<(f64, f64, f64)> =
-        (0..count).map(|_| (rng.uniform(0.0, extent), rng.uniform(0.0, extent), rng.uniform(1.0, 6.0))).collect();
+    let hazards: Vec<(f64, f64, f64)> = (0..count)
+        .map(|_| (rng.uniform(0.0, extent), rng.uniform(0.0, extent), rng.uniform(1.0, 6.0)))
+        .collect();
     let ends = [(extent / 8.0, extent / 8.0), (extent * 7.0 / 8.0, extent * 7.0 / 8.0)];
     let mut cells = Vec::with_capacity(grid.cells());
     let mut passable = Vec::with_capacity(grid.cells());
     for iy in 0..side {
         for ix in 0..side {
             let (x, y) = grid.centre(ix, iy);
-            let f: f64 = waves.iter().map(|&(kx, ky, ph, amp)| amp * (kx * x + ky * y + ph).cos()).sum::<f64>() / 3.0;
+            let f: f64 =
+                waves.iter().map(|&(kx, ky, ph, amp)| amp * (kx * x + ky * y + ph).cos()).sum::<f64>() / 3.0;
             let jitter = rng.uniform(0.9, 1.1) as f32;
             let (mean, var) = if f < -0.5 {
                 (0.4, 0.01)
@@ -207,7 +209,8 @@ pub fn synthetic_site(seed: u64, side: u32) -> Result<SyntheticSite, BenchError>
             };
             cells.push(BeliefCell { mean: mean * jitter, var: var * jitter });
             let clear = ends.iter().any(|&(cx, cy)| (x - cx).powi(2) + (y - cy).powi(2) < 9.0);
-            let hazard = !clear && hazards.iter().any(|&(hx, hy, r)| (x - hx).powi(2) + (y - hy).powi(2) < r * r);
+            let hazard =
+                !clear && hazards.iter().any(|&(hx, hy, r)| (x - hx).powi(2) + (y - hy).powi(2) < r * r);
             passable.push(u8::from(!hazard));
         }
     }
@@ -304,7 +307,8 @@ impl<'a> Edges<'a> {
         path.windows(2)
             .map(|p| {
                 let d = p[1] as i64 - p[0] as i64;
-                let k = MOVES.iter().position(|&(dx, dy)| dx as i64 + dy as i64 * w == d).expect("8-neighbours");
+                let k =
+                    MOVES.iter().position(|&(dx, dy)| dx as i64 + dy as i64 * w == d).expect("8-neighbours");
                 self.weight(k, p[1])
             })
             .sum()
@@ -349,7 +353,8 @@ impl PerfCounter {
         // struct perf_event_attr (PERF_ATTR_SIZE_VER5 = 112 bytes): type, size, config,
         // ..., flags at byte 40: disabled (bit 0), exclude_kernel (5), exclude_hv (6).
         let mut attr = [0u64; 14];
-        attr[0] = 0 /* PERF_TYPE_HARDWARE */ | (112u64 << 32);
+        // Low half: type PERF_TYPE_HARDWARE (0); high half: the size.
+        attr[0] = 112u64 << 32;
         attr[1] = 1; // PERF_COUNT_HW_INSTRUCTIONS
         attr[5] = 1 | (1 << 5) | (1 << 6);
         // SAFETY: a valid, fully initialised perf_event_attr of the declared size; the
@@ -419,7 +424,7 @@ fn callgrind_instructions(side: u32) -> Result<u64, BenchError> {
     let _ = std::fs::remove_file(&out);
     text.lines()
         .find_map(|l| l.strip_prefix("summary:").or_else(|| l.strip_prefix("totals:")))
-        .and_then(|v| v.trim().split_whitespace().next()?.parse().ok())
+        .and_then(|v| v.split_whitespace().next()?.parse().ok())
         .ok_or_else(|| BenchError::Callgrind("no summary line".into()))
 }
 
@@ -429,9 +434,11 @@ fn sweep_row(side: u32, reps: usize, perf: Option<&PerfCounter>) -> Result<Sweep
     let mut planner = RoverPlanner::new(site.grid, 8 * side as usize);
     let mut settled = 0;
     let ms = time_ms(reps, || settled = callgrind_solve(&mut planner, &model, &site));
-    let instructions = perf.and_then(|p| p.count(|| {
-        callgrind_solve(&mut planner, &model, &site);
-    }));
+    let instructions = perf.and_then(|p| {
+        p.count(|| {
+            callgrind_solve(&mut planner, &model, &site);
+        })
+    });
     let cells = site.grid.cells() as u64;
     Ok(SweepRow {
         side,
@@ -453,7 +460,15 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
         let mut planner = RoverPlanner::new(site.grid, 8 * side as usize);
         let settled = callgrind_solve(&mut planner, &model, &site);
         let cells = site.grid.cells() as u64;
-        let row = SweepRow { side, cells, ms: 0.0, ns_per_cell: 0.0, settled, instructions: None, instructions_per_cell: None };
+        let row = SweepRow {
+            side,
+            cells,
+            ms: 0.0,
+            ns_per_cell: 0.0,
+            settled,
+            instructions: None,
+            instructions_per_cell: None,
+        };
         return Ok(empty_report(opts, row));
     }
     let (side, reps, sweep_sides): (u32, usize, &[u32]) =
@@ -468,17 +483,26 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
     let ours_ms = time_ms(reps, || {
         ours_settled = callgrind_solve(&mut planner, &model, &site);
     });
-    let ours = planner.plan(&model, &site.cells, &site.passable, site.start, site.goal, RoverObjective::Surrogate)?;
+    let ours = planner.plan(
+        &model,
+        &site.cells,
+        &site.passable,
+        site.start,
+        site.goal,
+        RoverObjective::Surrogate,
+    )?;
     let ours_cost = edges.path_weight(ours.path);
     let j_surrogate = ours.cost.j;
     let goal = site.goal;
     let mut reference = None;
     let pathfinding_ms = time_ms(reps, || {
-        reference = pathfinding::directed::dijkstra::dijkstra(&site.start, |&u| edges.successors(u), |&u| u == goal);
+        reference =
+            pathfinding::directed::dijkstra::dijkstra(&site.start, |&u| edges.successors(u), |&u| u == goal);
     });
     let (ref_path, ref_cost) = reference.ok_or(BenchError::NoReferencePath)?;
     debug_assert_eq!(ref_path.last(), Some(&goal));
-    let same_cost = (ours_cost - ref_cost.0).abs() <= COST_TOLERANCE * ref_cost.0.abs().max(f64::MIN_POSITIVE);
+    let same_cost =
+        (ours_cost - ref_cost.0).abs() <= COST_TOLERANCE * ref_cost.0.abs().max(f64::MIN_POSITIVE);
 
     // The exact-quantile hull search.
     let mut hull_probes = 0;
@@ -507,8 +531,12 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
         sweep.push(row);
     }
     let instruction_source = match (opts.instructions, &perf) {
-        (InstructionSource::Callgrind, _) => "callgrind (child process, collection inside the solve only)".to_string(),
-        (InstructionSource::Auto, Some(_)) => "perf_event_open (user-mode instructions of the solve)".to_string(),
+        (InstructionSource::Callgrind, _) => {
+            "callgrind (child process, collection inside the solve only)".to_string()
+        }
+        (InstructionSource::Auto, Some(_)) => {
+            "perf_event_open (user-mode instructions of the solve)".to_string()
+        }
         (InstructionSource::Auto, None) => {
             "none: perf_event_open unavailable here; use --instructions callgrind".to_string()
         }
@@ -538,7 +566,8 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
     };
     if let Some(path) = &opts.json {
         let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text).map_err(|source| BenchError::Io { path: path.display().to_string(), source })?;
+        std::fs::write(path, text)
+            .map_err(|source| BenchError::Io { path: path.display().to_string(), source })?;
     }
     Ok(report)
 }
@@ -573,22 +602,42 @@ impl fmt::Display for RoverBenchReport {
         writeln!(
             f,
             "  ours_ms {:.2}  pathfinding_ms {:.2}  ratio {:.1}x  same_cost {} (ours {:.9}, pathfinding {:.9}, rel tol {:e})",
-            self.ours_ms, self.pathfinding_ms, self.ratio, self.same_cost, self.ours_cost, self.pathfinding_cost, self.cost_tolerance
+            self.ours_ms,
+            self.pathfinding_ms,
+            self.ratio,
+            self.same_cost,
+            self.ours_cost,
+            self.pathfinding_cost,
+            self.cost_tolerance
         )?;
-        writeln!(f, "  ours settled {} of {} cells; median of {} runs", self.ours_settled, self.side as u64 * self.side as u64, self.reps)?;
+        writeln!(
+            f,
+            "  ours settled {} of {} cells; median of {} runs",
+            self.ours_settled,
+            self.side as u64 * self.side as u64,
+            self.reps
+        )?;
         writeln!(
             f,
             "  hull_ms {:.2} ({} searches)  hull/solve {:.1} (target <= 12)  J surrogate {:.6}  J quantile {:.6}",
             self.hull_ms, self.hull_probes, self.hull_over_solve, self.j_surrogate, self.j_quantile
         )?;
         writeln!(f, "  scaling (instructions: {}):", self.instruction_source)?;
-        writeln!(f, "    {:>6} {:>10} {:>10} {:>10} {:>10} {:>14} {:>10}", "side", "cells", "ms", "ns/cell", "settled", "instructions", "instr/cell")?;
+        writeln!(
+            f,
+            "    {:>6} {:>10} {:>10} {:>10} {:>10} {:>14} {:>10}",
+            "side", "cells", "ms", "ns/cell", "settled", "instructions", "instr/cell"
+        )?;
         for r in &self.sweep {
             let (i, ipc) = match (r.instructions, r.instructions_per_cell) {
                 (Some(i), Some(p)) => (i.to_string(), format!("{p:.1}")),
                 _ => ("-".into(), "-".into()),
             };
-            writeln!(f, "    {:>6} {:>10} {:>10.3} {:>10.2} {:>10} {:>14} {:>10}", r.side, r.cells, r.ms, r.ns_per_cell, r.settled, i, ipc)?;
+            writeln!(
+                f,
+                "    {:>6} {:>10} {:>10.3} {:>10.2} {:>10} {:>14} {:>10}",
+                r.side, r.cells, r.ms, r.ns_per_cell, r.settled, i, ipc
+            )?;
         }
         Ok(())
     }
