@@ -147,7 +147,11 @@ fn run(tag: &str, kills: bool) -> Outcome {
         if let Some((seq, _, fingerprint, restarts)) = settled(&domain).filter(|s| s.1 == last) {
             break (fingerprint, seq, restarts);
         }
-        assert!(Instant::now() < until, "the set never fused all measurements");
+        assert!(
+            Instant::now() < until,
+            "the set never fused all {last} measurements; status: {}",
+            status(&domain).map_or("unavailable".to_string(), |s| s.to_string())
+        );
         std::thread::sleep(Duration::from_millis(100));
     };
     let until = Instant::now() + Duration::from_secs(120);

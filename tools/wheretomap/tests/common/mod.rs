@@ -23,14 +23,11 @@ pub fn wheretomap() -> PathBuf {
 
 static BUILD: Once = Once::new();
 
-/// Makes sure the three process binaries sit beside the wheretomap binary (they belong to
-/// other packages, which `cargo test -p wheretomap` does not build).
+/// Makes sure the three process binaries beside the wheretomap binary are built from the
+/// current sources (they belong to other packages, which `cargo test -p wheretomap` does not
+/// build; an up-to-date build is a no-op).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
-        let dir = wheretomap().parent().map(Path::to_path_buf).unwrap_or_default();
-        if ["map-fusion", "rover-nav", "copter-sched"].iter().all(|b| dir.join(b).is_file()) {
-            return;
-        }
         let mut cmd = Command::new(env!("CARGO"));
         cmd.current_dir(root()).args(["build", "-p", "map-fusion", "-p", "rover-nav", "-p", "copter-sched"]);
         if !cfg!(debug_assertions) {
