@@ -113,10 +113,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             if !path.is_current_version() || path.status != plan_status::OK {
                 continue;
             }
-            // Hold the newest fused belief (releasing the older sample first).
-            while let Ok(Some(s)) = belief_sub.receive() {
-                if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() {
-                    belief = Some(s);
+            // Hold the newest fused belief. One sample may be borrowed at a time, so the held
+            // one is released only when a newer one is waiting.
+            while belief_sub.has_samples().unwrap_or(false) {
+                belief = None;
+                match belief_sub.receive() {
+                    Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
+                        belief = Some(s);
+                    }
+                    Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
+                    _ => break,
                 }
             }
             let Some(b) = &belief else { continue };

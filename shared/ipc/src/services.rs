@@ -92,12 +92,11 @@ pub const BELIEF: ServiceSpec = ServiceSpec {
     qos: PubSubQos {
         history_size: 1,
         subscriber_max_buffer_size: 1,
-        // copter-sched holds the belief it plans on while it looks for a newer one.
-        subscriber_max_borrowed_samples: 2,
+        subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,
-        // rover-nav, copter-sched, and room for status, inject, a Python client and a tool.
-        max_subscribers: 6,
+        // rover-nav, copter-sched, and two readers (status, inject, a Python client).
+        max_subscribers: 4,
         max_nodes: MAX_NODES,
         enable_safe_overflow: true,
     },
