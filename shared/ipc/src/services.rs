@@ -95,8 +95,9 @@ pub const BELIEF: ServiceSpec = ServiceSpec {
         subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,
-        // rover-nav, copter-sched, and two readers (status, inject, a Python client).
-        max_subscribers: 4,
+        // rover-nav, copter-sched, two readers (status, inject, a Python client), and one slot
+        // for a crashed reader's port until the supervisor has cleaned its dead node.
+        max_subscribers: 5,
         max_nodes: MAX_NODES,
         enable_safe_overflow: true,
     },

@@ -97,7 +97,7 @@ impl Served {
         &self,
         what: &str,
         timeout: Duration,
-        ok: impl Fn(&wheretomap::supervisor::StatusReport) -> bool,
+        mut ok: impl FnMut(&wheretomap::supervisor::StatusReport) -> bool,
     ) {
         let until = Instant::now() + timeout;
         loop {
@@ -136,9 +136,12 @@ fn killed_process_is_restarted_and_the_set_carries_on() {
     };
     set.wait_status("the set to run", Duration::from_secs(60), |s| all_running(s) && s.belief.is_some());
     for victim in ["rover-nav", "map-fusion", "copter-sched"] {
-        let status = read_status_with(&set.domain, Duration::from_secs(2)).expect("status");
-        let p = status.processes.iter().find(|p| p.name == victim).expect("listed");
-        let (pid, restarts) = (p.pid.expect("running"), p.restarts);
+        let mut found = None;
+        set.wait_status(&format!("{victim}'s pid"), Duration::from_secs(30), |s| {
+            found = s.processes.iter().find(|p| p.name == victim).and_then(|p| Some((p.pid?, p.restarts)));
+            found.is_some()
+        });
+        let Some((pid, restarts)) = found else { panic!("{victim} not listed") };
         // SAFETY: kill(2) of a process of our set.
         unsafe { libc::kill(pid as i32, libc::SIGKILL) };
         set.wait_status(&format!("{victim} to be restarted"), Duration::from_secs(60), |s| {
