@@ -27,13 +27,7 @@ wtm_runtime::install_counting_allocator!();
 const NAME: &str = "copter-sched";
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            wtm_log!(NAME, "fatal: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    wtm_runtime::process_main(NAME, run)
 }
 
 /// The iteration in progress.

@@ -42,13 +42,7 @@ fn default_journal_dir(domain: &str) -> std::path::PathBuf {
 }
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            wtm_log!(NAME, "fatal: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    wtm_runtime::process_main(NAME, run)
 }
 
 /// The belief and the bookkeeping of what has been fused.

@@ -24,13 +24,7 @@ wtm_runtime::install_counting_allocator!();
 const NAME: &str = "rover-nav";
 
 fn main() -> ExitCode {
-    match run() {
-        Ok(()) => ExitCode::SUCCESS,
-        Err(e) => {
-            wtm_log!(NAME, "fatal: {e}");
-            ExitCode::FAILURE
-        }
-    }
+    wtm_runtime::process_main(NAME, run)
 }
 
 /// Keeps only the newest valid sample of a subscriber.

@@ -23,3 +23,18 @@ pub mod test_process;
 pub use alloc::{AllocationProbe, CountingAllocator, ProbeScope, allocations, counting_installed};
 pub use args::CommonArgs;
 pub use harness::{Cycle, Flow, Harness, RunExit, RuntimeError, Wake};
+
+/// The `main` of every process of the set: runs `run`, logs a fatal error with the process
+/// name and turns it into a failing exit code (the supervisor then restarts the process).
+pub fn process_main(
+    name: &str,
+    run: impl FnOnce() -> Result<(), Box<dyn std::error::Error>>,
+) -> std::process::ExitCode {
+    match run() {
+        Ok(()) => std::process::ExitCode::SUCCESS,
+        Err(e) => {
+            wtm_log!(name, "fatal: {e}");
+            std::process::ExitCode::FAILURE
+        }
+    }
+}
