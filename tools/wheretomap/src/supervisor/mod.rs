@@ -920,20 +920,26 @@ fn clean_stale(
         dead += wtm_ipc::cleanup_dead_nodes(config)?;
         let alive: Vec<_> = wtm_ipc::list_nodes(config)?.into_iter().filter(|n| n.state != "dead").collect();
         if alive.is_empty() {
-            break;
-        }
-        if Instant::now() >= end {
+            // A short-lived reader (`wheretomap status` polled in a loop, a client waiting for
+            // the set to come up) can create its node between the listing above and the
+            // check inside `remove_domain_resources`; that is a retry, not a busy domain.
+            match wtm_ipc::remove_domain_resources(config) {
+                Ok(c) => {
+                    return Ok(StaleCleanup {
+                        dead_nodes_cleaned: dead + c.dead_nodes_cleaned,
+                        services_removed: c.services_removed,
+                        global_mgmt_removed: c.global_mgmt_removed,
+                    });
+                }
+                Err(wtm_ipc::IpcError::DomainInUse { .. }) if Instant::now() < end => {}
+                Err(e) => return Err(e.into()),
+            }
+        } else if Instant::now() >= end {
             let nodes = alive.iter().map(|n| format!("{}({})", n.name, n.pid)).collect::<Vec<_>>().join(", ");
             return Err(SupervisorError::DomainInUse { domain: domain.into(), nodes });
         }
         std::thread::sleep(Duration::from_millis(20));
     }
-    let c = wtm_ipc::remove_domain_resources(config)?;
-    Ok(StaleCleanup {
-        dead_nodes_cleaned: dead + c.dead_nodes_cleaned,
-        services_removed: c.services_removed,
-        global_mgmt_removed: c.global_mgmt_removed,
-    })
 }
 
 /// Files in `/dev/shm` whose name starts with `<domain>_` (read-only listing, for reports
