@@ -316,7 +316,7 @@ impl RoverPlanner {
     ) -> Result<RoverSolution<'_>, RoverError> {
         let least = self.validate(model, cells, passable, start, goal)?;
         self.least = least;
-        let q = Query { model, cells, passable, start, goal };
+        let q = Query { model, cells, start, goal };
         self.sums.prepare_plan(&self.grid, model, start);
         self.max_c = self.max_coefficient(model, start);
         self.search.next_plan();
@@ -487,33 +487,48 @@ impl RoverPlanner {
             let (x, y) = g.centre(ix, iy);
             return Err(RoverError::GoalKeepOut { ix, iy, x, y });
         }
-        let mut least = LeastBelief {
-            mean: f64::INFINITY,
-            var: f64::INFINITY,
-            surrogate: f64::INFINITY,
-            max_mean: 0.0,
-            max_var: 0.0,
-            max_surrogate: 0.0,
-        };
-        for (i, (c, &p)) in cells.iter().zip(passable).enumerate() {
-            if p == 0 {
-                continue;
-            }
-            let ok = c.mean.is_finite() && c.var.is_finite() && c.mean >= 0.0 && c.var >= 0.0;
-            if !ok {
+        // One branch-free pass over the grid (it vectorises): the least and largest mean
+        // and variance over the passable cells, and whether any passable cell is invalid
+        // (NaN, infinite or negative). Only on that error path is the grid scanned again
+        // to name the first bad cell.
+        let (mut mean_lo, mut var_lo, mut mean_hi, mut var_hi) =
+            (f32::INFINITY, f32::INFINITY, 0.0f32, 0.0f32);
+        let mut bad = false;
+        for (c, &p) in cells.iter().zip(passable) {
+            let on = p != 0;
+            let valid = c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX;
+            bad |= on & !valid;
+            let (m, v) = if on { (c.mean, c.var) } else { (f32::INFINITY, f32::INFINITY) };
+            mean_lo = mean_lo.min(m);
+            var_lo = var_lo.min(v);
+            let (m, v) = if on { (c.mean, c.var) } else { (0.0, 0.0) };
+            mean_hi = mean_hi.max(m);
+            var_hi = var_hi.max(v);
+        }
+        if bad {
+            let found = cells.iter().zip(passable).position(|(c, &p)| {
+                p != 0 && !(c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX)
+            });
+            if let Some(i) = found {
                 let (ix, iy) = g.coords(i as u32);
+                let c = cells[i];
                 return Err(RoverError::InvalidBelief { ix, iy, mean: c.mean, var: c.var });
             }
-            let (mu, var) = (c.mean as f64, c.var as f64);
-            least.mean = least.mean.min(mu);
-            least.var = least.var.min(var);
-            let surr = mu + z * var.sqrt();
-            least.surrogate = least.surrogate.min(surr);
-            least.max_mean = least.max_mean.max(mu);
-            least.max_var = least.max_var.max(var);
-            least.max_surrogate = least.max_surrogate.max(surr);
-            self.search.set_surrogate(i, surr);
         }
+        let (mean, var) = (mean_lo as f64, var_lo as f64);
+        let (max_mean, max_var) = (mean_hi as f64, var_hi as f64);
+        // `mu + z sqrt(var)` is increasing in both, so the least mean and least variance
+        // (possibly of different cells) bound every cell's surrogate below, and the largest
+        // ones bound it above; no per-cell square root is needed.
+        let least = LeastBelief {
+            mean,
+            var,
+            surrogate: mean + z * var.sqrt(),
+            max_mean,
+            max_var,
+            max_surrogate: max_mean + z * max_var.sqrt(),
+        };
+        self.search.prepare_moves(passable);
         Ok(least)
     }
 

@@ -11,15 +11,17 @@
 //! expensive part and lets the search flood the cheap region around the start (the old
 //! forward search settled ~90 % of an 800 x 800 map, the backward one ~10-30 %).
 //!
-//! **Queue:** a monotone radix heap on the `u64` bit patterns of the non-negative `f64`
-//! keys (for non-negative floats the bit order is the numeric order), with 65 buckets of
-//! intrusive doubly-linked lists threaded through the per-cell records: push and
-//! decrease-key are O(1), a pop is amortised O(64 / cell), capacity is exactly the grid
-//! (each cell is in at most one bucket), and the order is exact (it pops the least key;
-//! equal keys in LIFO order, deterministic). A consistent bound makes the popped keys
-//! non-decreasing; a key that f64 rounding puts an ulp below the last popped key is
-//! clamped up to it, which keeps the heap valid and changes only the order of keys equal
-//! up to rounding.
+//! **Queue:** an exact circular bucket queue with intrusive lists through the per-cell
+//! records (see [`Search`]): push and decrease-key are O(1), capacity is exactly the grid,
+//! and it pops the least key, equal keys in list order (deterministic). A consistent bound
+//! makes the popped keys non-decreasing; a key that f64 rounding puts an ulp below the
+//! last popped key is taken at once, which changes only the order of keys equal up to
+//! rounding.
+//!
+//! **Per-cell work:** the legal moves of every cell are one byte of a table built when the
+//! passability map changes (not per plan); the bound at a cell is evaluated once, when the
+//! cell is first reached, and kept in its record; the surrogate coefficient is computed
+//! when a cell is settled.
 //!
 //! Everything here works in preallocated arrays sized to the grid when the planner is
 //! built; cells are "reset" lazily by a generation stamp, so a probe costs what it reaches.
@@ -47,12 +49,13 @@ pub(crate) enum Weighting {
 
 impl Weighting {
     /// `(alpha, beta)` of a cell: the weight of entering it is `c (alpha + beta c)`.
-    /// `surr` is the cell's precomputed `mu + z_p sqrt(var)`.
+    /// The surrogate's `mu + z_p sqrt(var)` is computed here, once per settled cell, rather
+    /// than tabulated for the whole grid per plan (a probe settles a fraction of it).
     #[inline(always)]
-    fn coefficients(self, cell: BeliefCell, surr: f64) -> (f64, f64) {
+    fn coefficients(self, cell: BeliefCell) -> (f64, f64) {
         let (mu, var) = (cell.mean as f64, cell.var as f64);
         match self {
-            Weighting::Surrogate { .. } => (surr, 0.0),
+            Weighting::Surrogate { z } => (mu + z * var.sqrt(), 0.0),
             Weighting::Lambda(lambda) => (mu, lambda * var),
             Weighting::VarianceOnly => (0.0, var),
         }
@@ -97,7 +100,6 @@ pub(crate) struct LeastBelief {
 pub(crate) struct Query<'a> {
     pub model: &'a CostModel,
     pub cells: &'a [BeliefCell],
-    pub passable: &'a [u8],
     pub start: u32,
     pub goal: u32,
 }
@@ -109,14 +111,16 @@ const OVERFLOW: u32 = u32::MAX;
 const BUCKETS_PER_CELL: f64 = 2.0;
 
 /// Per-cell search record (32 bytes, so one relaxation touches one cache line): the
-/// weight, the queue key and links, the stamp and the queue slot.
+/// weight, the bound, the queue links, the stamp and the queue slot.
 #[derive(Debug, Clone, Copy)]
 #[repr(C)]
 struct Node {
     /// Best known weight from the search's source.
     g: f64,
-    /// Queue key `g + h` while open.
-    key: f64,
+    /// The probe's bound `h` at the cell, computed once when the cell is first reached;
+    /// the queue key is `g + h` (recomputed where needed, so a decrease-key does not
+    /// evaluate the bound again).
+    h: f64,
     /// Bucket list links while open.
     next: u32,
     prev: u32,
@@ -129,7 +133,7 @@ struct Node {
 
 impl Default for Node {
     fn default() -> Self {
-        Self { g: 0.0, key: 0.0, next: NIL, prev: NIL, stamp: 0, slot: 0 }
+        Self { g: 0.0, h: 0.0, next: NIL, prev: NIL, stamp: 0, slot: 0 }
     }
 }
 
@@ -214,8 +218,16 @@ pub(crate) struct Search {
     generation: u32,
     /// Cells settled by the last probe.
     pub settled: u64,
-    /// Per plan: `mu + z_p sqrt(var)` of each passable cell (the surrogate's `alpha`).
-    surr: Vec<f64>,
+    /// Per cell: bit `n` set if the move to neighbour `cell + MOVES[n]` is legal (see
+    /// [`Search::prepare_moves`]), so the hot loops test one byte instead of up to eight
+    /// passability reads with edge checks.
+    joined: Vec<u8>,
+    /// The passability map `joined` was built from (rebuilt only when it changes, which
+    /// onboard is rare: hazards and the landing keep-out move seldom).
+    joined_from: Vec<u8>,
+    joined_valid: bool,
+    /// `passable` as 0/1 with a one-cell zero border, `(width + 2) x (height + 2)`.
+    padded: Vec<u8>,
     /// Per plan: the end probes' exact weights to the goal.
     to_goal: Vec<ToGoal>,
     plan_stamp: u32,
@@ -238,16 +250,59 @@ impl Search {
             last_key: 0.0,
             generation: 0,
             settled: 0,
-            surr: vec![0.0; n],
+            joined: vec![0; n],
+            joined_from: vec![0; n],
+            joined_valid: false,
+            padded: vec![0; (grid.width as usize + 2) * (grid.height as usize + 2)],
             to_goal: vec![ToGoal::default(); n],
             plan_stamp: 0,
         }
     }
 
-    /// Per plan: stores a passable cell's surrogate coefficient.
-    #[inline]
-    pub(crate) fn set_surrogate(&mut self, cell: usize, value: f64) {
-        self.surr[cell] = value;
+    /// Per plan: makes the legal-move table match `passable` (same length as the grid,
+    /// checked by the caller). Compares first and rebuilds only if the map changed.
+    pub(crate) fn prepare_moves(&mut self, passable: &[u8]) {
+        if self.joined_valid && self.joined_from.as_slice() == passable {
+            return;
+        }
+        self.joined_from.copy_from_slice(passable);
+        // A copy with a one-cell impassable border, as 0/1 bytes, so every neighbour read
+        // below is in bounds without edge tests and the row loop vectorises.
+        let w = self.grid.width as usize;
+        let pw = w + 2;
+        for (y, row) in passable.chunks_exact(w).enumerate() {
+            let out = &mut self.padded[(y + 1) * pw + 1..(y + 1) * pw + 1 + w];
+            for (o, &p) in out.iter_mut().zip(row) {
+                *o = (p != 0) as u8;
+            }
+        }
+        let pad = &self.padded;
+        for (y, out) in self.joined.chunks_exact_mut(w).enumerate() {
+            let c = (y + 1) * pw + 1;
+            let row = |dy: isize, dx: isize| {
+                let o = (c as isize + dy * pw as isize + dx) as usize;
+                &pad[o..o + w]
+            };
+            let (ce, e, wst) = (row(0, 0), row(0, 1), row(0, -1));
+            let (n, ne, nw) = (row(1, 0), row(1, 1), row(1, -1));
+            let (s, se, sw) = (row(-1, 0), row(-1, 1), row(-1, -1));
+            for x in 0..w {
+                // The planner's rule: in the map, passable, and for a diagonal both
+                // orthogonals it passes beside passable (symmetric, so it serves both
+                // search directions). Bit order = MOVES order.
+                let (e, n, wst, s) = (e[x], n[x], wst[x], s[x]);
+                let m = e
+                    | (e & n & ne[x]) << 1
+                    | n << 2
+                    | (n & wst & nw[x]) << 3
+                    | wst << 4
+                    | (wst & s & sw[x]) << 5
+                    | s << 6
+                    | (s & e & se[x]) << 7;
+                out[x] = m * ce[x];
+            }
+        }
+        self.joined_valid = true;
     }
 
     /// Per plan: starts a new stamp for the end probes' tables.
@@ -335,7 +390,6 @@ impl Search {
             (OVERFLOW, head)
         };
         let n = &mut self.nodes[v as usize];
-        n.key = key;
         n.next = head;
         n.prev = NIL;
         n.slot = slot;
@@ -370,7 +424,7 @@ impl Search {
         let ring = self.heads.len() as u64;
         let slot = self.nodes[v as usize].slot;
         if slot != OVERFLOW && a - self.cur < ring && (a & (ring - 1)) as u32 == slot {
-            self.nodes[v as usize].key = key;
+            // Same bucket: the key lives in g and h, nothing to move.
         } else {
             self.q_unlink(v);
             self.q_push(v, key);
@@ -410,7 +464,7 @@ impl Search {
         self.overflow_min = u64::MAX;
         while e != NIL {
             let n = self.nodes[e as usize];
-            self.q_push(e, n.key);
+            self.q_push(e, n.g + n.h);
             e = n.next;
         }
     }
@@ -430,13 +484,15 @@ impl Search {
             let slot = (p as usize) & (self.heads.len() - 1);
             let mut e = self.heads[slot];
             let mut best = e;
-            let mut best_key = self.nodes[e as usize].key;
+            let n0 = self.nodes[e as usize];
+            let mut best_key = n0.g + n0.h;
             while best_key > self.last_key {
                 e = self.nodes[e as usize].next;
                 if e == NIL {
                     break;
                 }
-                let k = self.nodes[e as usize].key;
+                let n = self.nodes[e as usize];
+                let k = n.g + n.h;
                 if k < best_key {
                     best = e;
                     best_key = k;
@@ -450,34 +506,11 @@ impl Search {
 
     // ---- searches ---------------------------------------------------------------------
 
-    /// Which of the 8 neighbours `cell + MOVES[n]` are joined to `cell` by a legal move
-    /// (in the map, passable, and for a diagonal both orthogonals it passes beside
-    /// passable; the rule is symmetric, so it serves both directions).
-    #[inline(always)]
-    fn joined(&self, pass: &[u8], ui: usize, ux: u32, uy: u32) -> [bool; 8] {
-        let (w, h) = (self.grid.width, self.grid.height);
-        let wu = w as usize;
-        let e = ux + 1 < w && pass[ui + 1] != 0;
-        let n = uy + 1 < h && pass[ui + wu] != 0;
-        let wst = ux > 0 && pass[ui - 1] != 0;
-        let s = uy > 0 && pass[ui - wu] != 0;
-        [
-            e,
-            e && n && pass[ui + wu + 1] != 0,
-            n,
-            n && wst && pass[ui + wu - 1] != 0,
-            wst,
-            wst && s && pass[ui - wu - 1] != 0,
-            s,
-            s && e && pass[ui - wu + 1] != 0,
-        ]
-    }
-
     /// A backward probe: A* from the goal to the start on the reversed grid, guided by the
     /// start-centred ring bound `towards_start`. Returns the least weight from the start to
     /// the goal, or `None` if the start is unreachable. The path is read from the start
     /// through [`Search::cell_move`]. With `record`, every settled cell's exact weight to
-    /// the goal is kept for the hull bound.
+    /// the goal is kept for the hull bound. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn backward(
         &mut self,
         q: &Query<'_>,
@@ -489,28 +522,28 @@ impl Search {
         // Monomorphise the hot loop per weighting, so the weight is inlined branch-free.
         match (weighting, record) {
             (Weighting::Surrogate { z }, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, max_step, move |c, s| {
-                    Weighting::Surrogate { z }.coefficients(c, s)
+                self.backward_with::<0>(q, towards_start, max_step, move |c| {
+                    Weighting::Surrogate { z }.coefficients(c)
                 })
             }
             (Weighting::Lambda(l), Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, max_step, move |c, s| {
-                    Weighting::Lambda(l).coefficients(c, s)
+                self.backward_with::<1>(q, towards_start, max_step, move |c| {
+                    Weighting::Lambda(l).coefficients(c)
                 })
             }
             (Weighting::VarianceOnly, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, max_step, |c, s| {
-                    Weighting::VarianceOnly.coefficients(c, s)
+                self.backward_with::<2>(q, towards_start, max_step, |c| {
+                    Weighting::VarianceOnly.coefficients(c)
                 })
             }
             (w, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+                self.backward_with::<0>(q, towards_start, max_step, move |c| w.coefficients(c))
             }
             (w, Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+                self.backward_with::<1>(q, towards_start, max_step, move |c| w.coefficients(c))
             }
             (w, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, max_step, move |c, s| w.coefficients(c, s))
+                self.backward_with::<2>(q, towards_start, max_step, move |c| w.coefficients(c))
             }
         }
     }
@@ -521,7 +554,7 @@ impl Search {
         q: &Query<'_>,
         bound: &StartBound,
         max_step: f64,
-        coefficients: impl Fn(BeliefCell, f64) -> (f64, f64),
+        coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) -> Option<f64> {
         self.next_generation();
         let open = self.generation << 1;
@@ -531,14 +564,14 @@ impl Search {
         let (sx, sy) = self.grid.coords(q.start);
         let wi = w as i64;
         let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
-        let pass = q.passable;
         let plan_stamp = self.plan_stamp;
 
         let gi = q.goal as usize;
-        self.nodes[gi].g = 0.0;
-        self.nodes[gi].stamp = open;
         let (gx, gy) = self.grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
+        self.nodes[gi].g = 0.0;
+        self.nodes[gi].h = k0;
+        self.nodes[gi].stamp = open;
         self.q_start(k0, k0 * 1.5, max_step);
         self.q_push(q.goal, k0);
 
@@ -558,16 +591,15 @@ impl Search {
                 return Some(gv);
             }
             let (vx, vy) = (v % w, v / w);
-            let joined = self.joined(pass, vi, vx, vy);
-            let (alpha, beta) = coefficients(q.cells[vi], self.surr[vi]);
+            let (alpha, beta) = coefficients(q.cells[vi]);
             // Same expression as CostModel::for_each_step, so the coefficient is the one
             // the exact evaluation uses.
             let tx = (vx as f64 - sx as f64) * res;
             let ty = (vy as f64 - sy as f64) * res;
-            for n in 0..8 {
-                if !joined[n] {
-                    continue;
-                }
+            let mut joined = self.joined[vi];
+            while joined != 0 {
+                let n = joined.trailing_zeros() as usize;
+                joined &= joined - 1;
                 let u = (vi as i64 + offsets[n]) as usize;
                 let node = self.nodes[u];
                 if node.stamp == closed {
@@ -579,19 +611,17 @@ impl Search {
                 let ng = gv + c * (alpha + beta * c);
                 if node.stamp != open {
                     let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                    let key = ng + bound.eval(ux, uy);
+                    let h = bound.eval(ux, uy);
                     let nu = &mut self.nodes[u];
                     nu.g = ng;
+                    nu.h = h;
                     nu.stamp = open;
                     self.moves[u] = k as u8;
-                    self.q_push(u as u32, key);
+                    self.q_push(u as u32, ng + h);
                 } else if ng < node.g {
-                    let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                    let key = ng + bound.eval(ux, uy);
-                    let nu = &mut self.nodes[u];
-                    nu.g = ng;
+                    self.nodes[u].g = ng;
                     self.moves[u] = k as u8;
-                    self.q_decrease(u as u32, key);
+                    self.q_decrease(u as u32, ng + node.h);
                 }
             }
         }
@@ -600,7 +630,7 @@ impl Search {
 
     /// A forward hull probe for weight `c mu + lambda c^2 var`, guided by the end probes'
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
-    /// goal through [`Search::cell_move`].
+    /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn forward_hull(
         &mut self,
         q: &Query<'_>,
@@ -616,12 +646,12 @@ impl Search {
         let (sx, sy) = self.grid.coords(q.start);
         let wi = w as i64;
         let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
-        let pass = q.passable;
         let plan_stamp = self.plan_stamp;
         let si = q.start as usize;
-        self.nodes[si].g = 0.0;
-        self.nodes[si].stamp = open;
         let k0 = hull_h(self.to_goal[si], plan_stamp, hb, lambda, sx, sy);
+        self.nodes[si].g = 0.0;
+        self.nodes[si].h = k0;
+        self.nodes[si].stamp = open;
         self.q_start(k0, k0 * 1.05, max_step);
         self.q_push(q.start, k0);
 
@@ -634,11 +664,10 @@ impl Search {
             }
             let gu = self.nodes[ui].g;
             let (ux, uy) = (u % w, u / w);
-            let joined = self.joined(pass, ui, ux, uy);
-            for k in 0..8 {
-                if !joined[k] {
-                    continue;
-                }
+            let mut joined = self.joined[ui];
+            while joined != 0 {
+                let k = joined.trailing_zeros() as usize;
+                joined &= joined - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
                 let node = self.nodes[v];
                 if node.stamp == closed {
@@ -652,18 +681,17 @@ impl Search {
                 let cell = q.cells[v];
                 let ng = gu + c * (cell.mean as f64 + lambda * c * cell.var as f64);
                 if node.stamp != open {
-                    let key = ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
+                    let h = hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
                     let nv = &mut self.nodes[v];
                     nv.g = ng;
+                    nv.h = h;
                     nv.stamp = open;
                     self.moves[v] = k as u8;
-                    self.q_push(v as u32, key);
+                    self.q_push(v as u32, ng + h);
                 } else if ng < node.g {
-                    let key = ng + hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
-                    let nv = &mut self.nodes[v];
-                    nv.g = ng;
+                    self.nodes[v].g = ng;
                     self.moves[v] = k as u8;
-                    self.q_decrease(v as u32, key);
+                    self.q_decrease(v as u32, ng + node.h);
                 }
             }
         }

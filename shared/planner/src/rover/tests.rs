@@ -56,18 +56,10 @@ fn astar_equals_plain_dijkstra() {
     for iy in 3..17 {
         passable[grid.index(12, iy) as usize] = 0;
     }
-    let q = Query {
-        model: &m,
-        cells: &cells,
-        passable: &passable,
-        start: grid.index(2, 2),
-        goal: grid.index(27, 15),
-    };
+    let q = Query { model: &m, cells: &cells, start: grid.index(2, 2), goal: grid.index(27, 15) };
     let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3, ..LeastBelief::default() };
     let mut search = Search::new(grid);
-    for (i, c) in cells.iter().enumerate() {
-        search.set_surrogate(i, c.mean as f64 + m.z_p() * (c.var as f64).sqrt());
-    }
+    search.prepare_moves(&passable);
     search.next_plan();
     let mut sums = StartBound::new(&grid);
     sums.prepare_plan(&grid, &m, q.start);
@@ -172,4 +164,38 @@ fn start_equal_goal_is_the_single_cell() {
         assert_eq!(sol.cost.mean, m.trace_wp0());
         assert_eq!(sol.cost.var, 0.0);
     }
+}
+
+/// The legal-move table is cached across plans: a changed passability map must rebuild
+/// it (a wall added between two plans is respected), and the same map must give the same
+/// path as a fresh planner.
+#[test]
+fn move_table_follows_a_changed_map() {
+    let grid = Grid::new(9, 9, 1.0).expect("grid");
+    let m = model(0.95);
+    let cells = vec![BeliefCell { mean: 1.0, var: 0.1 }; 81];
+    let mut passable = vec![1u8; 81];
+    let (start, goal) = (grid.index(0, 4), grid.index(8, 4));
+    let mut planner = RoverPlanner::new(grid, 81);
+    let open = planner
+        .plan(&m, &cells, &passable, start, goal, RoverObjective::Surrogate)
+        .expect("open")
+        .path
+        .to_vec();
+    assert!(open.contains(&grid.index(4, 4)), "straight line expected: {open:?}");
+    // A wall at x = 4 with one gap at the top row.
+    for iy in 0..8 {
+        passable[grid.index(4, iy) as usize] = 0;
+    }
+    let walled = planner.plan(&m, &cells, &passable, start, goal, RoverObjective::Surrogate).expect("walled");
+    assert!(walled.path.contains(&grid.index(4, 8)), "must pass the gap: {:?}", walled.path);
+    assert!(walled.path.iter().all(|&c| passable[c as usize] != 0));
+    let walled = walled.path.to_vec();
+    let mut fresh = RoverPlanner::new(grid, 81);
+    let again = fresh.plan(&m, &cells, &passable, start, goal, RoverObjective::Surrogate).expect("fresh");
+    assert_eq!(again.path, walled.as_slice());
+    passable.iter_mut().for_each(|p| *p = 1);
+    let reopened =
+        planner.plan(&m, &cells, &passable, start, goal, RoverObjective::Surrogate).expect("reopened");
+    assert_eq!(reopened.path, open.as_slice());
 }
