@@ -3,8 +3,9 @@
 //!
 //! - **Belief:** a deterministic synthetic 0.2 m belief of our own (smooth terrain classes
 //!   from a sum of plane waves: bedrock, regolith, rock field, sand; impassable hazard
-//!   disks, ~25 per 800 x 800), the same construction as the planner's tests. The
-//!   scenario crate is being rewritten concurrently, so the bench does not depend on it.
+//!   disks, ~25 per 800 x 800), the same construction as the planner's tests. It is built
+//!   at any side (the scaling sweep needs 200^2 .. 1600^2 grids, which the scenario's
+//!   generator does not make), so the bench does not use the default scenario.
 //! - **Edge costs:** the surrogate weight of entering `v` by move `k`,
 //!   `CostModel::step_coefficient(k, t_v) * (mu_v + z_p sqrt(var_v))`, in `f64`, the same
 //!   function for both; pathfinding gets it as an `f64` newtype ordered by `total_cmp`.
