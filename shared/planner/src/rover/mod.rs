@@ -16,7 +16,8 @@
 //!   give its two ends; between hull points `a` and `b` the probe
 //!   `lambda = (M_b - M_a) / (V_a - V_b)` either finds a point strictly below the segment
 //!   (a new vertex, which splits it) or proves the segment a hull edge. No path between `a`
-//!   and `b` has `J` below `M_a + z_p sqrt(V_b)`, so segments are visited best bound first
+//!   and `b` has `J` below `M_a + z_p sqrt(V_b)` (MODEL's bound; we use a tighter one from
+//!   the probes' supporting lines, see `segment_bound`), so segments are visited best bound first
 //!   and the search stops when the best bound reaches the best `J` found. The surrogate
 //!   path is probed first and kept as the incumbent, so `J(quantile) <= J(surrogate)`
 //!   holds even if the probe budget runs out.
@@ -215,8 +216,55 @@ struct HullPoint {
 struct Segment {
     a: HullPoint,
     b: HullPoint,
-    /// `M_a + z_p sqrt(V_b)`: no path between `a` and `b` has a smaller `J`.
+    /// The `lambda` whose probe found `a` (0 for the least-`M` end) and `b`
+    /// (`f64::INFINITY` for the least-`V` end).
+    la: f64,
+    lb: f64,
+    /// No path between `a` and `b` has a smaller `J` ([`segment_bound`]).
     bound: f64,
+}
+
+impl Segment {
+    fn new(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> Self {
+        Self { a, b, la, lb, bound: segment_bound(a, la, b, lb, z) }
+    }
+}
+
+/// Relative slack of [`segment_bound`]'s refined corner against rounding.
+const SEGMENT_BOUND_SLACK: f64 = 1e-9;
+
+/// A lower bound of `J` over the paths whose `(M, V)` could still be a hull vertex between
+/// `a` and `b`.
+///
+/// MODEL.md's bound is `M_a + z_p sqrt(V_b)`, `J` at the corner `(M_a, V_b)` of the
+/// rectangle spanned by `a` and `b`. **Departure (tighter, still exact):** `a` minimised
+/// `M + la V` over all paths, so every path has `M + la V >= M_a + la V_a`; likewise for `b`
+/// and `lb`. An unexplored vertex therefore lies in the triangle between the segment and
+/// these two supporting lines, whose third corner `p` is the lines' intersection (inside
+/// the rectangle, so `J(p) >= J(M_a, V_b)`). `J` is concave, so its least value on the
+/// triangle is at a corner: the bound is `min(J(a), J(b), J(p))`. `a` and `b` are known
+/// paths, so the incumbent is at most `min(J(a), J(b))` and the search stops exactly when
+/// `J(p)` reaches it. For the first segment (`la = 0`, `lb = infinity`) `p` is the
+/// rectangle's corner and the bound is MODEL's. It prunes the near-degenerate segments
+/// that MODEL's bound keeps probing; the optimum found is the same. `J(p)` is
+/// shrunk by a relative `1e-9` so the rounding of `p` cannot prune a segment that holds a
+/// better path (improvements below that are far below the cost model's own precision).
+fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {
+    let corner = a.mean + z * b.var.max(0.0).sqrt();
+    let (m, v) = if lb.is_infinite() {
+        (a.mean + la * (a.var - b.var), b.var)
+    } else {
+        // M + la V = M_a + la V_a and M + lb V = M_b + lb V_b, with la < lb.
+        let v = ((a.mean + la * a.var) - (b.mean + lb * b.var)) / (la - lb);
+        (a.mean + la * (a.var - v), v)
+    };
+    if !(m.is_finite() && v.is_finite()) || a.mean > b.mean || b.var > a.var {
+        return corner;
+    }
+    let (m, v) = (m.clamp(a.mean, b.mean), v.clamp(b.var, a.var));
+    let j = |m: f64, v: f64| m + z * v.max(0.0).sqrt();
+    let least = j(a.mean, a.var).min(j(b.mean, b.var)).min(j(m, v) * (1.0 - SEGMENT_BOUND_SLACK));
+    corner.max(least)
 }
 
 /// The rover planner. Build it once per grid; each [`plan`](RoverPlanner::plan) reuses
@@ -384,7 +432,7 @@ impl RoverPlanner {
         let (pa, pb) = (HullPoint { mean: a.mean, var: a.var }, HullPoint { mean: b.mean, var: b.var });
         // If the least-M path also has the least V (up to rounding), it is optimal.
         if pa.var > pb.var && pb.mean > pa.mean {
-            self.segments.push(Segment { a: pa, b: pb, bound: pa.mean + z * pb.var.sqrt() });
+            self.segments.push(Segment::new(pa, 0.0, pb, f64::INFINITY, z));
         }
         let mut proven = true;
         let mut hull_probes = 0usize;
@@ -424,10 +472,9 @@ impl RoverPlanner {
             if below && between {
                 // At most one segment is removed and two added per probe; the capacity is
                 // max_hull_probes + 1, and it is checked so the push never reallocates.
-                for s in [
-                    Segment { a: seg.a, b: pc, bound: seg.a.mean + z * pc.var.sqrt() },
-                    Segment { a: pc, b: seg.b, bound: pc.mean + z * seg.b.var.sqrt() },
-                ] {
+                for s in
+                    [Segment::new(seg.a, seg.la, pc, lambda, z), Segment::new(pc, lambda, seg.b, seg.lb, z)]
+                {
                     if s.bound < best.j && self.segments.len() <= self.max_hull_probes {
                         self.segments.push(s);
                     } else if s.bound < best.j {

@@ -199,3 +199,54 @@ fn move_table_follows_a_changed_map() {
         planner.plan(&m, &cells, &passable, start, goal, RoverObjective::Surrogate).expect("reopened");
     assert_eq!(reopened.path, open.as_slice());
 }
+
+/// `segment_bound` is a valid lower bound: on random point sets standing in for the
+/// achievable `(M, V)` pairs, every point below a segment (one the dichotomic search would
+/// still have to find) has `J` at least the segment's bound, and the bound is never looser
+/// than MODEL's corner bound.
+#[test]
+fn segment_bound_is_valid_and_tighter_than_the_corner() {
+    let mut seed = 0x2545_f491_4f6c_dd1du64;
+    let mut unit = || {
+        seed ^= seed << 13;
+        seed ^= seed >> 7;
+        seed ^= seed << 17;
+        (seed >> 11) as f64 / (1u64 << 53) as f64
+    };
+    let z = 1.645;
+    let mut tighter = 0;
+    for _ in 0..200 {
+        let pts: Vec<HullPoint> =
+            (0..40).map(|_| HullPoint { mean: 1.0 + 3.0 * unit(), var: 0.01 + 2.0 * unit() }).collect();
+        let argmin = |lambda: f64| {
+            let key = |p: &HullPoint| {
+                if lambda.is_infinite() { (p.var, p.mean) } else { (p.mean + lambda * p.var, p.var) }
+            };
+            *pts.iter().min_by(|x, y| key(x).partial_cmp(&key(y)).expect("finite")).expect("points")
+        };
+        let mut stack = vec![(argmin(0.0), 0.0, argmin(f64::INFINITY), f64::INFINITY)];
+        while let Some((a, la, b, lb)) = stack.pop() {
+            if !(a.var > b.var && b.mean > a.mean) {
+                continue;
+            }
+            let bound = segment_bound(a, la, b, lb, z);
+            let corner = a.mean + z * b.var.sqrt();
+            assert!(bound >= corner, "looser than MODEL's bound: {bound} < {corner}");
+            tighter += (bound > corner * (1.0 + 1e-6)) as usize;
+            let lambda = (b.mean - a.mean) / (a.var - b.var);
+            let line = a.mean + lambda * a.var;
+            for q in &pts {
+                if q.mean + lambda * q.var < line - 1e-12 {
+                    let j = q.mean + z * q.var.sqrt();
+                    assert!(j >= bound, "point {q:?} with J {j} below bound {bound} of {a:?}-{b:?}");
+                }
+            }
+            let c = argmin(lambda);
+            if c.mean + lambda * c.var < line - 1e-12 {
+                stack.push((a, la, c, lambda));
+                stack.push((c, lambda, b, lb));
+            }
+        }
+    }
+    assert!(tighter > 0, "the refined corner never tightened the bound");
+}
