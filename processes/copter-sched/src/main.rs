@@ -20,7 +20,7 @@ use wtm_ipc::{
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
-use wtm_runtime::{CommonArgs, Flow, Harness, wtm_log};
+use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
 
 wtm_runtime::install_counting_allocator!();
 
@@ -100,7 +100,11 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     // Every wake-up, the heartbeat's too, looks at the input: a sample can arrive without a
     // notification (sent while a restarted peer was still connecting).
-    let exit = harness.run(&[&path_listen], |cycle, _wake| {
+    let exit = harness.run(&[&path_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            // Connection set-up in idle time (it allocates), not inside a planning cycle.
+            wtm_ipc::update_connections(&[&belief_sub, &path_sub, &plan_pub, &plan_notify]);
+        }
         while let Ok(Some(path_sample)) = path_sub.receive() {
             cycle.set_state(process_state::BUSY);
             let path: &RoverPath = path_sample.payload();

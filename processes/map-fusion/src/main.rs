@@ -16,7 +16,6 @@
 
 use std::process::ExitCode;
 
-use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_belief::{BeliefCell, CellReading, validate_readings};
 use wtm_ipc::{
     BELIEF, BeliefHeader, BeliefPublisher, COPTER_PLAN, CopterMeasurement, CopterPlan,
@@ -234,9 +233,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 
     let exit = harness.run(&[&measurement_listen, &plan_listen], |cycle, wake| {
         if matches!(wake, Wake::Heartbeat) {
-            // A (re)started reader gets the history sample only when the publisher next
-            // touches its connections.
-            let _ = belief_pub.update_connections();
+            // Connection set-up in idle time (it allocates), and a (re)started reader gets
+            // the history sample now rather than at the next fusion.
+            wtm_ipc::update_connections(&[
+                &belief_pub,
+                &belief_notify,
+                &predicted_pub,
+                &predicted_notify,
+                &measurement_sub,
+                &ack_pub,
+                &ack_notify,
+                &plan_sub,
+            ]);
         }
         // Samples can arrive without a notification (a sample sent while a restarted peer was
         // still connecting), so every wake-up, the heartbeat's too, looks at both inputs.
@@ -267,8 +275,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 reason,
                 _reserved: 0,
             };
-            if let Ok(s) = ack_pub.loan_uninit() {
-                let _ = s.write_payload(ack).send();
+            if let Ok(mut s) = wtm_ipc::loan_zeroed(&ack_pub) {
+                *s.payload_mut() = ack;
+                let _ = s.send();
             }
             let _ = ack_notify.notify();
             cycle.set_measurements(f.fused, f.rejected);

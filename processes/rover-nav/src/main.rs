@@ -9,7 +9,6 @@
 
 use std::process::ExitCode;
 
-use iceoryx2::port::update_connections::UpdateConnections;
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
     plan_status, process_id, process_state,
@@ -119,9 +118,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     // notification (sent while a restarted peer was still connecting).
     let exit = harness.run(&[&belief_listen, &predicted_listen], |cycle, wake| {
         if matches!(wake, Wake::Heartbeat) {
-            // A late reader (a tool, a restarted copter-sched) gets the current path only
-            // when the publisher next touches its connections.
-            let _ = path_pub.update_connections();
+            // Connection set-up in idle time (it allocates), and a late reader (a tool, a
+            // restarted copter-sched) gets the current path now rather than at the next plan.
+            wtm_ipc::update_connections(&[&belief_sub, &predicted_sub, &path_pub, &path_notify]);
         }
         // Fused beliefs first: a new one makes every older prediction stale.
         if let Some(s) = newest(&belief_sub, grid.cells()) {

@@ -303,6 +303,33 @@ pub fn list_services(config: &Config) -> Result<Vec<(String, &'static str)>, Ipc
     Ok(out)
 }
 
+/// Samples loaned through this crate's helpers ([`send_belief_with`], [`loan_zeroed`]) in
+/// this process. iceoryx2 0.10 allocates once per loan (an `Rc` of the sample's
+/// bookkeeping, `port/details/chunk_mut_shared_state.rs`), so a process's allocations after
+/// start-up are accounted for exactly when they equal its loans.
+static LOANS: AtomicU64 = AtomicU64::new(0);
+
+fn count_loan() {
+    LOANS.fetch_add(1, Ordering::Relaxed);
+}
+
+/// Samples this process has loaned through this crate's helpers so far.
+pub fn loans_made() -> u64 {
+    LOANS.load(Ordering::Relaxed)
+}
+
+/// Brings every port's connections up to date with the peers that came or went. A port
+/// otherwise does it lazily, on its next send or receive, and setting up a connection
+/// allocates (names, shared-memory handles); the processes call this on every heartbeat so
+/// that happens in idle time rather than inside a planning cycle, and so that a late reader
+/// gets a publisher's history sample without waiting for the next send. Errors (a peer that
+/// vanished mid-update) are left for the next call.
+pub fn update_connections(ports: &[&dyn iceoryx2::port::update_connections::UpdateConnections]) {
+    for port in ports {
+        let _ = port.update_connections();
+    }
+}
+
 /// What [`remove_domain_resources`] did.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct DomainCleanup {

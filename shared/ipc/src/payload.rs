@@ -274,6 +274,8 @@ pub struct MeasurementAck {
     pub _reserved: u32,
 }
 versioned!(MeasurementAck, 1);
+// SAFETY: integer fields only; all-zero is a valid (if not current-version) ack.
+unsafe impl ZeroInit for MeasurementAck {}
 
 // ---------------------------------------------------------------------------------------------
 // plans
@@ -444,7 +446,7 @@ pub mod process_state {
 /// Liveness and load figures of one process (service `wheretomap/heartbeat`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::Heartbeat::v1")]
+#[type_name("wheretomap::health::Heartbeat::v2")]
 pub struct Heartbeat {
     /// Must equal [`Heartbeat::VERSION`].
     pub version: u32,
@@ -460,14 +462,19 @@ pub struct Heartbeat {
     pub worst_cycle_ns: u64,
     /// Last cycle, nanoseconds.
     pub last_cycle_ns: u64,
-    /// Heap allocations since start-up finished (should stay 0 in steady state).
+    /// Heap allocations since start-up finished, the harness's own heartbeat sends excluded.
+    /// With iceoryx2 0.10 it equals `loans_since_startup` in steady state (one `Rc` per
+    /// loaned sample, inside iceoryx2); anything above that is the process's own.
     pub allocations_since_startup: u64,
     /// Measurements fused (map-fusion; 0 elsewhere).
     pub measurements_fused: u64,
     /// Measurements rejected (map-fusion; 0 elsewhere).
     pub measurements_rejected: u64,
+    /// Samples the process loaned from its publishers since start-up finished (through
+    /// [`crate::send_belief_with`], [`crate::loan_zeroed`]; heartbeats excluded).
+    pub loans_since_startup: u64,
 }
-versioned!(Heartbeat, 1);
+versioned!(Heartbeat, 2);
 
 // ---------------------------------------------------------------------------------------------
 // supervisor status
@@ -497,7 +504,7 @@ pub mod supervised_state {
 /// One supervised process in [`SupervisorStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisedProcess::v1")]
+#[type_name("wheretomap::health::SupervisedProcess::v2")]
 pub struct SupervisedProcess {
     /// Index in the configured process list.
     pub index: u32,
@@ -529,7 +536,7 @@ pub struct SupervisedProcess {
 /// periodically and on every state change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisorStatus::v1")]
+#[type_name("wheretomap::health::SupervisorStatus::v2")]
 pub struct SupervisorStatus {
     /// Must equal [`SupervisorStatus::VERSION`].
     pub version: u32,
@@ -548,7 +555,7 @@ pub struct SupervisorStatus {
     /// First `count` entries valid.
     pub processes: [SupervisedProcess; MAX_SUPERVISED],
 }
-versioned!(SupervisorStatus, 1);
+versioned!(SupervisorStatus, 2);
 
 // ---------------------------------------------------------------------------------------------
 // layout checks
@@ -563,8 +570,8 @@ const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<Measuremen
 const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
 const _: () = assert!(size_of::<Observation>() == 40 && align_of::<Observation>() == 8);
 const _: () = assert!(size_of::<CopterPlan>() == 1136 && align_of::<CopterPlan>() == 8);
-const _: () = assert!(size_of::<Heartbeat>() == 64 && align_of::<Heartbeat>() == 8);
-const _: () = assert!(size_of::<SupervisedProcess>() == 144 && align_of::<SupervisedProcess>() == 8);
+const _: () = assert!(size_of::<Heartbeat>() == 72 && align_of::<Heartbeat>() == 8);
+const _: () = assert!(size_of::<SupervisedProcess>() == 152 && align_of::<SupervisedProcess>() == 8);
 const _: () = assert!(
-    size_of::<SupervisorStatus>() == 40 + 144 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
+    size_of::<SupervisorStatus>() == 40 + 152 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
 );

@@ -298,6 +298,7 @@ pub fn send_belief_with(
 ) -> Result<bool, IpcError> {
     let n = header.cell_count();
     let mut sample = publisher.loan_slice_uninit(n).map_err(|e| IpcError::Loan { source: e })?;
+    crate::count_loan();
     *sample.user_header_mut() = *header;
     let cells = sample.payload_mut();
     if cells.len() != n || !fill(cells) {
@@ -375,6 +376,7 @@ pub fn loan_zeroed<T: Debug + ZeroCopySend + ZeroInit>(
     publisher: &TypedPublisher<T>,
 ) -> Result<SampleMut<IpcService, T, ()>, IpcError> {
     let mut sample = publisher.loan_uninit().map_err(|e| IpcError::Loan { source: e })?;
+    crate::count_loan();
     let slot: &mut MaybeUninit<T> = sample.payload_mut();
     // SAFETY: writes size_of::<T>() zero bytes into memory owned by the loaned sample.
     unsafe { core::ptr::write_bytes(slot.as_mut_ptr(), 0, 1) };

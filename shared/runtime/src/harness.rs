@@ -186,6 +186,8 @@ pub struct Harness {
     pid: u32,
     heartbeat_period: Duration,
     alloc_baseline: Option<u64>,
+    /// `wtm_ipc::loans_made()` at the end of start-up.
+    loan_baseline: u64,
     /// Allocations made by the harness's own heartbeat sends (excluded from the figure).
     own_allocations: core::cell::Cell<u64>,
     cycle: Cycle,
@@ -226,6 +228,7 @@ impl Harness {
             pid: std::process::id(),
             heartbeat_period: args.heartbeat_period,
             alloc_baseline: None,
+            loan_baseline: 0,
             own_allocations: core::cell::Cell::new(0),
             cycle: Cycle { state: process_state::STARTING, ..Cycle::default() },
         };
@@ -274,6 +277,7 @@ impl Harness {
         self.cycle.set_state(process_state::IDLE);
         self.after_cycle();
         self.alloc_baseline = Some(allocations());
+        self.loan_baseline = wtm_ipc::loans_made();
         self.own_allocations.set(0);
         // publish the `IDLE` heartbeat now that the baseline is set (figure 0)
         let _ = self.publish_heartbeat();
@@ -289,6 +293,16 @@ impl Harness {
             .unwrap_or(0)
     }
 
+    /// Samples the process loaned through wtm_ipc's helpers since
+    /// [`Harness::startup_complete`] (0 before it); the heartbeat's own send is not one.
+    pub fn loans_since_startup(&self) -> u64 {
+        if self.alloc_baseline.is_some() {
+            wtm_ipc::loans_made().saturating_sub(self.loan_baseline)
+        } else {
+            0
+        }
+    }
+
     /// The heartbeat as it would be published now.
     pub fn heartbeat(&self) -> Heartbeat {
         Heartbeat {
@@ -302,6 +316,7 @@ impl Harness {
             allocations_since_startup: self.allocations_since_startup(),
             measurements_fused: self.cycle.measurements_fused,
             measurements_rejected: self.cycle.measurements_rejected,
+            loans_since_startup: self.loans_since_startup(),
         }
     }
 

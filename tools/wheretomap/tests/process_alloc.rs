@@ -9,10 +9,11 @@
 //! iceoryx2-cal's `SingleThreaded` = `Rc::new` (a 48-byte heap block, freed when the sample
 //! is sent or dropped); the thread-safe variants use `MutexProtected` (`Arc::new`), so no
 //! service variant and no publisher or service setting avoids it. The harness subtracts its
-//! own heartbeat sends; every other send is the process's own, so with the loans alone the
-//! figure would grow by exactly the samples each process sends. The growth is measured
-//! between two quiet points with every reader already connected (a new reader makes the
-//! publishers set up connections, which allocates too).
+//! own heartbeat sends, and the heartbeat also reports `loans_since_startup` (samples loaned
+//! through wtm_ipc's helpers). The processes bring every port's connections up to date on
+//! each heartbeat (connection set-up allocates), so a working cycle's only allocations are
+//! the loans: this test checks that allocations grow by exactly the loans between two quiet
+//! points with every reader already connected.
 
 mod common;
 
@@ -84,7 +85,7 @@ struct Seen {
 }
 
 #[test]
-fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
+fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
     ensure_process_binaries();
     let domain = domain("alloc");
     let bin_dir = wheretomap().parent().map(Path::to_path_buf).expect("binary directory");
@@ -147,9 +148,9 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
             .expect("sub");
     let mut injector = Injector::connect(&domain).expect("injector");
     // Newest figures per process: [map-fusion, rover-nav, copter-sched].
-    let mut figures = [0u64; 3];
+    let mut figures = [(0u64, 0u64); 3];
     let mut fused_seq = 0u64;
-    let observe = |seen: &mut Seen, figures: &mut [u64; 3], fused_seq: &mut u64| {
+    let observe = |seen: &mut Seen, figures: &mut [(u64, u64); 3], fused_seq: &mut u64| {
         poll(seen);
         while let Ok(Some(s)) = heartbeats.receive() {
             let h = *s.payload();
@@ -159,7 +160,7 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
                 process_id::COPTER_SCHED => 2,
                 _ => continue,
             };
-            figures[slot] = h.allocations_since_startup;
+            figures[slot] = (h.allocations_since_startup, h.loans_since_startup);
         }
         while let Ok(Some(s)) = beliefs.receive() {
             *fused_seq = (*fused_seq).max(s.user_header().seq);
@@ -167,7 +168,7 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
     };
     // Quiescence: no new output and no new figure for 2 s (every reader is connected now, so
     // what follows is the loop's own work).
-    let quiesce = |seen: &mut Seen, figures: &mut [u64; 3], fused_seq: &mut u64| {
+    let quiesce = |seen: &mut Seen, figures: &mut [(u64, u64); 3], fused_seq: &mut u64| {
         let mut last_change = Instant::now();
         let until = Instant::now() + Duration::from_secs(60);
         while last_change.elapsed() < Duration::from_secs(2) {
@@ -232,10 +233,12 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
     let mut lines = Vec::new();
     for (k, (name, sends)) in expected.iter().enumerate() {
         lines.push(format!(
-            "{name}: allocations_since_startup {} at the baseline, {} after 3 measurements (+{}), {sends} own sends in between; read_status reports {:?}",
+            "{name}: allocations/loans since start-up {:?} at the baseline, {:?} after 3 measurements \
+             (+{} allocations, +{} loans), {sends} own sends seen in between; read_status reports {:?}",
             at_baseline[k],
             figures[k],
-            figures[k] - figures0[k],
+            figures[k].0 - figures0[k].0,
+            figures[k].1 - figures0[k].1,
             reported(name)
         ));
     }
@@ -243,18 +246,20 @@ fn process_allocations_after_startup_are_reported_and_bounded_below_by_sends() {
     drop((paths, plans, predicted, node));
     stop.store(true, Ordering::Relaxed);
     supervisor.join().expect("supervisor thread");
-    // Every send is one iceoryx2 loan, so the sends are a floor of the growth. The exact
-    // equality the loans alone would give does NOT hold yet: measured on this set over the
-    // three measurements, map-fusion grew by 135 (debug) / 49 (release) allocations for 7
-    // sends and rover-nav by 46 / 45 for 5 sends; the source of the excess is not found yet
-    // (docs/capacities.md, "Allocation after start-up"). Until it is, this test reports the
-    // figures and checks the floor and that an idle process's figure does not move.
+    // iceoryx2 0.10 allocates exactly once per loaned sample (an `Rc` in
+    // `ChunkMutSharedState::new`); with every port's connections kept current on the
+    // heartbeat (connection set-up allocates too), that is the only allocation of a working
+    // cycle. So over the quiet-to-quiet interval each process's allocations must grow by
+    // exactly its loans: one more is an allocation of our own in the loop.
     for (k, (name, sends)) in expected.into_iter().enumerate() {
-        let grew = figures[k] - figures0[k];
-        assert!(grew >= sends, "{name}: {grew} allocations for {sends} sends:\n{}", lines.join("\n"));
-        if sends == 0 {
-            assert_eq!(grew, 0, "{name} allocated without sending:\n{}", lines.join("\n"));
-        }
+        let grew = figures[k].0 - figures0[k].0;
+        let loaned = figures[k].1 - figures0[k].1;
+        assert_eq!(grew, loaned, "{name}: {grew} allocations for {loaned} loans:\n{}", lines.join("\n"));
+        assert!(
+            loaned <= sends + 1 && sends <= loaned + 1,
+            "{name}: {loaned} loans for {sends} sends seen:\n{}",
+            lines.join("\n")
+        );
     }
     assert!(
         expected[0].1 > 0 && expected[1].1 > 0,

@@ -119,6 +119,9 @@ pub struct HeartbeatFigures {
     pub last_cycle_ns: u64,
     /// Allocations since start-up completed.
     pub allocations_since_startup: u64,
+    /// Samples loaned since start-up completed (iceoryx2 0.10 allocates once per loan, so
+    /// `allocations_since_startup == loans_since_startup` means nothing else allocated).
+    pub loans_since_startup: u64,
     /// Measurements fused (map-fusion).
     pub measurements_fused: u64,
     /// Measurements rejected (map-fusion).
@@ -133,6 +136,7 @@ impl From<&Heartbeat> for HeartbeatFigures {
             worst_cycle_ns: h.worst_cycle_ns,
             last_cycle_ns: h.last_cycle_ns,
             allocations_since_startup: h.allocations_since_startup,
+            loans_since_startup: h.loans_since_startup,
             measurements_fused: h.measurements_fused,
             measurements_rejected: h.measurements_rejected,
         }
@@ -235,14 +239,23 @@ fn fmt_ms(v: Option<u64>) -> String {
 fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt::Result {
     writeln!(
         f,
-        "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8}  last exit",
-        "process", "state", "pid", "restarts", "last hb", "cycles", "worst cycle", "allocs", "reported"
+        "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8}  last exit",
+        "process",
+        "state",
+        "pid",
+        "restarts",
+        "last hb",
+        "cycles",
+        "worst cycle",
+        "allocs",
+        "loans",
+        "reported"
     )?;
     for p in processes {
         let hb = p.heartbeat.as_ref();
         writeln!(
             f,
-            "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8}  {}",
+            "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8}  {}",
             p.name,
             p.state.as_str(),
             p.pid.map(|v| v.to_string()).unwrap_or_else(|| "-".into()),
@@ -251,6 +264,7 @@ fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt
             hb.map(|h| h.cycle_count.to_string()).unwrap_or_else(|| "-".into()),
             hb.map(|h| format!("{:.3} ms", h.worst_cycle_ns as f64 / 1e6)).unwrap_or_else(|| "-".into()),
             hb.map(|h| h.allocations_since_startup.to_string()).unwrap_or_else(|| "-".into()),
+            hb.map(|h| h.loans_since_startup.to_string()).unwrap_or_else(|| "-".into()),
             hb.map(|h| h.state).unwrap_or("-"),
             p.last_exit.map(|e| e.to_string()).unwrap_or_else(|| "-".into()),
         )?;
