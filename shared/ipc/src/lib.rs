@@ -53,7 +53,7 @@ pub enum IpcError {
     #[error("cannot create iceoryx2 node: {0}")]
     CreateNode(#[source] iceoryx2::node::NodeCreationFailure),
     /// Opening or creating a publish-subscribe service failed (e.g. incompatible type or QoS).
-    #[error("cannot open or create service {service}: {source:?}")]
+    #[error("cannot open or create service {service}: {source:?}{}", open_hint(.source))]
     OpenService {
         /// Service name.
         service: &'static str,
@@ -301,6 +301,25 @@ pub fn list_services(config: &Config) -> Result<Vec<(String, &'static str)>, Ipc
     })
     .map_err(|e| IpcError::List { what: "services", detail: format!("{e:?}") })?;
     Ok(out)
+}
+
+/// What to do about an open failure a user can cause: a service created by a process of
+/// another build (a changed payload layout bumps its versioned type name).
+fn open_hint(
+    e: &iceoryx2::service::builder::publish_subscribe::PublishSubscribeOpenOrCreateError,
+) -> &'static str {
+    use iceoryx2::service::builder::publish_subscribe::{
+        PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+    };
+    match e {
+        PublishSubscribeOpenOrCreateError::PublishSubscribeOpenError(
+            PublishSubscribeOpenError::IncompatibleTypes,
+        ) => {
+            " (the service already exists with another payload type or version: every process of a set \
+             must come from the same build; rebuild them all, e.g. `cargo build --release --workspace --bins`)"
+        }
+        _ => "",
+    }
 }
 
 /// Samples loaned through this crate's helpers ([`send_belief_with`], [`loan_zeroed`]) in
