@@ -270,8 +270,9 @@ fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {
 /// The rover planner. Build it once per grid; each [`plan`](RoverPlanner::plan) reuses
 /// its buffers and allocates nothing.
 ///
-/// Memory: about 73 bytes per grid cell (a 32-byte search record, a `u8` move, an `f64`
-/// surrogate coefficient, a 24-byte record of the end probes' weights to the goal), a
+/// Memory: about 60 bytes per grid cell (a 32-byte search record, a `u8` move, a 24-byte
+/// record of the end probes' weights to the goal, and three bytes for the legal-move table,
+/// the map it was built from and its padded copy), a
 /// bucket ring of up to 2^16 entries, octile-level tables of `sqrt(2) max(width, height)`
 /// entries, two path buffers of `max_path_cells` and the hull bookkeeping.
 ///
