@@ -244,8 +244,8 @@ fn main() -> ExitCode {
 }
 
 fn write_json<T: serde::Serialize>(path: &std::path::Path, value: &T) -> Result<(), String> {
-    let text = serde_json::to_string_pretty(value).map_err(|e| e.to_string())?;
-    std::fs::write(path, text).map_err(|e| format!("cannot write {}: {e}", path.display()))
+    wheretomap::report::write_json(path, value)
+        .map_err(|e| format!("cannot write {}: {}", path.display(), e.cause()))
 }
 
 fn run(cli: Cli) -> Result<(), String> {

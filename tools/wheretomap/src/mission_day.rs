@@ -269,10 +269,8 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
         Err(e) => eprintln!("wheretomap: shutdown: {e}"),
     }
     if let Some(path) = &opts.json {
-        let text = serde_json::to_string_pretty(&summary)
-            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.to_string() })?;
-        std::fs::write(path, text)
-            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.to_string() })?;
+        crate::report::write_json(path, &summary)
+            .map_err(|e| LaunchError::Write { path: path.display().to_string(), reason: e.cause() })?;
     }
     if let Some(path) = &opts.png {
         let title = format!(

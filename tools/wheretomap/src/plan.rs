@@ -63,11 +63,6 @@ pub fn run_plan(
     Ok(report)
 }
 
-fn write_file(path: &Path, bytes: &[u8]) -> Result<(), PlanError> {
-    std::fs::write(path, bytes)
-        .map_err(|e| PlanError::Write { path: path.display().to_string(), reason: e.to_string() })
-}
-
 fn write_outputs(
     setup: &MissionSetup,
     out: &IterationOutcome<'_>,
@@ -75,9 +70,8 @@ fn write_outputs(
     outputs: &PlanOutputs,
 ) -> Result<(), PlanError> {
     if let Some(path) = &outputs.json {
-        let text = serde_json::to_string_pretty(report)
-            .map_err(|e| PlanError::Write { path: path.display().to_string(), reason: e.to_string() })?;
-        write_file(path, text.as_bytes())?;
+        crate::report::write_json(path, report)
+            .map_err(|e| PlanError::Write { path: path.display().to_string(), reason: e.cause() })?;
     }
     let grid = *setup.grid();
     if let Some(path) = &outputs.png {

@@ -1,12 +1,46 @@
 //! The JSON a plan is written as (`wheretomap plan --json`, and the `plan` part of the
 //! mission-day summary). Paths list cell centres in metres, start first, goal last.
 
+use std::path::Path;
+
 use serde::{Deserialize, Serialize};
 use wtm_belief::Grid;
 use wtm_mission::{MissionSetup, variant_name};
 use wtm_planner::PathCost;
 use wtm_planner::copter::{CopterPlan, Observation};
 use wtm_planner::iteration::{IterationOutcome, StageTimes};
+
+/// Writing a JSON output file (`--json` of every command) failed.
+#[derive(Debug, thiserror::Error)]
+pub enum ReportError {
+    /// Writing the file failed.
+    #[error("writing {path}: {source}")]
+    Io {
+        /// The file.
+        path: String,
+        /// The cause.
+        source: std::io::Error,
+    },
+    /// Serialising the value failed.
+    #[error("serialising the report: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+impl ReportError {
+    /// The cause alone, without the file (for errors that name the file themselves).
+    pub fn cause(&self) -> String {
+        match self {
+            ReportError::Io { source, .. } => source.to_string(),
+            ReportError::Json(e) => e.to_string(),
+        }
+    }
+}
+
+/// Writes `value` to `path` as pretty JSON: the one writer of every `--json` output.
+pub fn write_json(path: &Path, value: &impl Serialize) -> Result<(), ReportError> {
+    let text = serde_json::to_string_pretty(value)?;
+    std::fs::write(path, text).map_err(|source| ReportError::Io { path: path.display().to_string(), source })
+}
 
 /// `grid`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]

@@ -56,17 +56,9 @@ pub enum CopterBenchError {
     /// The copter planner refused a problem.
     #[error("copter planner: {0}")]
     Copter(#[from] wtm_planner::copter::CopterError),
-    /// Writing the JSON report failed.
-    #[error("writing {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// Serialising the report failed.
-    #[error("serialising the report: {0}")]
-    Json(#[from] serde_json::Error),
+    /// Writing the `--json` report failed.
+    #[error(transparent)]
+    Report(#[from] crate::report::ReportError),
 }
 
 /// One solver at one n.
@@ -247,9 +239,7 @@ pub fn run_copter_bench(opts: &CopterBenchOptions) -> Result<CopterBenchReport, 
         exact_n3_within_target: exact_n3_ms.map(|ms| ms <= EXACT_N3_TARGET_S * 1e3),
     };
     if let Some(path) = &opts.json {
-        let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text)
-            .map_err(|source| CopterBenchError::Io { path: path.display().to_string(), source })?;
+        super::write_report(path, &report)?;
     }
     Ok(report)
 }

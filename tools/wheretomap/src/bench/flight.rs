@@ -97,17 +97,12 @@ pub enum FlightBenchError {
         /// Its function.
         function: &'static str,
     },
-    /// Writing the JSON report failed.
-    #[error("writing {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// Serialising the report failed.
+    /// The child's summary line could not be written or read.
     #[error("serialising the report: {0}")]
     Json(#[from] serde_json::Error),
+    /// Writing the `--json` report failed.
+    #[error(transparent)]
+    Report(#[from] crate::report::ReportError),
 }
 
 /// One stage's instructions.
@@ -373,9 +368,7 @@ pub fn run_flight_bench(opts: &FlightBenchOptions) -> Result<FlightBenchReport, 
         ),
     };
     if let Some(path) = &opts.json {
-        let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text)
-            .map_err(|source| FlightBenchError::Io { path: path.display().to_string(), source })?;
+        super::write_report(path, &report)?;
     }
     Ok(report)
 }

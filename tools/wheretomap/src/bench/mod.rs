@@ -131,6 +131,9 @@ pub fn run(cmd: BenchCommand) -> Result<(), String> {
     }
 }
 
+pub use crate::report::ReportError;
+use crate::report::write_json as write_report;
+
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]
 pub enum BenchError {
@@ -143,17 +146,9 @@ pub enum BenchError {
     /// The reference search found no path.
     #[error("pathfinding::dijkstra found no path from start to goal")]
     NoReferencePath,
-    /// Writing the JSON report failed.
-    #[error("writing {path}: {source}")]
-    Io {
-        /// The file.
-        path: String,
-        /// The cause.
-        source: std::io::Error,
-    },
-    /// Serialising the report failed.
-    #[error("serialising the report: {0}")]
-    Json(#[from] serde_json::Error),
+    /// Writing the `--json` report failed.
+    #[error(transparent)]
+    Report(#[from] ReportError),
     /// The callgrind child process failed or printed no total.
     #[error("callgrind: {0}")]
     Callgrind(String),

@@ -566,9 +566,7 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
         instruction_source,
     };
     if let Some(path) = &opts.json {
-        let text = serde_json::to_string_pretty(&report)?;
-        std::fs::write(path, text)
-            .map_err(|source| BenchError::Io { path: path.display().to_string(), source })?;
+        super::write_report(path, &report)?;
     }
     Ok(report)
 }
