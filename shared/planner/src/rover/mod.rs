@@ -28,7 +28,7 @@
 //! end probes record their exact weights to the goal, and every hull probe then runs
 //! forward guided by `h_M + lambda h_V` from them (admissible and consistent: proofs in
 //! `search::HullBound` and `bound::StartBound`). The queue is an exact circular bucket
-//! queue with intrusive lists. The reported cost is always recomputed from the path with
+//! queue with intrusive lists and an overflow list for far keys. The reported cost is always recomputed from the path with
 //! [`CostModel::evaluate_path`].
 //!
 //! Allocation: [`RoverPlanner::new`] allocates every buffer; [`RoverPlanner::plan`]
@@ -296,9 +296,7 @@ pub struct RoverPlanner {
     best: Vec<u32>,
     /// Hull segments still open; capacity `max_hull_probes + 1`.
     segments: Vec<Segment>,
-    /// Per plan: the largest step coefficient `d_k a_k` on the grid, and the belief
-    /// ranges (they size the queue's buckets).
-    max_c: f64,
+    /// Per plan: the least belief values (the probes' bounds).
     least: LeastBelief,
 }
 
@@ -318,7 +316,6 @@ impl RoverPlanner {
             scratch: Vec::with_capacity(max_path_cells),
             best: Vec::with_capacity(max_path_cells),
             segments: Vec::with_capacity(DEFAULT_MAX_HULL_PROBES + 1),
-            max_c: 0.0,
             least: LeastBelief::default(),
         }
     }
@@ -367,7 +364,6 @@ impl RoverPlanner {
         self.least = least;
         let q = Query { model, cells, start, goal };
         self.sums.prepare_plan(&self.grid, model, start);
-        self.max_c = self.max_coefficient(model, start);
         self.search.next_plan();
         let mut probes = 0u32;
         let mut settled = 0u64;
@@ -535,23 +531,21 @@ impl RoverPlanner {
             let (x, y) = g.centre(ix, iy);
             return Err(RoverError::GoalKeepOut { ix, iy, x, y });
         }
-        // One branch-free pass over the grid (it vectorises): the least and largest mean
-        // and variance over the passable cells, and whether any passable cell is invalid
-        // (NaN, infinite or negative). Only on that error path is the grid scanned again
-        // to name the first bad cell.
-        let (mut mean_lo, mut var_lo, mut mean_hi, mut var_hi) =
-            (f32::INFINITY, f32::INFINITY, 0.0f32, 0.0f32);
+        // One branch-free pass over the grid, written so it vectorises (`if a < b` selects
+        // map to packed min instructions, unlike `f32::min` with its NaN rule): the least
+        // mean and variance over the passable cells, and whether any passable cell is
+        // invalid (NaN, infinite or negative). Only on that error path is the grid scanned
+        // again to name the first bad cell.
+        let (mut mean_lo, mut var_lo) = (f32::INFINITY, f32::INFINITY);
         let mut bad = false;
         for (c, &p) in cells.iter().zip(passable) {
             let on = p != 0;
             let valid = c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX;
             bad |= on & !valid;
-            let (m, v) = if on { (c.mean, c.var) } else { (f32::INFINITY, f32::INFINITY) };
-            mean_lo = mean_lo.min(m);
-            var_lo = var_lo.min(v);
-            let (m, v) = if on { (c.mean, c.var) } else { (0.0, 0.0) };
-            mean_hi = mean_hi.max(m);
-            var_hi = var_hi.max(v);
+            let m = if on { c.mean } else { f32::INFINITY };
+            let v = if on { c.var } else { f32::INFINITY };
+            mean_lo = if m < mean_lo { m } else { mean_lo };
+            var_lo = if v < var_lo { v } else { var_lo };
         }
         if bad {
             let found = cells.iter().zip(passable).position(|(c, &p)| {
@@ -564,18 +558,10 @@ impl RoverPlanner {
             }
         }
         let (mean, var) = (mean_lo as f64, var_lo as f64);
-        let (max_mean, max_var) = (mean_hi as f64, var_hi as f64);
         // `mu + z sqrt(var)` is increasing in both, so the least mean and least variance
-        // (possibly of different cells) bound every cell's surrogate below, and the largest
-        // ones bound it above; no per-cell square root is needed.
-        let least = LeastBelief {
-            mean,
-            var,
-            surrogate: mean + z * var.sqrt(),
-            max_mean,
-            max_var,
-            max_surrogate: max_mean + z * max_var.sqrt(),
-        };
+        // (possibly of different cells) bound every cell's surrogate below; no per-cell
+        // square root is needed.
+        let least = LeastBelief { mean, var, surrogate: mean + z * var.sqrt() };
         self.search.prepare_moves(passable);
         Ok(least)
     }
@@ -591,8 +577,7 @@ impl RoverPlanner {
         record: Record,
     ) -> Result<(PathCost, f64), RoverError> {
         self.sums.prepare(weighting.lower_coefficients(least));
-        let max_step = self.max_step(weighting, least);
-        let Some(weight) = self.search.backward(q, weighting, &self.sums, record, max_step) else {
+        let Some(weight) = self.search.backward(q, weighting, &self.sums, record) else {
             return Err(self.unreachable(q));
         };
         // Count first, so an over-long path is refused without touching the buffer's
@@ -625,8 +610,7 @@ impl RoverPlanner {
         start_var: f64,
     ) -> Result<PathCost, RoverError> {
         let hb = HullBound { sums_mean: &self.sums_mean, sums_var: &self.sums_var, start_mean, start_var };
-        let max_step = self.max_step(Weighting::Lambda(lambda), &self.least);
-        if !self.search.forward_hull(q, lambda, &hb, max_step) {
+        if !self.search.forward_hull(q, lambda, &hb) {
             return Err(self.unreachable(q));
         }
         let w = self.grid.width as i64;
@@ -648,31 +632,6 @@ impl RoverPlanner {
             }
         }
         self.evaluate_scratch(q)
-    }
-
-    /// The largest `d_k a_k(t)` over the grid: `a_k` is a convex quadratic, so its largest
-    /// value over the grid's box is at a corner.
-    fn max_coefficient(&self, model: &CostModel, start: u32) -> f64 {
-        let g = &self.grid;
-        let (sx, sy) = g.coords(start);
-        let res = g.resolution_m;
-        let xs = [-(sx as f64) * res, (g.width - 1 - sx) as f64 * res];
-        let ys = [-(sy as f64) * res, (g.height - 1 - sy) as f64 * res];
-        let mut most = 0.0f64;
-        for k in 0..8 {
-            for &tx in &xs {
-                for &ty in &ys {
-                    most = most.max(model.step_coefficient(k, tx, ty, res));
-                }
-            }
-        }
-        most
-    }
-
-    /// An upper bound of any step weight of a probe (it sizes the queue's buckets only).
-    fn max_step(&self, weighting: Weighting, least: &LeastBelief) -> f64 {
-        let (a, b) = weighting.upper_coefficients(least);
-        self.max_c * (a + b * self.max_c)
     }
 
     fn unreachable(&self, q: &Query<'_>) -> RoverError {

@@ -11,20 +11,23 @@
 //! expensive part and lets the search flood the cheap region around the start (the old
 //! forward search settled ~90 % of an 800 x 800 map, the backward one ~10-30 %).
 //!
-//! **Queue:** an exact circular bucket queue with intrusive lists through the per-cell
-//! records (see [`Search`]): push and decrease-key are O(1), capacity is exactly the grid,
-//! and it pops the least key, equal keys in list order (deterministic). A consistent bound
+//! **Queue:** an exact circular bucket queue with intrusive lists through per-cell queue
+//! records (see [`BucketQueue`]): push and decrease-key are O(1), capacity is exactly the
+//! grid, and it pops the least key, equal keys in list order (deterministic). A consistent bound
 //! makes the popped keys non-decreasing; a key that f64 rounding puts an ulp below the
 //! last popped key is taken at once, which changes only the order of keys equal up to
 //! rounding.
 //!
 //! **Per-cell work:** the legal moves of every cell are one byte of a table built when the
 //! passability map changes (not per plan); the bound at a cell is evaluated once, when the
-//! cell is first reached, and kept in its record; the surrogate coefficient is computed
-//! when a cell is settled.
+//! cell is first reached, and kept in its queue record; the surrogate coefficient is
+//! computed when a cell is settled, together with the weights of all eight moves into it
+//! ([`StepTable`]); testing a neighbour is one load of its weight and one compare (settled
+//! cells hold a negated weight).
 //!
 //! Everything here works in preallocated arrays sized to the grid when the planner is
-//! built; cells are "reset" lazily by a generation stamp, so a probe costs what it reaches.
+//! built; a probe starts by filling the weight array with +inf (a streaming write of 8
+//! bytes per cell, about 2 % of an 800 x 800 surrogate probe).
 
 use wtm_belief::{BeliefCell, Grid};
 
@@ -61,15 +64,6 @@ impl Weighting {
         }
     }
 
-    /// `(A, B)` such that every weight is at most `A c + B c^2`.
-    pub(crate) fn upper_coefficients(self, b: &LeastBelief) -> (f64, f64) {
-        match self {
-            Weighting::Surrogate { .. } => (b.max_surrogate, 0.0),
-            Weighting::Lambda(lambda) => (b.max_mean, lambda * b.max_var),
-            Weighting::VarianceOnly => (0.0, b.max_var),
-        }
-    }
-
     /// `(A, B)` such that every weight is at least `A c + B c^2`, from the least belief
     /// values over the passable cells.
     pub(crate) fn lower_coefficients(self, least: &LeastBelief) -> (f64, f64) {
@@ -90,10 +84,6 @@ pub(crate) struct LeastBelief {
     pub var: f64,
     /// Least `mu + z_p sqrt(var)`.
     pub surrogate: f64,
-    /// Largest mean, variance, `mu + z_p sqrt(var)`.
-    pub max_mean: f64,
-    pub max_var: f64,
-    pub max_surrogate: f64,
 }
 
 /// What a probe needs besides the planner's buffers.
@@ -110,32 +100,32 @@ const OVERFLOW: u32 = u32::MAX;
 /// Buckets per key unit: the width is `estimate / (BUCKETS_PER_CELL * cells)`.
 const BUCKETS_PER_CELL: f64 = 2.0;
 
-/// Per-cell search record (32 bytes, so one relaxation touches one cache line): the
-/// weight, the bound, the queue links, the stamp and the queue slot.
+/// Per-cell queue record, valid while the cell is open: the key, the bound and the bucket
+/// list links. Only the open cells (a few thousand on an 800 x 800 map) are touched, so
+/// these records stay in cache; the hot per-neighbour test reads the separate weight array.
 #[derive(Debug, Clone, Copy)]
 #[repr(C)]
-struct Node {
-    /// Best known weight from the search's source.
-    g: f64,
-    /// The probe's bound `h` at the cell, computed once when the cell is first reached;
-    /// the queue key is `g + h` (recomputed where needed, so a decrease-key does not
-    /// evaluate the bound again).
+struct QNode {
+    /// Queue key `g + h`.
+    key: f64,
+    /// The probe's bound `h` at the cell, computed once when the cell is first reached, so
+    /// a decrease-key does not evaluate the bound again.
     h: f64,
-    /// Bucket list links while open.
+    /// Bucket list links.
     next: u32,
     prev: u32,
-    /// `2 * generation` while open, `2 * generation + 1` once settled; anything else
-    /// means "not reached in this probe".
-    stamp: u32,
-    /// Bucket slot while open ([`OVERFLOW`] for the overflow list).
+    /// Bucket slot ([`OVERFLOW`] for the overflow list).
     slot: u32,
 }
 
-impl Default for Node {
+impl Default for QNode {
     fn default() -> Self {
-        Self { g: 0.0, h: 0.0, next: NIL, prev: NIL, stamp: 0, slot: 0 }
+        Self { key: 0.0, h: 0.0, next: NIL, prev: NIL, slot: 0 }
     }
 }
+
+/// Weight of a cell not reached by the current probe.
+const UNREACHED: f64 = f64::INFINITY;
 
 /// Exact weights to the goal recorded by the two end probes (backward searches) of a
 /// quantile plan, valid where the stamp equals the plan's stamp.
@@ -188,24 +178,63 @@ fn hull_h(t: ToGoal, plan_stamp: u32, hb: &HullBound<'_>, lambda: f64, x: u32, y
     HULL_SCALE * (hm + lambda * hv)
 }
 
-/// The search buffers, allocated once for a grid.
+/// The eight step coefficients' quadratics in structure-of-arrays form, so the weights of
+/// all eight moves into a cell are computed together (the loop vectorises). Each lane is
+/// the same expression as [`CostModel::step_coefficient`], so the values are identical.
+#[derive(Debug, Clone, Copy)]
+struct StepTable {
+    d: [f64; 8],
+    c: [[f64; 8]; 6],
+}
+
+impl StepTable {
+    fn new(model: &CostModel, res: f64) -> Self {
+        let d = std::array::from_fn(|k| {
+            if crate::cost::is_diagonal(k) { res * std::f64::consts::SQRT_2 } else { res }
+        });
+        let c = std::array::from_fn(|j| std::array::from_fn(|k| model.quadratic(k).c[j]));
+        Self { d, c }
+    }
+
+    /// `c_k = d_k a_k(tx, ty)` of move `k`.
+    #[inline(always)]
+    fn coefficient(&self, k: usize, tx: f64, ty: f64) -> f64 {
+        let c = &self.c;
+        let a = c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
+        self.d[k] * a
+    }
+
+    /// `c_k (alpha + beta c_k)` with `c_k = d_k a_k(tx, ty)`, for every move `k`.
+    #[inline(always)]
+    fn weights(&self, tx: f64, ty: f64, alpha: f64, beta: f64) -> [f64; 8] {
+        let c = &self.c;
+        let mut out = [0.0; 8];
+        for k in 0..8 {
+            let a = c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
+            let ck = self.d[k] * a;
+            out[k] = ck * (alpha + beta * ck);
+        }
+        out
+    }
+}
+
+/// The exact circular bucket queue ("Dial" with real keys) of a probe, over the per-cell
+/// [`QNode`]s it links through.
 ///
-/// The queue is a circular bucket queue ("Dial" with real keys): bucket `a = floor((key -
-/// origin) / width)`, `B` buckets in a ring (a bitmap finds the next non-empty one), an
-/// overflow list for keys `B` or more buckets ahead, and intrusive doubly-linked lists
-/// through the [`Node`]s, so push and decrease-key are O(1) and the capacity is exactly the
-/// grid. It is **exact**: a pop scans the first non-empty bucket for its least key (the
-/// bucket map is monotone in the key, so that is the global least), taking at once a key
-/// not above the last popped one (nothing open can be smaller); equal keys go in list
-/// order, so the order is deterministic. The width only sets the speed: it is chosen per
-/// probe so a bucket holds about one open cell.
+/// Bucket `a = floor((key - origin) / width)`, `B` buckets in a ring (a bitmap finds the
+/// next non-empty one), an overflow list for keys `B` or more buckets ahead, and intrusive
+/// doubly-linked lists through the nodes, so push and decrease-key are O(1) and the
+/// capacity is exactly the grid. It is **exact**: a pop scans the first non-empty bucket
+/// for its least key (the bucket map is monotone in the key, so that is the global least),
+/// taking at once a key not above the last popped one (nothing open can be smaller);
+/// equal keys go in list order, so the order is deterministic. The width only sets the
+/// speed: it is chosen per probe so a bucket holds about one open cell.
+///
+/// Kept apart from the node array (its methods borrow the nodes) so the hot loops hold the
+/// nodes, the queue and the other per-cell arrays as disjoint borrows: the compiler then
+/// keeps their pointers in registers instead of reloading them after every store.
 #[derive(Debug, Clone)]
-pub(crate) struct Search {
-    grid: Grid,
-    nodes: Vec<Node>,
-    /// Forward probe: the move that entered the cell. Backward probe: the move that leaves
-    /// the cell towards the goal.
-    moves: Vec<u8>,
+struct BucketQueue {
     heads: Vec<u32>,
     bits: Vec<u64>,
     /// Absolute index of the current bucket.
@@ -215,7 +244,207 @@ pub(crate) struct Search {
     overflow: u32,
     overflow_min: u64,
     last_key: f64,
-    generation: u32,
+    /// Overflow re-bucketing passes in this probe (tests check the path is exercised).
+    drains: u32,
+}
+
+impl BucketQueue {
+    fn new(cells: usize) -> Self {
+        let ring = cells.next_power_of_two().clamp(64, 1 << 16);
+        Self {
+            heads: vec![NIL; ring],
+            bits: vec![0; ring / 64],
+            cur: 0,
+            origin: 0.0,
+            inv_width: 1.0,
+            overflow: NIL,
+            overflow_min: u64::MAX,
+            last_key: 0.0,
+            drains: 0,
+        }
+    }
+
+    /// Empties the queue and sets its origin and width for a probe whose keys start at
+    /// `origin` and whose answer is expected near `estimate` (any positive width keeps it
+    /// exact; the width only sets the speed).
+    ///
+    /// The width is `span / (2 cells)`, so a bucket holds about one open cell and a pop
+    /// scans a list of a few. Keys more than the ring's `B` buckets ahead wait in the
+    /// overflow list, which is re-bucketed only when the ring runs dry up to its least
+    /// entry: at most once per `B` buckets of progress, each pass as long as that list.
+    /// (Spanning the largest possible step weight with the ring instead, as an earlier
+    /// version did, left the overflow idle but made the buckets of the `V`-weighted and
+    /// high-`lambda` probes hold hundreds of cells each, and their scans dominated the
+    /// hull search: `wheretomap bench flight` counted 4.9e9 instructions against 2.4e9.)
+    fn start(&mut self, cells: usize, origin: f64, estimate: f64) {
+        self.heads.fill(NIL);
+        self.bits.fill(0);
+        self.cur = 0;
+        self.overflow = NIL;
+        self.overflow_min = u64::MAX;
+        self.drains = 0;
+        let span = if estimate.is_finite() && estimate > origin { estimate - origin } else { 1.0 };
+        let mut width = span / (BUCKETS_PER_CELL * cells as f64);
+        if width.is_nan() || width <= 0.0 {
+            width = 1.0;
+        }
+        self.origin = origin;
+        self.inv_width = (1.0 / width).min(1e300);
+        self.last_key = origin;
+    }
+
+    #[inline(always)]
+    fn abs_bucket(&self, key: f64) -> u64 {
+        // Monotone in the key; negative (rounding) and huge values saturate.
+        let a = ((key - self.origin) * self.inv_width).clamp(0.0, 4.0e18) as u64;
+        a.max(self.cur)
+    }
+
+    #[inline(always)]
+    fn push(&mut self, nodes: &mut [QNode], v: u32, key: f64) {
+        let a = self.abs_bucket(key);
+        let ring = self.heads.len() as u64;
+        let (slot, head) = if a - self.cur < ring {
+            let slot = (a & (ring - 1)) as usize;
+            self.bits[slot >> 6] |= 1u64 << (slot & 63);
+            let head = std::mem::replace(&mut self.heads[slot], v);
+            (slot as u32, head)
+        } else {
+            self.overflow_min = self.overflow_min.min(a);
+            (OVERFLOW, std::mem::replace(&mut self.overflow, v))
+        };
+        let n = &mut nodes[v as usize];
+        n.key = key;
+        n.next = head;
+        n.prev = NIL;
+        n.slot = slot;
+        if head != NIL {
+            nodes[head as usize].prev = v;
+        }
+    }
+
+    #[inline(always)]
+    fn unlink(&mut self, nodes: &mut [QNode], v: u32) {
+        let n = nodes[v as usize];
+        if n.prev != NIL {
+            nodes[n.prev as usize].next = n.next;
+        } else if n.slot == OVERFLOW {
+            self.overflow = n.next;
+        } else {
+            let slot = n.slot as usize;
+            self.heads[slot] = n.next;
+            if n.next == NIL {
+                self.bits[slot >> 6] &= !(1u64 << (slot & 63));
+            }
+        }
+        if n.next != NIL {
+            nodes[n.next as usize].prev = n.prev;
+        }
+    }
+
+    /// Lowers an open cell's key.
+    #[inline(always)]
+    fn decrease(&mut self, nodes: &mut [QNode], v: u32, key: f64) {
+        let a = self.abs_bucket(key);
+        let ring = self.heads.len() as u64;
+        let slot = nodes[v as usize].slot;
+        if slot != OVERFLOW && a - self.cur < ring && (a & (ring - 1)) as u32 == slot {
+            // Same bucket: only the key changes.
+            nodes[v as usize].key = key;
+        } else {
+            self.unlink(nodes, v);
+            self.push(nodes, v, key);
+        }
+    }
+
+    /// The absolute index of the first non-empty ring bucket at or after `cur`.
+    #[inline(always)]
+    fn next_bucket(&self) -> Option<u64> {
+        let ring = self.heads.len();
+        let mask = ring - 1;
+        let slot0 = (self.cur as usize) & mask;
+        let words = self.bits.len();
+        let w0 = slot0 >> 6;
+        let mut wi = w0;
+        let mut word = self.bits[wi] & (!0u64 << (slot0 & 63));
+        for _ in 0..=words {
+            if word != 0 {
+                let slot = (wi << 6) | word.trailing_zeros() as usize;
+                return Some(self.cur + ((slot + ring - slot0) & mask) as u64);
+            }
+            wi = (wi + 1) % words;
+            word = self.bits[wi];
+            if wi == w0 {
+                // Back at the first word: only the bits below slot0 remain.
+                word &= !(!0u64 << (slot0 & 63));
+            }
+        }
+        None
+    }
+
+    /// Moves the overflow list back into the ring, with bucket `from` as the current one.
+    fn drain(&mut self, nodes: &mut [QNode], from: u64) {
+        self.drains += 1;
+        self.cur = from;
+        let mut e = std::mem::replace(&mut self.overflow, NIL);
+        self.overflow_min = u64::MAX;
+        while e != NIL {
+            let n = nodes[e as usize];
+            self.push(nodes, e, n.key);
+            e = n.next;
+        }
+    }
+
+    /// Removes and returns an open cell of least key, or `None` when the queue is empty.
+    #[inline(always)]
+    fn pop(&mut self, nodes: &mut [QNode]) -> Option<u32> {
+        loop {
+            let p = self.next_bucket();
+            if self.overflow != NIL && p.is_none_or(|p| self.overflow_min <= p) {
+                let from = p.map_or(self.overflow_min, |p| p.min(self.overflow_min));
+                self.drain(nodes, from.max(self.cur));
+                continue;
+            }
+            let p = p?;
+            self.cur = p;
+            let slot = (p as usize) & (self.heads.len() - 1);
+            let mut e = self.heads[slot];
+            let mut best = e;
+            let mut best_key = nodes[e as usize].key;
+            while best_key > self.last_key {
+                e = nodes[e as usize].next;
+                if e == NIL {
+                    break;
+                }
+                let k = nodes[e as usize].key;
+                if k < best_key {
+                    best = e;
+                    best_key = k;
+                }
+            }
+            self.unlink(nodes, best);
+            self.last_key = best_key;
+            return Some(best);
+        }
+    }
+}
+
+/// The search buffers, allocated once for a grid.
+#[derive(Debug, Clone)]
+pub(crate) struct Search {
+    grid: Grid,
+    /// Per cell: the least weight from the probe's source found so far; [`UNREACHED`]
+    /// (+inf) before the cell is reached, and **negated** once it is settled. Weights are
+    /// `>= 0`, so a settled cell fails every `candidate < weight` test by sign alone and the
+    /// per-neighbour work is one load and one compare; the array is reset to +inf at the
+    /// start of each probe (a streaming fill, far cheaper than the probe).
+    weight: Vec<f64>,
+    /// Per cell: the queue record while open.
+    nodes: Vec<QNode>,
+    /// Forward probe: the move that entered the cell. Backward probe: the move that leaves
+    /// the cell towards the goal.
+    moves: Vec<u8>,
+    queue: BucketQueue,
     /// Cells settled by the last probe.
     pub settled: u64,
     /// Per cell: bit `n` set if the move to neighbour `cell + MOVES[n]` is legal (see
@@ -238,17 +467,10 @@ impl Search {
         let n = grid.cells();
         Self {
             grid,
-            nodes: vec![Node::default(); n],
+            weight: vec![UNREACHED; n],
+            nodes: vec![QNode::default(); n],
             moves: vec![0; n],
-            heads: vec![NIL; (n.next_power_of_two()).clamp(64, 1 << 16)],
-            bits: vec![0; (n.next_power_of_two()).clamp(64, 1 << 16) / 64],
-            cur: 0,
-            origin: 0.0,
-            inv_width: 1.0,
-            overflow: NIL,
-            overflow_min: u64::MAX,
-            last_key: 0.0,
-            generation: 0,
+            queue: BucketQueue::new(n),
             settled: 0,
             joined: vec![0; n],
             joined_from: vec![0; n],
@@ -317,20 +539,9 @@ impl Search {
         self.plan_stamp += 1;
     }
 
-    /// Starts a new generation; on the (after 2^31 probes) wrap, clears the stamps.
-    fn next_generation(&mut self) {
-        if self.generation >= (u32::MAX >> 1) - 1 {
-            for n in &mut self.nodes {
-                n.stamp = 0;
-            }
-            self.generation = 0;
-        }
-        self.generation += 1;
-        self.heads.fill(NIL);
-        self.bits.fill(0);
-        self.cur = 0;
-        self.overflow = NIL;
-        self.overflow_min = u64::MAX;
+    /// Starts a probe: every cell unreached.
+    fn next_probe(&mut self) {
+        self.weight.fill(UNREACHED);
         self.settled = 0;
     }
 
@@ -339,169 +550,6 @@ impl Search {
     #[inline]
     pub(crate) fn cell_move(&self, cell: u32) -> usize {
         self.moves[cell as usize] as usize
-    }
-
-    // ---- bucket queue ----------------------------------------------------------------
-
-    /// Sets the queue's origin and width for a probe whose keys start at `origin` and
-    /// whose answer is expected near `estimate` (any positive width keeps it exact; the
-    /// width only sets the speed).
-    ///
-    /// The width is `span / (2 cells)` (about one open cell per bucket), but at least
-    /// `2.5 max_step / B`, so the ring spans every key the queue can hold at once (keys
-    /// open together differ by at most a step weight plus a bound difference, each at most
-    /// `max_step`) and the overflow list stays idle.
-    fn q_start(&mut self, origin: f64, estimate: f64, max_step: f64) {
-        let cells = self.grid.cells() as f64;
-        let span = if estimate.is_finite() && estimate > origin { estimate - origin } else { 1.0 };
-        let mut width = span / (BUCKETS_PER_CELL * cells);
-        if max_step.is_finite() {
-            width = width.max(2.5 * max_step / self.heads.len() as f64);
-        }
-        if width.is_nan() || width <= 0.0 {
-            width = 1.0;
-        }
-        self.origin = origin;
-        self.inv_width = (1.0 / width).min(1e300);
-        self.last_key = origin;
-    }
-
-    #[inline(always)]
-    fn abs_bucket(&self, key: f64) -> u64 {
-        // Monotone in the key; negative (rounding) and huge values saturate.
-        let a = ((key - self.origin) * self.inv_width).clamp(0.0, 4.0e18) as u64;
-        a.max(self.cur)
-    }
-
-    #[inline(always)]
-    fn q_push(&mut self, v: u32, key: f64) {
-        let a = self.abs_bucket(key);
-        let ring = self.heads.len() as u64;
-        let (slot, head) = if a - self.cur < ring {
-            let slot = (a & (ring - 1)) as usize;
-            self.bits[slot >> 6] |= 1u64 << (slot & 63);
-            let head = self.heads[slot];
-            self.heads[slot] = v;
-            (slot as u32, head)
-        } else {
-            self.overflow_min = self.overflow_min.min(a);
-            let head = self.overflow;
-            self.overflow = v;
-            (OVERFLOW, head)
-        };
-        let n = &mut self.nodes[v as usize];
-        n.next = head;
-        n.prev = NIL;
-        n.slot = slot;
-        if head != NIL {
-            self.nodes[head as usize].prev = v;
-        }
-    }
-
-    #[inline(always)]
-    fn q_unlink(&mut self, v: u32) {
-        let n = self.nodes[v as usize];
-        if n.prev != NIL {
-            self.nodes[n.prev as usize].next = n.next;
-        } else if n.slot == OVERFLOW {
-            self.overflow = n.next;
-        } else {
-            let slot = n.slot as usize;
-            self.heads[slot] = n.next;
-            if n.next == NIL {
-                self.bits[slot >> 6] &= !(1u64 << (slot & 63));
-            }
-        }
-        if n.next != NIL {
-            self.nodes[n.next as usize].prev = n.prev;
-        }
-    }
-
-    /// Lowers an open cell's key.
-    #[inline(always)]
-    fn q_decrease(&mut self, v: u32, key: f64) {
-        let a = self.abs_bucket(key);
-        let ring = self.heads.len() as u64;
-        let slot = self.nodes[v as usize].slot;
-        if slot != OVERFLOW && a - self.cur < ring && (a & (ring - 1)) as u32 == slot {
-            // Same bucket: the key lives in g and h, nothing to move.
-        } else {
-            self.q_unlink(v);
-            self.q_push(v, key);
-        }
-    }
-
-    /// The absolute index of the first non-empty ring bucket at or after `cur`.
-    #[inline(always)]
-    fn next_bucket(&self) -> Option<u64> {
-        let ring = self.heads.len();
-        let mask = ring - 1;
-        let slot0 = (self.cur as usize) & mask;
-        let words = self.bits.len();
-        let w0 = slot0 >> 6;
-        let mut wi = w0;
-        let mut word = self.bits[wi] & (!0u64 << (slot0 & 63));
-        for _ in 0..=words {
-            if word != 0 {
-                let slot = (wi << 6) | word.trailing_zeros() as usize;
-                return Some(self.cur + ((slot + ring - slot0) & mask) as u64);
-            }
-            wi = (wi + 1) % words;
-            word = self.bits[wi];
-            if wi == w0 {
-                // Back at the first word: only the bits below slot0 remain.
-                word &= !(!0u64 << (slot0 & 63));
-            }
-        }
-        None
-    }
-
-    /// Moves the overflow list back into the ring, with bucket `from` as the current one.
-    fn q_drain(&mut self, from: u64) {
-        self.cur = from;
-        let mut e = self.overflow;
-        self.overflow = NIL;
-        self.overflow_min = u64::MAX;
-        while e != NIL {
-            let n = self.nodes[e as usize];
-            self.q_push(e, n.g + n.h);
-            e = n.next;
-        }
-    }
-
-    /// Removes and returns an open cell of least key, or `None` when the queue is empty.
-    #[inline(always)]
-    fn q_pop(&mut self) -> Option<u32> {
-        loop {
-            let p = self.next_bucket();
-            if self.overflow != NIL && p.is_none_or(|p| self.overflow_min <= p) {
-                let from = p.map_or(self.overflow_min, |p| p.min(self.overflow_min));
-                self.q_drain(from.max(self.cur));
-                continue;
-            }
-            let p = p?;
-            self.cur = p;
-            let slot = (p as usize) & (self.heads.len() - 1);
-            let mut e = self.heads[slot];
-            let mut best = e;
-            let n0 = self.nodes[e as usize];
-            let mut best_key = n0.g + n0.h;
-            while best_key > self.last_key {
-                e = self.nodes[e as usize].next;
-                if e == NIL {
-                    break;
-                }
-                let n = self.nodes[e as usize];
-                let k = n.g + n.h;
-                if k < best_key {
-                    best = e;
-                    best_key = k;
-                }
-            }
-            self.q_unlink(best);
-            self.last_key = best_key;
-            return Some(best);
-        }
     }
 
     // ---- searches ---------------------------------------------------------------------
@@ -517,34 +565,21 @@ impl Search {
         weighting: Weighting,
         towards_start: &StartBound,
         record: Record,
-        max_step: f64,
     ) -> Option<f64> {
         // Monomorphise the hot loop per weighting, so the weight is inlined branch-free.
         match (weighting, record) {
             (Weighting::Surrogate { z }, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, max_step, move |c| {
-                    Weighting::Surrogate { z }.coefficients(c)
-                })
+                self.backward_with::<0>(q, towards_start, move |c| Weighting::Surrogate { z }.coefficients(c))
             }
             (Weighting::Lambda(l), Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, max_step, move |c| {
-                    Weighting::Lambda(l).coefficients(c)
-                })
+                self.backward_with::<1>(q, towards_start, move |c| Weighting::Lambda(l).coefficients(c))
             }
             (Weighting::VarianceOnly, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, max_step, |c| {
-                    Weighting::VarianceOnly.coefficients(c)
-                })
+                self.backward_with::<2>(q, towards_start, |c| Weighting::VarianceOnly.coefficients(c))
             }
-            (w, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, max_step, move |c| w.coefficients(c))
-            }
-            (w, Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, max_step, move |c| w.coefficients(c))
-            }
-            (w, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, max_step, move |c| w.coefficients(c))
-            }
+            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, move |c| w.coefficients(c)),
+            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, move |c| w.coefficients(c)),
+            (w, Record::Var) => self.backward_with::<2>(q, towards_start, move |c| w.coefficients(c)),
         }
     }
 
@@ -553,148 +588,214 @@ impl Search {
         &mut self,
         q: &Query<'_>,
         bound: &StartBound,
-        max_step: f64,
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) -> Option<f64> {
-        self.next_generation();
-        let open = self.generation << 1;
-        let closed = open | 1;
-        let w = self.grid.width;
-        let res = self.grid.resolution_m;
-        let (sx, sy) = self.grid.coords(q.start);
+        self.next_probe();
+        let grid = self.grid;
+        let w = grid.width;
+        let res = grid.resolution_m;
+        let (sx, sy) = grid.coords(q.start);
         let wi = w as i64;
         let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
         let plan_stamp = self.plan_stamp;
+        let steps = StepTable::new(q.model, res);
+        // Disjoint borrows, so the loop keeps every array's pointer in a register.
+        let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
+        let (weight, nodes, moves, joined, to_goal) = (
+            weight.as_mut_slice(),
+            nodes.as_mut_slice(),
+            moves.as_mut_slice(),
+            joined.as_slice(),
+            to_goal.as_mut_slice(),
+        );
+        let cells = q.cells;
 
         let gi = q.goal as usize;
-        let (gx, gy) = self.grid.coords(q.goal);
+        let (gx, gy) = grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
-        self.nodes[gi].g = 0.0;
-        self.nodes[gi].h = k0;
-        self.nodes[gi].stamp = open;
-        self.q_start(k0, k0 * 1.5, max_step);
-        self.q_push(q.goal, k0);
+        weight[gi] = 0.0;
+        nodes[gi].h = k0;
+        queue.start(grid.cells(), k0, k0 * 1.5);
+        queue.push(nodes, q.goal, k0);
 
-        while let Some(v) = self.q_pop() {
+        let mut settled = 0u64;
+        let mut found = None;
+        while let Some(v) = queue.pop(nodes) {
             let vi = v as usize;
-            self.nodes[vi].stamp = closed;
-            self.settled += 1;
-            let gv = self.nodes[vi].g;
+            let gv = weight[vi];
+            // Settled: negated (see `weight`); -0.0 for the source, which no candidate
+            // (>= 0) is below either.
+            weight[vi] = -gv;
+            settled += 1;
             if REC == 1 {
-                self.to_goal[vi].mean = gv;
-                self.to_goal[vi].stamp_mean = plan_stamp;
+                to_goal[vi].mean = gv;
+                to_goal[vi].stamp_mean = plan_stamp;
             } else if REC == 2 {
-                self.to_goal[vi].var = gv;
-                self.to_goal[vi].stamp_var = plan_stamp;
+                to_goal[vi].var = gv;
+                to_goal[vi].stamp_var = plan_stamp;
             }
             if v == q.start {
-                return Some(gv);
+                found = Some(gv);
+                break;
             }
             let (vx, vy) = (v % w, v / w);
-            let (alpha, beta) = coefficients(q.cells[vi]);
+            let (alpha, beta) = coefficients(cells[vi]);
             // Same expression as CostModel::for_each_step, so the coefficient is the one
             // the exact evaluation uses.
             let tx = (vx as f64 - sx as f64) * res;
             let ty = (vy as f64 - sy as f64) * res;
-            let mut joined = self.joined[vi];
-            while joined != 0 {
-                let n = joined.trailing_zeros() as usize;
-                joined &= joined - 1;
+            let steps_in = steps.weights(tx, ty, alpha, beta);
+            let mut legal = joined[vi];
+            while legal != 0 {
+                let n = legal.trailing_zeros() as usize;
+                legal &= legal - 1;
                 let u = (vi as i64 + offsets[n]) as usize;
-                let node = self.nodes[u];
-                if node.stamp == closed {
-                    continue;
-                }
                 // The move from u into v is the opposite of n.
                 let k = (n + 4) & 7;
-                let c = q.model.step_coefficient(k, tx, ty, res);
-                let ng = gv + c * (alpha + beta * c);
-                if node.stamp != open {
-                    let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                    let h = bound.eval(ux, uy);
-                    let nu = &mut self.nodes[u];
-                    nu.g = ng;
-                    nu.h = h;
-                    nu.stamp = open;
-                    self.moves[u] = k as u8;
-                    self.q_push(u as u32, ng + h);
-                } else if ng < node.g {
-                    self.nodes[u].g = ng;
-                    self.moves[u] = k as u8;
-                    self.q_decrease(u as u32, ng + node.h);
+                let ng = gv + steps_in[k];
+                let old = weight[u];
+                // False for settled cells (negative weight) and for no improvement.
+                if ng < old {
+                    weight[u] = ng;
+                    moves[u] = k as u8;
+                    if old == UNREACHED {
+                        let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
+                        let h = bound.eval(ux, uy);
+                        nodes[u].h = h;
+                        queue.push(nodes, u as u32, ng + h);
+                    } else {
+                        let h = nodes[u].h;
+                        queue.decrease(nodes, u as u32, ng + h);
+                    }
                 }
             }
         }
-        None
+        self.settled = settled;
+        found
     }
 
     /// A forward hull probe for weight `c mu + lambda c^2 var`, guided by the end probes'
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
-    pub(crate) fn forward_hull(
-        &mut self,
-        q: &Query<'_>,
-        lambda: f64,
-        hb: &HullBound<'_>,
-        max_step: f64,
-    ) -> bool {
-        self.next_generation();
-        let open = self.generation << 1;
-        let closed = open | 1;
-        let w = self.grid.width;
-        let res = self.grid.resolution_m;
-        let (sx, sy) = self.grid.coords(q.start);
+    pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
+        self.next_probe();
+        let grid = self.grid;
+        let w = grid.width;
+        let res = grid.resolution_m;
+        let (sx, sy) = grid.coords(q.start);
         let wi = w as i64;
         let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
         let plan_stamp = self.plan_stamp;
+        let steps = StepTable::new(q.model, res);
+        let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
+        let (weight, nodes, moves, joined, to_goal) = (
+            weight.as_mut_slice(),
+            nodes.as_mut_slice(),
+            moves.as_mut_slice(),
+            joined.as_slice(),
+            to_goal.as_slice(),
+        );
+        let cells = q.cells;
         let si = q.start as usize;
-        let k0 = hull_h(self.to_goal[si], plan_stamp, hb, lambda, sx, sy);
-        self.nodes[si].g = 0.0;
-        self.nodes[si].h = k0;
-        self.nodes[si].stamp = open;
-        self.q_start(k0, k0 * 1.05, max_step);
-        self.q_push(q.start, k0);
+        let k0 = hull_h(to_goal[si], plan_stamp, hb, lambda, sx, sy);
+        weight[si] = 0.0;
+        nodes[si].h = k0;
+        queue.start(grid.cells(), k0, k0 * 1.05);
+        queue.push(nodes, q.start, k0);
 
-        while let Some(u) = self.q_pop() {
+        let mut settled = 0u64;
+        let mut found = false;
+        while let Some(u) = queue.pop(nodes) {
             let ui = u as usize;
-            self.nodes[ui].stamp = closed;
-            self.settled += 1;
+            let gu = weight[ui];
+            weight[ui] = -gu;
+            settled += 1;
             if u == q.goal {
-                return true;
+                found = true;
+                break;
             }
-            let gu = self.nodes[ui].g;
             let (ux, uy) = (u % w, u / w);
-            let mut joined = self.joined[ui];
-            while joined != 0 {
-                let k = joined.trailing_zeros() as usize;
-                joined &= joined - 1;
+            let mut legal = joined[ui];
+            while legal != 0 {
+                let k = legal.trailing_zeros() as usize;
+                legal &= legal - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
-                let node = self.nodes[v];
-                if node.stamp == closed {
+                let old = weight[v];
+                if old < 0.0 || (old == 0.0 && v == si) {
                     continue;
                 }
                 let vx = (ux as i32 + MOVES[k].0) as u32;
                 let vy = (uy as i32 + MOVES[k].1) as u32;
                 let tx = (vx as f64 - sx as f64) * res;
                 let ty = (vy as f64 - sy as f64) * res;
-                let c = q.model.step_coefficient(k, tx, ty, res);
-                let cell = q.cells[v];
+                let c = steps.coefficient(k, tx, ty);
+                let cell = cells[v];
                 let ng = gu + c * (cell.mean as f64 + lambda * c * cell.var as f64);
-                if node.stamp != open {
-                    let h = hull_h(self.to_goal[v], plan_stamp, hb, lambda, vx, vy);
-                    let nv = &mut self.nodes[v];
-                    nv.g = ng;
-                    nv.h = h;
-                    nv.stamp = open;
-                    self.moves[v] = k as u8;
-                    self.q_push(v as u32, ng + h);
-                } else if ng < node.g {
-                    self.nodes[v].g = ng;
-                    self.moves[v] = k as u8;
-                    self.q_decrease(v as u32, ng + node.h);
+                if ng < old {
+                    weight[v] = ng;
+                    moves[v] = k as u8;
+                    if old == UNREACHED {
+                        let h = hull_h(to_goal[v], plan_stamp, hb, lambda, vx, vy);
+                        nodes[v].h = h;
+                        queue.push(nodes, v as u32, ng + h);
+                    } else {
+                        let h = nodes[v].h;
+                        queue.decrease(nodes, v as u32, ng + h);
+                    }
                 }
             }
         }
-        false
+        self.settled = settled;
+        found
+    }
+}
+
+#[cfg(test)]
+mod queue_tests {
+    use super::*;
+
+    /// The queue pops every key in non-decreasing order, through decrease-keys and with
+    /// keys spread over many ring spans (so the overflow list is filled and re-bucketed
+    /// again and again), ties included, each cell exactly once.
+    #[test]
+    fn pops_in_key_order_across_the_overflow() {
+        let n = 3000usize;
+        let mut nodes = vec![QNode::default(); n];
+        let mut queue = BucketQueue::new(n);
+        // Width from a tiny span: the ring of 4096 buckets covers ~0.7 key units, the keys
+        // run to 100.
+        queue.start(n, 0.0, 1.0);
+        let mut state = 0x2545_f491_4f6c_dd1du64;
+        let mut next = || {
+            state ^= state << 13;
+            state ^= state >> 7;
+            state ^= state << 17;
+            (state >> 11) as f64 / (1u64 << 53) as f64
+        };
+        let mut keys = vec![0.0; n];
+        for (v, key) in keys.iter_mut().enumerate() {
+            *key = 100.0 * next();
+            // Every 7th key is a duplicate of the previous one: ties.
+            if v % 7 == 6 {
+                *key = (v as f64 / 7.0).floor();
+            }
+            queue.push(&mut nodes, v as u32, *key);
+        }
+        for v in (0..n).step_by(3) {
+            keys[v] *= 0.5;
+            queue.decrease(&mut nodes, v as u32, keys[v]);
+        }
+        let mut popped = Vec::with_capacity(n);
+        while let Some(v) = queue.pop(&mut nodes) {
+            assert_eq!(nodes[v as usize].key, keys[v as usize]);
+            popped.push(v);
+        }
+        assert_eq!(popped.len(), n, "every cell comes out once");
+        assert!(popped.windows(2).all(|w| keys[w[0] as usize] <= keys[w[1] as usize]), "out of key order");
+        assert!(queue.drains > 10, "the overflow path was exercised only {} times", queue.drains);
+        let mut seen = vec![false; n];
+        for &v in &popped {
+            assert!(!std::mem::replace(&mut seen[v as usize], true), "cell {v} popped twice");
+        }
     }
 }

@@ -57,7 +57,7 @@ fn astar_equals_plain_dijkstra() {
         passable[grid.index(12, iy) as usize] = 0;
     }
     let q = Query { model: &m, cells: &cells, start: grid.index(2, 2), goal: grid.index(27, 15) };
-    let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3, ..LeastBelief::default() };
+    let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
     let mut search = Search::new(grid);
     search.prepare_moves(&passable);
     search.next_plan();
@@ -70,7 +70,7 @@ fn astar_equals_plain_dijkstra() {
         let mut zero = StartBound::new(&grid);
         zero.prepare_plan(&grid, &m, q.start);
         zero.prepare((0.0, 0.0));
-        let w = search.backward(&q, weighting, &zero, Record::Nothing, f64::INFINITY).expect("reachable");
+        let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
         (w, search.settled)
     };
     for (weighting, record) in [
@@ -80,7 +80,7 @@ fn astar_equals_plain_dijkstra() {
         (Weighting::VarianceOnly, Record::Var),
     ] {
         sums.prepare(weighting.lower_coefficients(&least));
-        let with_bound = search.backward(&q, weighting, &sums, record, 1.0).expect("reachable");
+        let with_bound = search.backward(&q, weighting, &sums, record).expect("reachable");
         let guided = search.settled;
         let path = read_backward(&search, &q, &grid);
         assert!((path_weight(&path, &q, weighting, &grid) - with_bound).abs() <= 1e-12 * with_bound);
@@ -102,7 +102,7 @@ fn astar_equals_plain_dijkstra() {
     }
     for lambda in [0.0, 0.5, 3.0, 40.0] {
         let hb = HullBound { sums_mean: &sums_mean, sums_var: &sums_var, start_mean, start_var };
-        assert!(search.forward_hull(&q, lambda, &hb, 1e-9));
+        assert!(search.forward_hull(&q, lambda, &hb));
         let guided = search.settled;
         let path = read_forward(&search, &q, &grid);
         let got = path_weight(&path, &q, Weighting::Lambda(lambda), &grid);
