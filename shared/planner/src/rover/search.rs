@@ -429,6 +429,61 @@ impl BucketQueue {
     }
 }
 
+/// The per-probe view of the search state a hot loop works on: the weight array, the queue
+/// records and links, and the move table, as disjoint borrows (so the loop keeps their
+/// pointers in registers instead of reloading them after every store).
+struct Frontier<'a> {
+    weight: &'a mut [f64],
+    nodes: &'a mut [QNode],
+    moves: &'a mut [u8],
+    queue: &'a mut BucketQueue,
+}
+
+impl Frontier<'_> {
+    /// Opens the probe's source cell with bound `h` (the queue was started at key `h`).
+    fn open_source(&mut self, cell: u32, h: f64) {
+        self.weight[cell as usize] = 0.0;
+        self.nodes[cell as usize].h = h;
+        self.queue.push(self.nodes, cell, h);
+    }
+
+    /// Pops an open cell of least key and settles it: returns it with its weight, now
+    /// stored negated (see [`Search`]'s `weight`; -0.0 for the source, which no candidate
+    /// `>= 0` is below either).
+    #[inline(always)]
+    fn settle_next(&mut self) -> Option<(u32, f64)> {
+        let v = self.queue.pop(self.nodes)?;
+        let g = self.weight[v as usize];
+        self.weight[v as usize] = -g;
+        Some((v, g))
+    }
+
+    /// Offers weight `ng` to cell `u`, entered (forward) or left (backward) by move `k`;
+    /// `old` is its current weight. Taken only if strictly lower, which settled cells
+    /// (negative weight) never are; a cell reached for the first time gets its bound from
+    /// `bound`, evaluated only then.
+    #[inline(always)]
+    fn relax(&mut self, u: usize, k: usize, ng: f64, old: f64, bound: impl FnOnce() -> f64) {
+        if ng < old {
+            self.weight[u] = ng;
+            self.moves[u] = k as u8;
+            if old == UNREACHED {
+                let h = bound();
+                self.nodes[u].h = h;
+                self.queue.push(self.nodes, u as u32, ng + h);
+            } else {
+                let h = self.nodes[u].h;
+                self.queue.decrease(self.nodes, u as u32, ng + h);
+            }
+        }
+    }
+}
+
+/// Index offsets of the eight moves on a grid of width `w` (row-major).
+fn move_offsets(w: u32) -> [i64; 8] {
+    std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * w as i64)
+}
+
 /// The search buffers, allocated once for a grid.
 #[derive(Debug, Clone)]
 pub(crate) struct Search {
@@ -595,37 +650,22 @@ impl Search {
         let w = grid.width;
         let res = grid.resolution_m;
         let (sx, sy) = grid.coords(q.start);
-        let wi = w as i64;
-        let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
+        let offsets = move_offsets(w);
         let plan_stamp = self.plan_stamp;
         let steps = StepTable::new(q.model, res);
-        // Disjoint borrows, so the loop keeps every array's pointer in a register.
         let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
-        let (weight, nodes, moves, joined, to_goal) = (
-            weight.as_mut_slice(),
-            nodes.as_mut_slice(),
-            moves.as_mut_slice(),
-            joined.as_slice(),
-            to_goal.as_mut_slice(),
-        );
-        let cells = q.cells;
+        let mut f = Frontier { weight, nodes, moves, queue };
+        let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_mut_slice(), q.cells);
 
-        let gi = q.goal as usize;
         let (gx, gy) = grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
-        weight[gi] = 0.0;
-        nodes[gi].h = k0;
-        queue.start(grid.cells(), k0, k0 * 1.5);
-        queue.push(nodes, q.goal, k0);
+        f.queue.start(grid.cells(), k0, k0 * 1.5);
+        f.open_source(q.goal, k0);
 
         let mut settled = 0u64;
         let mut found = None;
-        while let Some(v) = queue.pop(nodes) {
+        while let Some((v, gv)) = f.settle_next() {
             let vi = v as usize;
-            let gv = weight[vi];
-            // Settled: negated (see `weight`); -0.0 for the source, which no candidate
-            // (>= 0) is below either.
-            weight[vi] = -gv;
             settled += 1;
             if REC == 1 {
                 to_goal[vi].mean = gv;
@@ -652,22 +692,10 @@ impl Search {
                 let u = (vi as i64 + offsets[n]) as usize;
                 // The move from u into v is the opposite of n.
                 let k = (n + 4) & 7;
-                let ng = gv + steps_in[k];
-                let old = weight[u];
-                // False for settled cells (negative weight) and for no improvement.
-                if ng < old {
-                    weight[u] = ng;
-                    moves[u] = k as u8;
-                    if old == UNREACHED {
-                        let (ux, uy) = ((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32);
-                        let h = bound.eval(ux, uy);
-                        nodes[u].h = h;
-                        queue.push(nodes, u as u32, ng + h);
-                    } else {
-                        let h = nodes[u].h;
-                        queue.decrease(nodes, u as u32, ng + h);
-                    }
-                }
+                let old = f.weight[u];
+                f.relax(u, k, gv + steps_in[k], old, || {
+                    bound.eval((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32)
+                });
             }
         }
         self.settled = settled;
@@ -683,32 +711,20 @@ impl Search {
         let w = grid.width;
         let res = grid.resolution_m;
         let (sx, sy) = grid.coords(q.start);
-        let wi = w as i64;
-        let offsets: [i64; 8] = std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * wi);
+        let offsets = move_offsets(w);
         let plan_stamp = self.plan_stamp;
         let steps = StepTable::new(q.model, res);
         let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
-        let (weight, nodes, moves, joined, to_goal) = (
-            weight.as_mut_slice(),
-            nodes.as_mut_slice(),
-            moves.as_mut_slice(),
-            joined.as_slice(),
-            to_goal.as_slice(),
-        );
-        let cells = q.cells;
-        let si = q.start as usize;
-        let k0 = hull_h(to_goal[si], plan_stamp, hb, lambda, sx, sy);
-        weight[si] = 0.0;
-        nodes[si].h = k0;
-        queue.start(grid.cells(), k0, k0 * 1.05);
-        queue.push(nodes, q.start, k0);
+        let mut f = Frontier { weight, nodes, moves, queue };
+        let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_slice(), q.cells);
+        let k0 = hull_h(to_goal[q.start as usize], plan_stamp, hb, lambda, sx, sy);
+        f.queue.start(grid.cells(), k0, k0 * 1.05);
+        f.open_source(q.start, k0);
 
         let mut settled = 0u64;
         let mut found = false;
-        while let Some(u) = queue.pop(nodes) {
+        while let Some((u, gu)) = f.settle_next() {
             let ui = u as usize;
-            let gu = weight[ui];
-            weight[ui] = -gu;
             settled += 1;
             if u == q.goal {
                 found = true;
@@ -720,8 +736,9 @@ impl Search {
                 let k = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
-                let old = weight[v];
-                if old < 0.0 || (old == 0.0 && v == si) {
+                let old = f.weight[v];
+                // Settled (the sign bit covers the source's -0.0): skip the weight.
+                if old.is_sign_negative() {
                     continue;
                 }
                 let vx = (ux as i32 + MOVES[k].0) as u32;
@@ -731,18 +748,7 @@ impl Search {
                 let c = steps.coefficient(k, tx, ty);
                 let cell = cells[v];
                 let ng = gu + c * (cell.mean as f64 + lambda * c * cell.var as f64);
-                if ng < old {
-                    weight[v] = ng;
-                    moves[v] = k as u8;
-                    if old == UNREACHED {
-                        let h = hull_h(to_goal[v], plan_stamp, hb, lambda, vx, vy);
-                        nodes[v].h = h;
-                        queue.push(nodes, v as u32, ng + h);
-                    } else {
-                        let h = nodes[v].h;
-                        queue.decrease(nodes, v as u32, ng + h);
-                    }
-                }
+                f.relax(v, k, ng, old, || hull_h(to_goal[v], plan_stamp, hb, lambda, vx, vy));
             }
         }
         self.settled = settled;
@@ -752,6 +758,9 @@ impl Search {
 
 #[cfg(test)]
 mod queue_tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
     use super::*;
 
     /// The queue pops every key in non-decreasing order, through decrease-keys and with
@@ -765,16 +774,10 @@ mod queue_tests {
         // Width from a tiny span: the ring of 4096 buckets covers ~0.7 key units, the keys
         // run to 100.
         queue.start(n, 0.0, 1.0);
-        let mut state = 0x2545_f491_4f6c_dd1du64;
-        let mut next = || {
-            state ^= state << 13;
-            state ^= state >> 7;
-            state ^= state << 17;
-            (state >> 11) as f64 / (1u64 << 53) as f64
-        };
+        let mut rng = ChaCha8Rng::seed_from_u64(0x2545_f491_4f6c_dd1d);
         let mut keys = vec![0.0; n];
         for (v, key) in keys.iter_mut().enumerate() {
-            *key = 100.0 * next();
+            *key = 100.0 * rng.random::<f64>();
             // Every 7th key is a duplicate of the previous one: ties.
             if v % 7 == 6 {
                 *key = (v as f64 / 7.0).floor();

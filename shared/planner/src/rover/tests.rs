@@ -4,6 +4,8 @@
 
 use super::bound::box_min;
 use super::*;
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
 use wtm_geometry::{Mat6, TraceQuadratic};
 
 fn model(p: f64) -> CostModel {
@@ -206,13 +208,8 @@ fn move_table_follows_a_changed_map() {
 /// than MODEL's corner bound.
 #[test]
 fn segment_bound_is_valid_and_tighter_than_the_corner() {
-    let mut seed = 0x2545_f491_4f6c_dd1du64;
-    let mut unit = || {
-        seed ^= seed << 13;
-        seed ^= seed >> 7;
-        seed ^= seed << 17;
-        (seed >> 11) as f64 / (1u64 << 53) as f64
-    };
+    let mut rng = ChaCha8Rng::seed_from_u64(0x2545_f491_4f6c_dd1d);
+    let mut unit = || rng.random::<f64>();
     let z = 1.645;
     let mut tighter = 0;
     for _ in 0..200 {
