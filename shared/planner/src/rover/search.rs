@@ -100,9 +100,10 @@ const OVERFLOW: u32 = u32::MAX;
 /// Buckets per key unit: the width is `estimate / (BUCKETS_PER_CELL * cells)`.
 const BUCKETS_PER_CELL: f64 = 2.0;
 
-/// Per-cell queue record, valid while the cell is open: the key, the bound and the bucket
-/// list links. Only the open cells (a few thousand on an 800 x 800 map) are touched, so
-/// these records stay in cache; the hot per-neighbour test reads the separate weight array.
+/// Per-cell queue record: the key, the bound and the bucket list links (valid while the
+/// cell is open) and the recorded move (valid from the cell's last relaxation on). Only the
+/// open cells (a few thousand on an 800 x 800 map) are touched; the hot per-neighbour test
+/// reads the separate weight array.
 #[derive(Debug, Clone, Copy)]
 #[repr(C)]
 struct QNode {
@@ -116,11 +117,18 @@ struct QNode {
     prev: u32,
     /// Bucket slot ([`OVERFLOW`] for the overflow list).
     slot: u32,
+    /// The move recorded with the cell's weight: for a forward probe the move that entered
+    /// the cell, for a backward one the move that leaves it towards the goal (read back by
+    /// [`Search::cell_move`]). Popping keeps it, so it stays valid once the cell is settled.
+    /// It sits in the record's padding, where a separate byte array cost a write to a
+    /// second cache line per relaxation (callgrind: about one L1 write miss per settled
+    /// cell on an 800 x 800 probe).
+    mv: u8,
 }
 
 impl Default for QNode {
     fn default() -> Self {
-        Self { key: 0.0, h: 0.0, next: NIL, prev: NIL, slot: 0 }
+        Self { key: 0.0, h: 0.0, next: NIL, prev: NIL, slot: 0, mv: 0 }
     }
 }
 
@@ -430,12 +438,11 @@ impl BucketQueue {
 }
 
 /// The per-probe view of the search state a hot loop works on: the weight array, the queue
-/// records and links, and the move table, as disjoint borrows (so the loop keeps their
+/// records (with the recorded moves) and the queue, as disjoint borrows (so the loop keeps their
 /// pointers in registers instead of reloading them after every store).
 struct Frontier<'a> {
     weight: &'a mut [f64],
     nodes: &'a mut [QNode],
-    moves: &'a mut [u8],
     queue: &'a mut BucketQueue,
 }
 
@@ -466,7 +473,7 @@ impl Frontier<'_> {
     fn relax(&mut self, u: usize, k: usize, ng: f64, old: f64, bound: impl FnOnce() -> f64) {
         if ng < old {
             self.weight[u] = ng;
-            self.moves[u] = k as u8;
+            self.nodes[u].mv = k as u8;
             if old == UNREACHED {
                 let h = bound();
                 self.nodes[u].h = h;
@@ -496,9 +503,6 @@ pub(crate) struct Search {
     weight: Vec<f64>,
     /// Per cell: the queue record while open.
     nodes: Vec<QNode>,
-    /// Forward probe: the move that entered the cell. Backward probe: the move that leaves
-    /// the cell towards the goal.
-    moves: Vec<u8>,
     queue: BucketQueue,
     /// Cells settled by the last probe.
     pub settled: u64,
@@ -524,7 +528,6 @@ impl Search {
             grid,
             weight: vec![UNREACHED; n],
             nodes: vec![QNode::default(); n],
-            moves: vec![0; n],
             queue: BucketQueue::new(n),
             settled: 0,
             joined: vec![0; n],
@@ -604,7 +607,7 @@ impl Search {
     /// leaving towards the goal for a backward one; valid for cells on the found path).
     #[inline]
     pub(crate) fn cell_move(&self, cell: u32) -> usize {
-        self.moves[cell as usize] as usize
+        self.nodes[cell as usize].mv as usize
     }
 
     // ---- searches ---------------------------------------------------------------------
@@ -653,8 +656,8 @@ impl Search {
         let offsets = move_offsets(w);
         let plan_stamp = self.plan_stamp;
         let steps = StepTable::new(q.model, res);
-        let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
-        let mut f = Frontier { weight, nodes, moves, queue };
+        let Search { weight, nodes, queue, joined, to_goal, .. } = self;
+        let mut f = Frontier { weight, nodes, queue };
         let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_mut_slice(), q.cells);
 
         let (gx, gy) = grid.coords(q.goal);
@@ -714,8 +717,8 @@ impl Search {
         let offsets = move_offsets(w);
         let plan_stamp = self.plan_stamp;
         let steps = StepTable::new(q.model, res);
-        let Search { weight, nodes, moves, queue, joined, to_goal, .. } = self;
-        let mut f = Frontier { weight, nodes, moves, queue };
+        let Search { weight, nodes, queue, joined, to_goal, .. } = self;
+        let mut f = Frontier { weight, nodes, queue };
         let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_slice(), q.cells);
         let k0 = hull_h(to_goal[q.start as usize], plan_stamp, hb, lambda, sx, sy);
         f.queue.start(grid.cells(), k0, k0 * 1.05);
