@@ -446,7 +446,7 @@ pub mod process_state {
 /// Liveness and load figures of one process (service `wheretomap/heartbeat`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::Heartbeat::v2")]
+#[type_name("wheretomap::health::Heartbeat::v3")]
 pub struct Heartbeat {
     /// Must equal [`Heartbeat::VERSION`].
     pub version: u32,
@@ -462,9 +462,10 @@ pub struct Heartbeat {
     pub worst_cycle_ns: u64,
     /// Last cycle, nanoseconds.
     pub last_cycle_ns: u64,
-    /// Heap allocations since start-up finished, the harness's own heartbeat sends excluded.
-    /// With iceoryx2 0.10 it equals `loans_since_startup` in steady state (one `Rc` per
-    /// loaned sample, inside iceoryx2); anything above that is the process's own.
+    /// System-heap allocations since start-up finished, the harness's own heartbeat sends
+    /// excluded: 0 in steady state. (iceoryx2 0.10's one `Rc` per loaned sample is served by
+    /// the fixed block pool of `wtm_runtime::alloc` after start-up; see
+    /// `pool_allocations_since_startup`.)
     pub allocations_since_startup: u64,
     /// Measurements fused (map-fusion; 0 elsewhere).
     pub measurements_fused: u64,
@@ -473,8 +474,14 @@ pub struct Heartbeat {
     /// Samples the process loaned from its publishers since start-up finished (through
     /// [`crate::send_belief_with`], [`crate::loan_zeroed`]; heartbeats excluded).
     pub loans_since_startup: u64,
+    /// Allocations the fixed block pool served since start-up finished, heartbeats
+    /// excluded: with iceoryx2 0.10 it equals `loans_since_startup` in steady state.
+    pub pool_allocations_since_startup: u64,
+    /// The most pool blocks the process ever held at once (the pool has
+    /// `wtm_runtime::alloc::POOL_BLOCKS`).
+    pub pool_high_water: u64,
 }
-versioned!(Heartbeat, 2);
+versioned!(Heartbeat, 3);
 
 // ---------------------------------------------------------------------------------------------
 // supervisor status
@@ -504,7 +511,7 @@ pub mod supervised_state {
 /// One supervised process in [`SupervisorStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisedProcess::v2")]
+#[type_name("wheretomap::health::SupervisedProcess::v3")]
 pub struct SupervisedProcess {
     /// Index in the configured process list.
     pub index: u32,
@@ -536,7 +543,7 @@ pub struct SupervisedProcess {
 /// periodically and on every state change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisorStatus::v2")]
+#[type_name("wheretomap::health::SupervisorStatus::v3")]
 pub struct SupervisorStatus {
     /// Must equal [`SupervisorStatus::VERSION`].
     pub version: u32,
@@ -555,7 +562,7 @@ pub struct SupervisorStatus {
     /// First `count` entries valid.
     pub processes: [SupervisedProcess; MAX_SUPERVISED],
 }
-versioned!(SupervisorStatus, 2);
+versioned!(SupervisorStatus, 3);
 
 // ---------------------------------------------------------------------------------------------
 // layout checks
@@ -570,8 +577,8 @@ const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<Measuremen
 const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
 const _: () = assert!(size_of::<Observation>() == 40 && align_of::<Observation>() == 8);
 const _: () = assert!(size_of::<CopterPlan>() == 1136 && align_of::<CopterPlan>() == 8);
-const _: () = assert!(size_of::<Heartbeat>() == 72 && align_of::<Heartbeat>() == 8);
-const _: () = assert!(size_of::<SupervisedProcess>() == 152 && align_of::<SupervisedProcess>() == 8);
+const _: () = assert!(size_of::<Heartbeat>() == 88 && align_of::<Heartbeat>() == 8);
+const _: () = assert!(size_of::<SupervisedProcess>() == 168 && align_of::<SupervisedProcess>() == 8);
 const _: () = assert!(
-    size_of::<SupervisorStatus>() == 40 + 152 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
+    size_of::<SupervisorStatus>() == 40 + 168 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
 );

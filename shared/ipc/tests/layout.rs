@@ -37,10 +37,11 @@ fn layouts_match_the_documentation() {
         observations @ 40, flight_len @ 680, status @ 684, flight_length_m @ 688, flight_path @ 696,
         iteration_state @ 1128, iteration @ 1132,
     ]);
-    layout!(Heartbeat, size 72, align 8, [
+    layout!(Heartbeat, size 88, align 8, [
         version @ 0, process_id @ 4, pid @ 8, state @ 12, cycle_count @ 16, worst_cycle_ns @ 24,
         last_cycle_ns @ 32, allocations_since_startup @ 40, measurements_fused @ 48,
-        measurements_rejected @ 56, loans_since_startup @ 64,
+        measurements_rejected @ 56, loans_since_startup @ 64, pool_allocations_since_startup @ 72,
+        pool_high_water @ 80,
     ]);
     assert_eq!(MAX_CELLS_PER_MEASUREMENT, 16384);
     assert_eq!(MAX_PATH_CELLS, 8192);

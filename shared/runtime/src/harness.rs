@@ -45,7 +45,7 @@ use wtm_ipc::{
     process_state,
 };
 
-use crate::alloc::allocations;
+use crate::alloc::{heap_allocations, pool_allocations, pool_high_water};
 use crate::args::{ArgsError, CommonArgs};
 use crate::signals::{self, SignalError};
 
@@ -185,11 +185,16 @@ pub struct Harness {
     process_id: u32,
     pid: u32,
     heartbeat_period: Duration,
+    /// Heap allocations at the end of start-up.
     alloc_baseline: Option<u64>,
+    /// Pool allocations at the end of start-up.
+    pool_baseline: u64,
     /// `wtm_ipc::loans_made()` at the end of start-up.
     loan_baseline: u64,
-    /// Allocations made by the harness's own heartbeat sends (excluded from the figure).
+    /// Heap and pool allocations made by the harness's own heartbeat sends (excluded from
+    /// the figures).
     own_allocations: core::cell::Cell<u64>,
+    own_pool_allocations: core::cell::Cell<u64>,
     cycle: Cycle,
 }
 
@@ -228,8 +233,10 @@ impl Harness {
             pid: std::process::id(),
             heartbeat_period: args.heartbeat_period,
             alloc_baseline: None,
+            pool_baseline: 0,
             loan_baseline: 0,
             own_allocations: core::cell::Cell::new(0),
+            own_pool_allocations: core::cell::Cell::new(0),
             cycle: Cycle { state: process_state::STARTING, ..Cycle::default() },
         };
         crate::wtm_log!(
@@ -271,26 +278,44 @@ impl Harness {
         &mut self.cycle
     }
 
-    /// Marks the end of start-up: every buffer is allocated. Heartbeats report allocations
-    /// counted from here on; the state becomes `IDLE` (logged, heartbeat published).
+    /// Marks the end of start-up: every buffer is allocated. From here on small requests are
+    /// served by the fixed block pool ([`crate::alloc::enable_block_pool`]) and heartbeats
+    /// report the heap and pool allocations counted from here; the state becomes `IDLE`
+    /// (logged, heartbeat published).
     pub fn startup_complete(&mut self) {
         self.cycle.set_state(process_state::IDLE);
         self.after_cycle();
-        self.alloc_baseline = Some(allocations());
+        crate::alloc::enable_block_pool();
+        self.alloc_baseline = Some(heap_allocations());
+        self.pool_baseline = pool_allocations();
         self.loan_baseline = wtm_ipc::loans_made();
         self.own_allocations.set(0);
+        self.own_pool_allocations.set(0);
         // publish the `IDLE` heartbeat now that the baseline is set (figure 0)
         let _ = self.publish_heartbeat();
     }
 
-    /// Allocations of the process since [`Harness::startup_complete`] (0 before it), minus
-    /// those of the harness's own heartbeat sends: iceoryx2 0.10's publisher allocates once
-    /// per sent sample (measured in `tests/alloc.rs`), which would otherwise make the figure
-    /// grow with every heartbeat. The process's own sends are counted.
+    /// System-heap allocations of the process since [`Harness::startup_complete`] (0 before
+    /// it), minus those of the harness's own heartbeat sends. The process's own sends are
+    /// counted.
     pub fn allocations_since_startup(&self) -> u64 {
         self.alloc_baseline
-            .map(|b| allocations().saturating_sub(b).saturating_sub(self.own_allocations.get()))
+            .map(|b| heap_allocations().saturating_sub(b).saturating_sub(self.own_allocations.get()))
             .unwrap_or(0)
+    }
+
+    /// Allocations the block pool served since [`Harness::startup_complete`] (0 before it),
+    /// minus those of the harness's own heartbeat sends: iceoryx2 0.10's publisher
+    /// allocates one control block per loaned sample (measured in `tests/alloc.rs`), which
+    /// would otherwise make the figure grow with every heartbeat.
+    pub fn pool_allocations_since_startup(&self) -> u64 {
+        if self.alloc_baseline.is_some() {
+            pool_allocations()
+                .saturating_sub(self.pool_baseline)
+                .saturating_sub(self.own_pool_allocations.get())
+        } else {
+            0
+        }
     }
 
     /// Samples the process loaned through wtm_ipc's helpers since
@@ -317,6 +342,8 @@ impl Harness {
             measurements_fused: self.cycle.measurements_fused,
             measurements_rejected: self.cycle.measurements_rejected,
             loans_since_startup: self.loans_since_startup(),
+            pool_allocations_since_startup: self.pool_allocations_since_startup(),
+            pool_high_water: pool_high_water(),
         }
     }
 
@@ -326,7 +353,8 @@ impl Harness {
         let probe = crate::alloc::AllocationProbe::thread();
         let sent = self.heartbeat_publisher.send_copy(heartbeat).map_err(|e| IpcError::Send { source: e });
         let notified = self.heartbeat_notifier.notify().map_err(|e| IpcError::Notify { source: e });
-        self.own_allocations.set(self.own_allocations.get() + probe.allocations());
+        self.own_allocations.set(self.own_allocations.get() + probe.heap_allocations());
+        self.own_pool_allocations.set(self.own_pool_allocations.get() + probe.pool_allocations());
         sent?;
         notified?;
         Ok(())

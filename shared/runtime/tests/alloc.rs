@@ -62,12 +62,16 @@ fn heartbeat_publishing_allocates_nothing() {
         h.publish_heartbeat().expect("heartbeat");
     }
     // iceoryx2 0.10's publisher allocates once per sent sample (found here; the send path is
-    // upstream code); the harness excludes its own heartbeat sends from the reported figure.
+    // upstream code). After start-up the block pool serves it, so the heap sees nothing; the
+    // harness excludes its own heartbeat sends from the reported figures.
     assert!(probe.allocations() <= 100, "{} allocations for 100 heartbeats", probe.allocations());
+    assert_eq!(probe.heap_allocations(), 0, "a heartbeat send reached the heap after start-up");
+    assert_eq!(probe.pool_allocations(), probe.allocations());
     let probe = AllocationProbe::thread();
     for _ in 0..100 {
         let _ = h.heartbeat();
     }
     assert_eq!(probe.allocations(), 0);
     assert_eq!(h.allocations_since_startup(), 0, "the harness's own sends leaked into the figure");
+    assert_eq!(h.pool_allocations_since_startup(), 0, "the harness's own sends leaked into the figure");
 }

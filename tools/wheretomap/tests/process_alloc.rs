@@ -2,7 +2,9 @@
 //! them (`allocations_since_startup`, read with `wheretomap::supervisor::read_status`), on
 //! config/small.toml with a few injected measurements.
 //!
-//! iceoryx2 0.10 allocates once per *loan*: `Publisher::loan_uninit` / `loan_slice_uninit`
+//! iceoryx2 0.10 allocates once per *loan*, and the processes serve that from the fixed
+//! block pool of `wtm_runtime::alloc` once start-up is over, so the system heap sees
+//! nothing: `Publisher::loan_uninit` / `loan_slice_uninit`
 //! (and `send_copy`, which loans) build a `SampleMutUninit` whose
 //! `ChunkMutSharedState::new` (src/port/details/chunk_mut_shared_state.rs) wraps the chunk's
 //! bookkeeping in `Service::ArcThreadSafetyPolicy::new`, which for `ipc::Service` is
@@ -10,10 +12,11 @@
 //! is sent or dropped); the thread-safe variants use `MutexProtected` (`Arc::new`), so no
 //! service variant and no publisher or service setting avoids it. The harness subtracts its
 //! own heartbeat sends, and the heartbeat also reports `loans_since_startup` (samples loaned
-//! through wtm_ipc's helpers). The processes bring every port's connections up to date on
-//! each heartbeat (connection set-up allocates), so a working cycle's only allocations are
-//! the loans: this test checks that allocations grow by exactly the loans between two quiet
-//! points with every reader already connected.
+//! through wtm_ipc's helpers) and `pool_allocations_since_startup`. The processes bring
+//! every port's connections up to date on each heartbeat (connection set-up allocates), so
+//! a working cycle's only allocations are the loans' control blocks: this test checks, between
+//! two quiet points with every reader already connected, that no process made a single
+//! heap allocation and that pool allocations grew by exactly the loans.
 
 mod common;
 
@@ -148,9 +151,9 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
             .expect("sub");
     let mut injector = Injector::connect(&domain).expect("injector");
     // Newest figures per process: [map-fusion, rover-nav, copter-sched].
-    let mut figures = [(0u64, 0u64); 3];
+    let mut figures = [(0u64, 0u64, 0u64); 3];
     let mut fused_seq = 0u64;
-    let observe = |seen: &mut Seen, figures: &mut [(u64, u64); 3], fused_seq: &mut u64| {
+    let observe = |seen: &mut Seen, figures: &mut [(u64, u64, u64); 3], fused_seq: &mut u64| {
         poll(seen);
         while let Ok(Some(s)) = heartbeats.receive() {
             let h = *s.payload();
@@ -160,7 +163,8 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
                 process_id::COPTER_SCHED => 2,
                 _ => continue,
             };
-            figures[slot] = (h.allocations_since_startup, h.loans_since_startup);
+            figures[slot] =
+                (h.allocations_since_startup, h.loans_since_startup, h.pool_allocations_since_startup);
         }
         while let Ok(Some(s)) = beliefs.receive() {
             *fused_seq = (*fused_seq).max(s.user_header().seq);
@@ -168,7 +172,7 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
     };
     // Quiescence: no new output and no new figure for 2 s (every reader is connected now, so
     // what follows is the loop's own work).
-    let quiesce = |seen: &mut Seen, figures: &mut [(u64, u64); 3], fused_seq: &mut u64| {
+    let quiesce = |seen: &mut Seen, figures: &mut [(u64, u64, u64); 3], fused_seq: &mut u64| {
         let mut last_change = Instant::now();
         let until = Instant::now() + Duration::from_secs(60);
         while last_change.elapsed() < Duration::from_secs(2) {
@@ -222,7 +226,7 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
             .iter()
             .find(|p| p.name == name)
             .and_then(|p| p.heartbeat)
-            .map(|h| h.allocations_since_startup)
+            .map(|h| (h.allocations_since_startup, h.pool_allocations_since_startup, h.pool_high_water))
     };
     let belief_sends = seen.predicted_belief.max(fused_seq) - seen0.predicted_belief.max(fused0);
     let expected = [
@@ -233,12 +237,14 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
     let mut lines = Vec::new();
     for (k, (name, sends)) in expected.iter().enumerate() {
         lines.push(format!(
-            "{name}: allocations/loans since start-up {:?} at the baseline, {:?} after 3 measurements \
-             (+{} allocations, +{} loans), {sends} own sends seen in between; read_status reports {:?}",
+            "{name}: heap allocations/loans/pool allocations since start-up {:?} at the baseline, \
+             {:?} after 3 measurements (+{} heap, +{} loans, +{} pool), {sends} own sends seen in \
+             between; read_status reports (heap, pool, pool high water) {:?}",
             at_baseline[k],
             figures[k],
             figures[k].0 - figures0[k].0,
             figures[k].1 - figures0[k].1,
+            figures[k].2 - figures0[k].2,
             reported(name)
         ));
     }
@@ -249,12 +255,15 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
     // iceoryx2 0.10 allocates exactly once per loaned sample (an `Rc` in
     // `ChunkMutSharedState::new`); with every port's connections kept current on the
     // heartbeat (connection set-up allocates too), that is the only allocation of a working
-    // cycle. So over the quiet-to-quiet interval each process's allocations must grow by
-    // exactly its loans: one more is an allocation of our own in the loop.
+    // cycle, and the block pool serves it. So over the quiet-to-quiet interval no process
+    // may touch the heap, and each one's pool allocations must grow by exactly its loans:
+    // one more is an allocation of our own in the loop.
     for (k, (name, sends)) in expected.into_iter().enumerate() {
-        let grew = figures[k].0 - figures0[k].0;
+        let heap = figures[k].0 - figures0[k].0;
         let loaned = figures[k].1 - figures0[k].1;
-        assert_eq!(grew, loaned, "{name}: {grew} allocations for {loaned} loans:\n{}", lines.join("\n"));
+        let pool = figures[k].2 - figures0[k].2;
+        assert_eq!(heap, 0, "{name}: {heap} heap allocations in the working cycles:\n{}", lines.join("\n"));
+        assert_eq!(pool, loaned, "{name}: {pool} pool allocations for {loaned} loans:\n{}", lines.join("\n"));
         assert!(
             loaned <= sends + 1 && sends <= loaned + 1,
             "{name}: {loaned} loans for {sends} sends seen:\n{}",

@@ -117,11 +117,16 @@ pub struct HeartbeatFigures {
     pub worst_cycle_ns: u64,
     /// Last cycle, ns.
     pub last_cycle_ns: u64,
-    /// Allocations since start-up completed.
+    /// System-heap allocations since start-up completed (0 in steady state).
     pub allocations_since_startup: u64,
-    /// Samples loaned since start-up completed (iceoryx2 0.10 allocates once per loan, so
-    /// `allocations_since_startup == loans_since_startup` means nothing else allocated).
+    /// Samples loaned since start-up completed.
     pub loans_since_startup: u64,
+    /// Allocations the fixed block pool served since start-up completed (iceoryx2 0.10
+    /// allocates one control block per loan, so `pool_allocations_since_startup ==
+    /// loans_since_startup` means nothing else allocated).
+    pub pool_allocations_since_startup: u64,
+    /// The most pool blocks the process held at once.
+    pub pool_high_water: u64,
     /// Measurements fused (map-fusion).
     pub measurements_fused: u64,
     /// Measurements rejected (map-fusion).
@@ -137,6 +142,8 @@ impl From<&Heartbeat> for HeartbeatFigures {
             last_cycle_ns: h.last_cycle_ns,
             allocations_since_startup: h.allocations_since_startup,
             loans_since_startup: h.loans_since_startup,
+            pool_allocations_since_startup: h.pool_allocations_since_startup,
+            pool_high_water: h.pool_high_water,
             measurements_fused: h.measurements_fused,
             measurements_rejected: h.measurements_rejected,
         }
@@ -239,7 +246,7 @@ fn fmt_ms(v: Option<u64>) -> String {
 fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt::Result {
     writeln!(
         f,
-        "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8}  last exit",
+        "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8} {:>8}  last exit",
         "process",
         "state",
         "pid",
@@ -247,15 +254,16 @@ fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt
         "last hb",
         "cycles",
         "worst cycle",
-        "allocs",
+        "heap",
         "loans",
+        "pool",
         "reported"
     )?;
     for p in processes {
         let hb = p.heartbeat.as_ref();
         writeln!(
             f,
-            "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8}  {}",
+            "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8} {:>8}  {}",
             p.name,
             p.state.as_str(),
             p.pid.map(|v| v.to_string()).unwrap_or_else(|| "-".into()),
@@ -265,6 +273,7 @@ fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt
             hb.map(|h| format!("{:.3} ms", h.worst_cycle_ns as f64 / 1e6)).unwrap_or_else(|| "-".into()),
             hb.map(|h| h.allocations_since_startup.to_string()).unwrap_or_else(|| "-".into()),
             hb.map(|h| h.loans_since_startup.to_string()).unwrap_or_else(|| "-".into()),
+            hb.map(|h| h.pool_allocations_since_startup.to_string()).unwrap_or_else(|| "-".into()),
             hb.map(|h| h.state).unwrap_or("-"),
             p.last_exit.map(|e| e.to_string()).unwrap_or_else(|| "-".into()),
         )?;
