@@ -170,6 +170,15 @@ pub enum IpcError {
         /// Length found.
         actual: usize,
     },
+    /// Restricting the domain's node-counter segment to its owner failed.
+    #[error("cannot make {path} owner-only: {source}")]
+    RestrictSegment {
+        /// The segment file.
+        path: String,
+        /// The OS error.
+        #[source]
+        source: std::io::Error,
+    },
     /// The domain still has live nodes, so its services cannot be removed.
     #[error("domain still has {alive} live node(s)")]
     DomainInUse {
@@ -419,6 +428,86 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
     let global_mgmt_removed =
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<IpcService>(config) }.unwrap_or(false);
     Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed })
+}
+
+/// Where POSIX shared memory lives on Linux (`shm_open` names are files here).
+#[cfg(target_os = "linux")]
+const SHM_DIR: &str = "/dev/shm";
+
+/// Whether `file` is the node-counter segment of the domain with file prefix `prefix`:
+/// `<prefix><40 hex digits>_node.<version>.global_mgmt` (iceoryx2 0.10 hashes a fixed name).
+/// Exact, so a domain whose name extends this one's (`a` and `a_b`) is not matched.
+fn is_global_mgmt_of(file: &str, prefix: &str) -> bool {
+    let Some(rest) = file.strip_prefix(prefix) else {
+        return false;
+    };
+    let Some((hash, tail)) = rest.split_once('_') else {
+        return false;
+    };
+    hash.len() == 40
+        && hash.bytes().all(|b| b.is_ascii_hexdigit())
+        && tail.starts_with("node.")
+        && tail.ends_with(".global_mgmt")
+}
+
+/// Makes the domain's node-counter segment (`*.global_mgmt` in `/dev/shm`) owner-only (0600).
+///
+/// iceoryx2 0.10 creates every other file of a domain owner-only, but this 16-byte segment
+/// with `enable_global_access(true)`, i.e. 0666, so any local user could rewrite the node
+/// counter. Every process of a domain runs as the same user and only opens the segment once
+/// it exists, so owner access is all they need. The supervisor calls this right after its
+/// node (which creates the segment) exists, and every process harness after creating its
+/// node (for a process started without the supervisor); a segment already owner-only is left
+/// alone. Returns how many files it changed (0 or 1). Between iceoryx2 creating the segment
+/// and this call the file is 0666: a window of one start-up step, not closed here. Not Linux:
+/// does nothing.
+pub fn restrict_global_mgmt(config: &Config) -> Result<usize, IpcError> {
+    #[cfg(target_os = "linux")]
+    {
+        use std::os::unix::fs::PermissionsExt;
+        let prefix = config.global.prefix.to_string();
+        let entries = std::fs::read_dir(SHM_DIR)
+            .map_err(|source| IpcError::RestrictSegment { path: SHM_DIR.to_string(), source })?;
+        let mut changed = 0;
+        for entry in entries.flatten() {
+            let name = entry.file_name();
+            let Some(name) = name.to_str() else { continue };
+            if !is_global_mgmt_of(name, &prefix) {
+                continue;
+            }
+            let path = entry.path();
+            let to_err = |source| IpcError::RestrictSegment { path: path.display().to_string(), source };
+            let mode = entry.metadata().map_err(to_err)?.permissions().mode() & 0o777;
+            if mode != 0o600 {
+                std::fs::set_permissions(&path, std::fs::Permissions::from_mode(0o600)).map_err(to_err)?;
+                changed += 1;
+            }
+        }
+        Ok(changed)
+    }
+    #[cfg(not(target_os = "linux"))]
+    {
+        let _ = config;
+        Ok(0)
+    }
+}
+
+#[cfg(test)]
+mod global_mgmt_name_tests {
+    use super::is_global_mgmt_of;
+
+    #[test]
+    fn matches_only_this_domains_segment() {
+        let hash = "9204dd183d1c4d8e1ff592a30766ffa6765aa8b5";
+        let name = format!("wtm_1_{hash}_node.0_10_0.global_mgmt");
+        assert!(is_global_mgmt_of(&name, "wtm_1_"));
+        // A domain whose name extends this one's.
+        assert!(!is_global_mgmt_of(&format!("wtm_1_x_{hash}_node.0_10_0.global_mgmt"), "wtm_1_"));
+        // Other files of the domain.
+        assert!(!is_global_mgmt_of(&format!("wtm_1_{hash}_12345.data"), "wtm_1_"));
+        assert!(!is_global_mgmt_of("wtm_1_abc_node.0_10_0.global_mgmt", "wtm_1_"));
+        assert!(!is_global_mgmt_of(&name, "wtm_2_"));
+    }
 }
 
 /// An owned domain: its config, and on drop [`remove_domain_resources`] (errors ignored).

@@ -283,3 +283,34 @@ fn whole_set_shared_memory_footprint() {
         drop((hps, events));
     }
 }
+
+/// iceoryx2 creates the domain's node counter (`*.global_mgmt`) 0666; `restrict_global_mgmt`
+/// makes it 0600, only that file of this domain, and nodes still open the domain after it.
+#[test]
+fn node_counter_segment_made_owner_only() {
+    use std::os::unix::fs::PermissionsExt;
+    let domain = wtm_ipc::DomainGuard::unique().expect("domain");
+    let counter = || -> Vec<(String, u32)> {
+        std::fs::read_dir("/dev/shm")
+            .expect("/dev/shm")
+            .flatten()
+            .filter_map(|e| {
+                let name = e.file_name().to_str()?.to_string();
+                let mode = e.metadata().ok()?.permissions().mode() & 0o777;
+                (name.starts_with(&domain.prefix()) && name.ends_with(".global_mgmt")).then_some((name, mode))
+            })
+            .collect()
+    };
+    let node =
+        wtm_ipc::create_node(domain.config(), "counter-a", SignalHandlingMode::Disabled).expect("node");
+    let before = counter();
+    assert_eq!(before.len(), 1, "{before:?}");
+    assert_eq!(before[0].1, 0o666, "iceoryx2 0.10 creates it world-writable; if that changed, revisit");
+    assert_eq!(wtm_ipc::restrict_global_mgmt(domain.config()).expect("restrict"), 1);
+    assert_eq!(counter()[0].1, 0o600);
+    assert_eq!(wtm_ipc::restrict_global_mgmt(domain.config()).expect("again"), 0, "idempotent");
+    // the domain still works: a second node opens the segment
+    let second = wtm_ipc::create_node(domain.config(), "counter-b", SignalHandlingMode::Disabled)
+        .expect("second node");
+    drop((second, node));
+}

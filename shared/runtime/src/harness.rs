@@ -216,6 +216,11 @@ impl Harness {
         signals::install_termination_handler()?;
         let config = wtm_ipc::config_for_domain(&args.domain)?;
         let node = wtm_ipc::create_node(&config, name, SignalHandlingMode::Disabled)?;
+        // Under the supervisor the segment is owner-only already; a process started alone
+        // created it 0666. Not fatal: the process works either way, and says so.
+        if let Err(e) = wtm_ipc::restrict_global_mgmt(&config) {
+            crate::wtm_log!(name, "warning: {e}");
+        }
         let heartbeat_service = wtm_ipc::open_service::<Heartbeat>(&node, &HEARTBEAT)?;
         let heartbeat_publisher = wtm_ipc::create_publisher(&heartbeat_service, &HEARTBEAT)?;
         let heartbeat_event = wtm_ipc::open_event(&node, HEARTBEAT.name)?;

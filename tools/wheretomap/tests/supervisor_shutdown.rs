@@ -28,12 +28,13 @@ fn shutdown_leaves_nothing_and_files_are_owner_only() {
         assert!(services.iter().any(|(n, p)| n == spec.name && *p == "event"), "{} event missing", spec.name);
     }
 
-    // owner-only: every file of the domain, except iceoryx2 0.10's 16-byte node counter
-    // (`*.global_mgmt`, created world-read-writable by iceoryx2 itself, see docs)
+    // owner-only: every file of the domain, iceoryx2 0.10's 16-byte node counter
+    // (`*.global_mgmt`, which iceoryx2 creates 0666) included: the supervisor restricts it
+    // (`wtm_ipc::restrict_global_mgmt`) before the processes start, and they still start.
     let files = domain_files(&prefix);
     assert!(files.iter().any(|(p, _)| p.starts_with("/dev/shm/")), "{files:?}");
-    let open: Vec<_> =
-        files.iter().filter(|(p, mode)| mode & 0o077 != 0 && !p.ends_with(".global_mgmt")).collect();
+    assert!(files.iter().any(|(p, _)| p.ends_with(".global_mgmt")), "no node counter: {files:?}");
+    let open: Vec<_> = files.iter().filter(|(_, mode)| mode & 0o077 != 0).collect();
     assert!(open.is_empty(), "files readable or writable by others: {open:?}");
 
     // the status reader (what `wheretomap status` prints), on another thread while the

@@ -308,6 +308,9 @@ struct Ports {
 impl Ports {
     fn create(config: &wtm_ipc::Config) -> Result<Self, IpcError> {
         let node = wtm_ipc::create_node(config, SUPERVISOR_NODE, SignalHandlingMode::Disabled)?;
+        // The node created the domain's node-counter segment 0666; make it owner-only before
+        // any process starts.
+        wtm_ipc::restrict_global_mgmt(config)?;
         let belief = wtm_ipc::open_belief_service(&node, &BELIEF)?;
         let predicted = wtm_ipc::open_belief_service(&node, &PREDICTED_BELIEF)?;
         let measurements = wtm_ipc::open_service::<CopterMeasurement>(&node, &MEASUREMENTS)?;
