@@ -203,6 +203,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         wtm_ipc::create_listener(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
 
     let last_measurement = recovery.last_seq;
+    // Both counts survive a restart: the fused one is the journal's last seq, the rejected
+    // one its durable counter.
+    let rejected = journal.rejected();
     let mut f = Fusion {
         journal,
         belief: recovery.cells,
@@ -213,7 +216,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         fused_seq: 0,
         last_measurement,
         fused: last_measurement,
-        rejected: 0,
+        rejected,
     };
     // Sequences keep growing across restarts (CLOCK_MONOTONIC is system-wide), so a reader
     // never mistakes a restarted map-fusion's first belief for an old one.
@@ -229,6 +232,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         f.setup.grid().height,
         f.last_measurement
     );
+    // The heartbeat reports the recovered counts from the first beat, not 0 until the next
+    // measurement.
+    harness.cycle_mut().set_measurements(f.fused, f.rejected);
     harness.startup_complete();
 
     let exit = harness.run(&[&measurement_listen, &plan_listen], |cycle, wake| {
@@ -265,7 +271,14 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
                 let _ = belief_notify.notify();
             } else if reason != ack_reason::DUPLICATE {
-                f.rejected += 1;
+                f.rejected = match f.journal.count_rejection() {
+                    Ok(n) => n.max(f.rejected + 1),
+                    Err(e) => {
+                        // The count is a statistic: keep counting in memory, say why.
+                        wtm_log!(NAME, "cannot store the rejected count: {e}");
+                        f.rejected + 1
+                    }
+                };
                 wtm_log!(NAME, "rejected measurement {}: {}", m.seq, ack_reason::name(reason));
             }
             let ack = MeasurementAck {

@@ -11,6 +11,7 @@ use sha2::{Digest, Sha256};
 use wtm_belief::{BeliefCell, CellReading, fuse_readings, validate_cells, validate_readings};
 
 use crate::JournalError;
+use crate::counter::DurableCounter;
 use crate::format::{
     self, JournalMeasurement, RECORD_HEADER_LEN, RecordProblem, SNAPSHOT_CELL_LEN, SNAPSHOT_HEADER_LEN,
     SnapshotProblem,
@@ -188,6 +189,7 @@ pub struct Journal {
     encode_buf: Vec<u8>,
     io_buf: Box<[u8]>,
     poisoned: Option<String>,
+    rejected: DurableCounter,
 }
 
 impl fmt::Debug for Journal {
@@ -267,7 +269,7 @@ impl Journal {
                 warnings.push(format!("removed {name}, a snapshot a crash interrupted"));
             } else if name.ends_with(".damaged") {
                 damaged += 1;
-            } else if name != "lock" {
+            } else if name != "lock" && name != crate::counter::COUNTERS_FILE {
                 warnings.push(format!("ignoring unexpected file {name}"));
             }
         }
@@ -459,6 +461,10 @@ impl Journal {
         };
         let segment_path = dir.join(log_file_name(segment_base));
         let segment_len = segment.metadata().map_err(|e| io_err("stat", &segment_path, e))?.len();
+        if !dir.join(crate::counter::COUNTERS_FILE).exists() {
+            dir_changed = true;
+        }
+        let rejected = DurableCounter::open(&dir, &mut warnings)?;
         if dir_changed {
             fsutil::sync_dir(&dir_handle, &dir)?;
         }
@@ -480,6 +486,7 @@ impl Journal {
             encode_buf: Vec::with_capacity(format::record_len(options.max_readings)),
             io_buf,
             poisoned: None,
+            rejected,
         };
         let recovery = Recovery {
             cells,
@@ -655,6 +662,18 @@ impl Journal {
             fsutil::sync_dir(&self.dir_handle, &self.dir)?;
         }
         Ok(deleted)
+    }
+
+    /// Measurements rejected so far, across restarts (read from `counters.bin` at open).
+    pub fn rejected(&self) -> u64 {
+        self.rejected.value()
+    }
+
+    /// Counts one more rejected measurement, durably (allocation-free: one `pwrite` and one
+    /// `fdatasync` of a 16-byte slot; the two slots alternate, so a torn write leaves the
+    /// previous count readable). Returns the new count; on error the count is unchanged.
+    pub fn count_rejection(&mut self) -> Result<u64, JournalError> {
+        self.rejected.increment()
     }
 
     /// Seq of the last journaled measurement (0: none). A measurement with a seq at or below

@@ -36,6 +36,7 @@
 //! | `snapshot-<S>.tmp` | a snapshot being written; deleted at open if a crash left it |
 //! | `*.damaged` | data set aside by recovery (never read again, never deleted by the journal) |
 //! | `lock` | `flock`ed by the one process that has the journal open |
+//! | `counters.bin` | the rejected-measurement count (two checksummed slots, see [`Journal::count_rejection`]) |
 //!
 //! # Durability protocol
 //!
@@ -131,10 +132,12 @@
 //! signature (anyone who can write the files can recompute them).
 #![deny(missing_docs)]
 
+mod counter;
 pub mod format;
 mod fsutil;
 mod journal;
 
+pub use counter::COUNTERS_FILE;
 pub use format::{JournalMeasurement, RecordProblem, SnapshotProblem};
 pub use journal::{
     DroppedRecord, Journal, JournalOptions, Recovery, RejectedSnapshot, SnapshotInfo, log_file_name,

@@ -51,4 +51,11 @@ fn append_and_fuse_do_not_allocate() {
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert_eq!(after - before, 0, "append allocated ({big} readings max)");
+    // Counting a rejected measurement (map-fusion does it in its loop) allocates nothing.
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for _ in 0..10 {
+        j.count_rejection().expect("count");
+    }
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "count_rejection allocated");
+    assert_eq!(j.rejected(), 10);
 }

@@ -434,6 +434,45 @@ fn a_prior_of_another_size_does_not_load_the_records() {
     assert!(same_bits(&rec.cells, &live));
 }
 
+/// The rejected-measurement count survives a reopen; a write torn in one slot leaves the
+/// previous count in the other; a file with no valid slot restarts at 0 with a warning;
+/// the belief is never affected.
+#[test]
+fn rejected_count_survives_reopen_and_a_torn_slot() {
+    let tmp = TempDir::new("rejected");
+    let p = prior(1000);
+    let (mut j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("open");
+    assert_eq!(j.rejected(), 0);
+    assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
+    let mut live = rec.cells;
+    j.append_and_fuse(&measurement(1, 1, 1000, 50).as_journal(), &mut live).expect("append");
+    for k in 1..=5 {
+        assert_eq!(j.count_rejection().expect("count"), k);
+    }
+    drop(j);
+    let (j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen");
+    assert_eq!(j.rejected(), 5);
+    assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
+    assert!(same_bits(&rec.cells, &live));
+    drop(j);
+
+    // 5 is in slot 1 (bytes 16..32), 4 in slot 0: tear slot 1.
+    let path = tmp.journal().join(wtm_journal::COUNTERS_FILE);
+    flip_bit(&path, 19, 3);
+    let (mut j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen torn");
+    assert_eq!(j.rejected(), 4, "the other slot keeps the previous count");
+    assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
+    assert_eq!(j.count_rejection().expect("count"), 5, "the torn slot is rewritten");
+    drop(j);
+
+    // Both slots garbage: 0, with a warning naming the file; the belief is untouched.
+    std::fs::write(&path, [0xAAu8; 32]).expect("garble");
+    let (j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen garbled");
+    assert_eq!(j.rejected(), 0);
+    assert!(rec.warnings.iter().any(|w| w.contains("counters.bin")), "{:?}", rec.warnings);
+    assert!(same_bits(&rec.cells, &live));
+}
+
 mod property {
     use super::*;
     use proptest::prelude::*;

@@ -101,10 +101,12 @@ impl Served {
     ) {
         let until = Instant::now() + timeout;
         loop {
-            if read_status_with(&self.domain, Duration::from_secs(1)).is_ok_and(|s| ok(&s)) {
-                return;
-            }
-            assert!(Instant::now() < until, "timed out waiting for {what}");
+            let last = match read_status_with(&self.domain, Duration::from_secs(1)) {
+                Ok(s) if ok(&s) => return,
+                Ok(s) => s.to_string(),
+                Err(e) => e.to_string(),
+            };
+            assert!(Instant::now() < until, "timed out waiting for {what}; last status:\n{last}");
             std::thread::sleep(Duration::from_millis(100));
         }
     }
@@ -162,5 +164,28 @@ fn killed_process_is_restarted_and_the_set_carries_on() {
     set.wait_status("the rejection to be counted", Duration::from_secs(30), |s| {
         s.measurements_rejected.is_some_and(|n| n >= 1)
     });
+    // Both counts survive a crash of map-fusion: the fused one from the journal's last seq,
+    // the rejected one from the journal's durable counter. The figures are the new
+    // instance's (the supervisor marks it running only on a heartbeat from its pid).
+    let mut found = None;
+    set.wait_status("map-fusion's pid and counts", Duration::from_secs(30), |s| {
+        let pid =
+            s.processes.iter().find(|p| p.name == "map-fusion").and_then(|p| Some((p.pid?, p.restarts)));
+        found = pid.zip(s.measurements_fused.zip(s.measurements_rejected));
+        found.is_some()
+    });
+    let Some(((pid, restarts), counts)) = found else { panic!("map-fusion not listed") };
+    assert!(counts.0 >= 1 && counts.1 >= 1, "{counts:?}");
+    // SAFETY: kill(2) of a process of our set.
+    unsafe { libc::kill(pid as i32, libc::SIGKILL) };
+    set.wait_status("map-fusion to be restarted", Duration::from_secs(60), |s| {
+        s.processes.iter().any(|q| q.name == "map-fusion" && q.restarts > restarts && q.pid != Some(pid))
+            && all_running(s)
+    });
+    set.wait_status(
+        &format!("the restarted map-fusion to report (fused, rejected) = {counts:?} again"),
+        Duration::from_secs(30),
+        |s| s.measurements_fused.zip(s.measurements_rejected) == Some(counts),
+    );
     set.stop();
 }

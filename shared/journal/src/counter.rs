@@ -1,0 +1,81 @@
+//! A small durable counter beside the journal (`counters.bin`): how many measurements
+//! map-fusion has rejected, kept across restarts the way the fused count is (that one is the
+//! journal's last seq).
+//!
+//! Format: two 16-byte slots, each `count` (u64 LE) and `count ^ CHECK` (u64 LE). Value
+//! `n` is written to slot `n % 2` with one `pwrite` and an `fdatasync`, so a write torn by a
+//! crash damages only the slot being written and the other still holds `n - 1`; reading
+//! takes the larger of the valid slots. A missing or empty file is 0; a file with no valid
+//! slot is reported (the count restarts at 0, the journal itself is unaffected).
+
+use std::fs::File;
+use std::os::unix::fs::FileExt;
+use std::path::{Path, PathBuf};
+
+use crate::JournalError;
+use crate::fsutil::{self, io_err};
+
+/// File name of the counter in the journal directory.
+pub const COUNTERS_FILE: &str = "counters.bin";
+
+const SLOT: usize = 16;
+const CHECK: u64 = 0x5754_4d5f_524a_4354; // "WTM_RJCT"
+
+/// The durable rejected-measurement counter.
+#[derive(Debug)]
+pub(crate) struct DurableCounter {
+    file: File,
+    path: PathBuf,
+    value: u64,
+}
+
+fn decode(slot: &[u8]) -> Option<u64> {
+    let count = u64::from_le_bytes(slot[..8].try_into().ok()?);
+    let check = u64::from_le_bytes(slot[8..SLOT].try_into().ok()?);
+    (count ^ CHECK == check).then_some(count)
+}
+
+impl DurableCounter {
+    /// Opens (creating, owner-only) the counter in `dir`; a file without a valid slot gives
+    /// a warning in `warnings` and the count 0.
+    pub(crate) fn open(dir: &Path, warnings: &mut Vec<String>) -> Result<Self, JournalError> {
+        let path = dir.join(COUNTERS_FILE);
+        let existed = path.exists();
+        if existed {
+            fsutil::check_file(&path, warnings)?;
+        }
+        let file = fsutil::open_file(&path, false, false)?;
+        let mut buf = [0u8; 2 * SLOT];
+        let len = file.metadata().map_err(|e| io_err("stat", &path, e))?.len();
+        let n = (len as usize).min(buf.len());
+        file.read_exact_at(&mut buf[..n], 0).map_err(|e| io_err("read", &path, e))?;
+        let slots = [decode(&buf[..SLOT]), decode(&buf[SLOT..])];
+        let value = slots.iter().flatten().copied().max();
+        if value.is_none() && len > 0 {
+            warnings.push(format!(
+                "{} holds no valid count ({len} bytes); the rejected-measurement count restarts at 0",
+                path.display()
+            ));
+        }
+        Ok(Self { file, path, value: value.unwrap_or(0) })
+    }
+
+    /// The current count.
+    pub(crate) fn value(&self) -> u64 {
+        self.value
+    }
+
+    /// Adds one and makes it durable (no allocation: one stack buffer, one `pwrite`, one
+    /// `fdatasync`). On error the in-memory count is not changed.
+    pub(crate) fn increment(&mut self) -> Result<u64, JournalError> {
+        let next = self.value + 1;
+        let mut slot = [0u8; SLOT];
+        slot[..8].copy_from_slice(&next.to_le_bytes());
+        slot[8..].copy_from_slice(&(next ^ CHECK).to_le_bytes());
+        let offset = (next % 2) * SLOT as u64;
+        self.file.write_all_at(&slot, offset).map_err(|e| io_err("write", &self.path, e))?;
+        self.file.sync_data().map_err(|e| io_err("fsync", &self.path, e))?;
+        self.value = next;
+        Ok(next)
+    }
+}
