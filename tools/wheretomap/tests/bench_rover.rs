@@ -21,10 +21,20 @@ fn quick_rover_bench_is_well_formed() {
     for r in &report.sweep {
         assert_eq!(r.cells, r.side as u64 * r.side as u64);
         assert!(r.settled > 0 && r.settled <= r.cells && r.ns_per_cell > 0.0);
+        assert!(r.ns_per_settled >= r.ns_per_cell, "a settled cell costs at least a grid cell's share");
         assert_eq!(r.instructions.is_some(), r.instructions_per_cell.is_some());
     }
     let text = report.to_string();
-    for key in ["ours_ms", "pathfinding_ms", "ratio", "same_cost", "hull/solve", "ns/cell", "instr/cell"] {
+    for key in [
+        "ours_ms",
+        "pathfinding_ms",
+        "ratio",
+        "same_cost",
+        "hull/solve",
+        "ns/cell",
+        "ns/settled",
+        "instr/cell",
+    ] {
         assert!(text.contains(key), "display lacks {key}:\n{text}");
     }
     let parsed: serde_json::Value =

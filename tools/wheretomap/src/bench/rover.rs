@@ -78,6 +78,10 @@ pub struct SweepRow {
     pub ms: f64,
     /// Time per grid cell, ns.
     pub ns_per_cell: f64,
+    /// Time per *settled* cell, ns: what the search pays per cell it expands. It grows with
+    /// the grid at about the same instructions per settled cell (the open frontier's rows of
+    /// the per-cell arrays stop fitting in the L1 cache), so it shows the memory bound.
+    pub ns_per_settled: f64,
     /// Cells the search settled.
     pub settled: u64,
     /// Instructions of one solve, if counted.
@@ -446,6 +450,7 @@ fn sweep_row(side: u32, reps: usize, perf: Option<&PerfCounter>) -> Result<Sweep
         cells,
         ms,
         ns_per_cell: ms * 1e6 / cells as f64,
+        ns_per_settled: ms * 1e6 / settled.max(1) as f64,
         settled,
         instructions,
         instructions_per_cell: instructions.map(|i| i as f64 / cells as f64),
@@ -466,6 +471,7 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
             cells,
             ms: 0.0,
             ns_per_cell: 0.0,
+            ns_per_settled: 0.0,
             settled,
             instructions: None,
             instructions_per_cell: None,
@@ -624,8 +630,8 @@ impl fmt::Display for RoverBenchReport {
         writeln!(f, "  scaling (instructions: {}):", self.instruction_source)?;
         writeln!(
             f,
-            "    {:>6} {:>10} {:>10} {:>10} {:>10} {:>14} {:>10}",
-            "side", "cells", "ms", "ns/cell", "settled", "instructions", "instr/cell"
+            "    {:>6} {:>10} {:>10} {:>10} {:>10} {:>12} {:>14} {:>10}",
+            "side", "cells", "ms", "ns/cell", "settled", "ns/settled", "instructions", "instr/cell"
         )?;
         for r in &self.sweep {
             let (i, ipc) = match (r.instructions, r.instructions_per_cell) {
@@ -634,8 +640,8 @@ impl fmt::Display for RoverBenchReport {
             };
             writeln!(
                 f,
-                "    {:>6} {:>10} {:>10.3} {:>10.2} {:>10} {:>14} {:>10}",
-                r.side, r.cells, r.ms, r.ns_per_cell, r.settled, i, ipc
+                "    {:>6} {:>10} {:>10.3} {:>10.2} {:>10} {:>12.1} {:>14} {:>10}",
+                r.side, r.cells, r.ms, r.ns_per_cell, r.settled, r.ns_per_settled, i, ipc
             )?;
         }
         Ok(())
