@@ -2,8 +2,10 @@
 //!
 //! The harness every process of the wheretomap set runs in:
 //! * [`alloc`]: [`CountingAllocator`] (a counting global allocator, installed with
-//!   [`install_counting_allocator!`]) and [`AllocationProbe`] (scoped counts, per process or
-//!   per thread) — how "no allocation after start-up" is proved and reported;
+//!   [`install_counting_allocator!`], which after start-up serves small requests from a
+//!   fixed block pool in static memory) and [`AllocationProbe`] (scoped counts, per process
+//!   or per thread, heap and pool apart) — how "no heap allocation after start-up" is proved
+//!   and reported;
 //! * [`args`]: the common command line (`--domain`, `--scenario`, `--seed`, `--config`,
 //!   `--heartbeat-ms`);
 //! * [`harness`]: the node in the domain, the wait loop (listeners + heartbeat interval, no
