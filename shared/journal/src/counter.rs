@@ -2,10 +2,12 @@
 //! map-fusion has rejected, kept across restarts the way the fused count is (that one is the
 //! journal's last seq).
 //!
-//! Format: two 16-byte slots, each `count` (u64 LE) and `count ^ CHECK` (u64 LE). Value
-//! `n` is written to slot `n % 2` with one `pwrite` and an `fdatasync`, so a write torn by a
-//! crash damages only the slot being written and the other still holds `n - 1`; reading
-//! takes the larger of the valid slots. A missing or empty file is 0; a file with no valid
+//! Format: two 16-byte slots, each `count` (u64 LE), the CRC-32 of those 8 bytes (u32 LE) and
+//! the magic `WTMC`. Value `n` is written to slot `n % 2` with one `pwrite` and an
+//! `fdatasync`, so a write torn by a crash damages only the slot being written and the other
+//! still holds `n - 1`; reading takes the larger of the valid slots. (A first version checked
+//! `count ^ constant`, which a flip of the same bit in both halves passes; the `journal_open`
+//! fuzz target found that.) A missing or empty file is 0; a file with no valid
 //! slot is reported (the count restarts at 0, the journal itself is unaffected).
 
 use std::fs::File;
@@ -19,7 +21,7 @@ use crate::fsutil::{self, io_err};
 pub const COUNTERS_FILE: &str = "counters.bin";
 
 const SLOT: usize = 16;
-const CHECK: u64 = 0x5754_4d5f_524a_4354; // "WTM_RJCT"
+const MAGIC: [u8; 4] = *b"WTMC";
 
 /// The durable rejected-measurement counter.
 #[derive(Debug)]
@@ -29,10 +31,19 @@ pub(crate) struct DurableCounter {
     value: u64,
 }
 
+fn encode(count: u64) -> [u8; SLOT] {
+    let bytes = count.to_le_bytes();
+    let mut slot = [0u8; SLOT];
+    slot[..8].copy_from_slice(&bytes);
+    slot[8..12].copy_from_slice(&crc32fast::hash(&bytes).to_le_bytes());
+    slot[12..].copy_from_slice(&MAGIC);
+    slot
+}
+
 fn decode(slot: &[u8]) -> Option<u64> {
-    let count = u64::from_le_bytes(slot[..8].try_into().ok()?);
-    let check = u64::from_le_bytes(slot[8..SLOT].try_into().ok()?);
-    (count ^ CHECK == check).then_some(count)
+    let count: [u8; 8] = slot.get(..8)?.try_into().ok()?;
+    let crc = u32::from_le_bytes(slot.get(8..12)?.try_into().ok()?);
+    (slot.get(12..SLOT)? == MAGIC && crc32fast::hash(&count) == crc).then_some(u64::from_le_bytes(count))
 }
 
 impl DurableCounter {
@@ -69,9 +80,7 @@ impl DurableCounter {
     /// `fdatasync`). On error the in-memory count is not changed.
     pub(crate) fn increment(&mut self) -> Result<u64, JournalError> {
         let next = self.value + 1;
-        let mut slot = [0u8; SLOT];
-        slot[..8].copy_from_slice(&next.to_le_bytes());
-        slot[8..].copy_from_slice(&(next ^ CHECK).to_le_bytes());
+        let slot = encode(next);
         let offset = (next % 2) * SLOT as u64;
         self.file.write_all_at(&slot, offset).map_err(|e| io_err("write", &self.path, e))?;
         self.file.sync_data().map_err(|e| io_err("fsync", &self.path, e))?;

@@ -1,0 +1,21 @@
+//! Any bytes as a user's `.npy` raster (float32 and uint8, on an 8 x 6 grid): a clear error
+//! or the right number of values (finite for float32), never a panic or a huge allocation.
+#![no_main]
+
+use libfuzzer_sys::fuzz_target;
+use wtm_belief::Grid;
+
+fuzz_target!(|data: &[u8]| {
+    let path = std::env::temp_dir().join(format!("wtm-fuzz-raster-{}.npy", std::process::id()));
+    if std::fs::write(&path, data).is_err() {
+        return;
+    }
+    let grid = Grid::new(8, 6, 1.0).expect("grid");
+    if let Ok(v) = wtm_scenario::read_npy_f32(&path, &grid) {
+        assert_eq!(v.len(), 48);
+        assert!(v.iter().all(|x| x.is_finite()));
+    }
+    if let Ok(v) = wtm_scenario::read_npy_u8(&path, &grid) {
+        assert_eq!(v.len(), 48);
+    }
+});
