@@ -96,12 +96,15 @@ fn settled(domain: &str) -> Option<(u64, u64, String, u64)> {
 fn run(tag: &str, kills: bool) -> Outcome {
     ensure_process_binaries();
     let domain = domain(tag);
-    let mut set = Command::new(wheretomap())
-        .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::null())
-        .spawn()
-        .expect("launch --serve");
+    let mut set = Launcher::new(
+        Command::new(wheretomap())
+            .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
+            .stdout(Stdio::null())
+            .stderr(Stdio::null())
+            .spawn()
+            .expect("launch --serve"),
+        &domain,
+    );
     // `launch --serve` runs the mission day first (its images are fused), then serves.
     let until = Instant::now() + Duration::from_secs(60);
     let already = loop {
@@ -167,11 +170,9 @@ fn run(tag: &str, kills: bool) -> Outcome {
         std::thread::sleep(Duration::from_millis(50));
     };
     watcher.stop();
-    // SAFETY: kill(2) of our own child.
-    unsafe { libc::kill(set.id() as i32, libc::SIGTERM) };
-    assert!(set.wait().expect("launcher exits").success());
+    assert!(set.stop(), "the launcher did not exit 0 on SIGTERM");
     assert!(domain_shm_files(&domain).is_empty());
-    remove_journal(&domain);
+    drop(set); // removes the journal
     Outcome { fingerprint, path, restarts, kills: killed, resends: inject_text }
 }
 

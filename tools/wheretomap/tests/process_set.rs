@@ -76,7 +76,7 @@ fn process_set_equals_single_process_and_is_repeatable() {
 }
 
 struct Served {
-    child: std::process::Child,
+    launcher: Launcher,
     domain: String,
 }
 
@@ -90,7 +90,7 @@ impl Served {
             .stderr(Stdio::null())
             .spawn()
             .expect("launch --serve starts");
-        Self { child, domain }
+        Self { launcher: Launcher::new(child, &domain), domain }
     }
 
     fn wait_status(
@@ -112,12 +112,9 @@ impl Served {
     }
 
     fn stop(mut self) {
-        // SAFETY: plain kill(2) of our own child.
-        unsafe { libc::kill(self.child.id() as i32, libc::SIGTERM) };
-        let status = self.child.wait().expect("launcher exits");
-        assert!(status.success(), "launcher exit: {status:?}");
+        assert!(self.launcher.stop(), "the launcher did not exit 0 on SIGTERM");
         assert!(domain_shm_files(&self.domain).is_empty(), "left: {:?}", domain_shm_files(&self.domain));
-        remove_journal(&self.domain);
+        // dropping the launcher removes the journal
     }
 }
 

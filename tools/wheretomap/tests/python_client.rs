@@ -18,7 +18,7 @@ mod common;
 
 use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
-use std::process::{Child, Command, Stdio};
+use std::process::{Command, Stdio};
 use std::sync::mpsc::{Receiver, channel};
 use std::time::{Duration, Instant};
 
@@ -130,40 +130,6 @@ fn wait_line(
     false
 }
 
-/// The launcher: SIGTERM and reap on drop (a failing test leaves nothing running).
-struct Launcher {
-    child: Option<Child>,
-    domain: String,
-}
-
-impl Launcher {
-    /// SIGTERM, then waits up to 15 s (SIGKILL after); returns whether it exited 0.
-    fn stop(&mut self) -> bool {
-        let Some(mut child) = self.child.take() else { return false };
-        // SAFETY: kill(2) on our own child's pid.
-        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
-        let until = Instant::now() + Duration::from_secs(15);
-        loop {
-            match child.try_wait() {
-                Ok(Some(status)) => return status.success(),
-                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
-                _ => {
-                    let _ = child.kill();
-                    let _ = child.wait();
-                    return false;
-                }
-            }
-        }
-    }
-}
-
-impl Drop for Launcher {
-    fn drop(&mut self) {
-        self.stop();
-        remove_journal(&self.domain);
-    }
-}
-
 /// The newest rover path of `sub` (by sequence) among what it has buffered.
 fn newest_path(sub: &wtm_ipc::TypedSubscriber<RoverPath>, newest: &mut Option<RoverPath>) {
     while let Ok(Some(s)) = sub.receive() {
@@ -244,7 +210,7 @@ fn python_client_reads_the_belief_and_rover_path() {
         .spawn()
         .expect("launcher spawns");
     let launcher_log = lines_of(child.stderr.take().expect("stderr piped"));
-    let mut launcher = Launcher { child: Some(child), domain: d.clone() };
+    let mut launcher = Launcher::new(child, &d);
     let mut log = Vec::new();
     // Our node may exist only after the supervisor's start-up cleanup of the domain (which
     // refuses a live foreign node): wait until it has spawned the processes.

@@ -3,8 +3,9 @@
 #![allow(dead_code)]
 
 use std::path::{Path, PathBuf};
-use std::process::Command;
+use std::process::{Child, Command};
 use std::sync::Once;
+use std::time::{Duration, Instant};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
@@ -50,4 +51,50 @@ pub fn domain(tag: &str) -> String {
 /// Removes map-fusion's journal of a test domain (named domains keep theirs on purpose).
 pub fn remove_journal(domain: &str) {
     let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
+}
+
+/// A spawned `wheretomap launch` of a test domain: SIGTERM and reap on drop, and the
+/// domain's journal removed, so a failing test (an assertion unwinding past the normal
+/// stop) leaves no process set running.
+pub struct Launcher {
+    child: Option<Child>,
+    domain: String,
+}
+
+impl Launcher {
+    /// Guards `child`, a launcher serving `domain`.
+    pub fn new(child: Child, domain: &str) -> Self {
+        Self { child: Some(child), domain: domain.to_string() }
+    }
+
+    /// The launcher's pid (0 once stopped).
+    pub fn id(&self) -> u32 {
+        self.child.as_ref().map_or(0, Child::id)
+    }
+
+    /// SIGTERM, then waits up to 15 s (SIGKILL after); returns whether it exited 0.
+    pub fn stop(&mut self) -> bool {
+        let Some(mut child) = self.child.take() else { return false };
+        // SAFETY: kill(2) on our own child's pid.
+        unsafe { libc::kill(child.id() as libc::pid_t, libc::SIGTERM) };
+        let until = Instant::now() + Duration::from_secs(15);
+        loop {
+            match child.try_wait() {
+                Ok(Some(status)) => return status.success(),
+                Ok(None) if Instant::now() < until => std::thread::sleep(Duration::from_millis(20)),
+                _ => {
+                    let _ = child.kill();
+                    let _ = child.wait();
+                    return false;
+                }
+            }
+        }
+    }
+}
+
+impl Drop for Launcher {
+    fn drop(&mut self) {
+        self.stop();
+        remove_journal(&self.domain);
+    }
 }
