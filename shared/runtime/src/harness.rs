@@ -29,9 +29,10 @@
 //!   nanoseconds) and counted.
 //! * The heartbeat ([`Heartbeat`]) is published on the heartbeat interval and on every state
 //!   change, followed by a notification on the heartbeat event service so the supervisor
-//!   wakes. It reports cycle count, worst and last cycle time, allocations counted since
-//!   [`Harness::startup_complete`], the state and the fused/rejected measurement counts the
-//!   process sets through [`Cycle`].
+//!   wakes. It reports cycle count, worst and last cycle time, the heap allocations, sample
+//!   loans and block-pool allocations counted since [`Harness::startup_complete`] (which
+//!   also switches small requests to the pool), the pool's high-water mark, the state and
+//!   the fused/rejected measurement counts the process sets through [`Cycle`].
 //! * Listeners' pending notifications are drained by the harness before the callback runs,
 //!   so the callback only receives the samples.
 
