@@ -48,13 +48,10 @@ fn decode(slot: &[u8]) -> Option<u64> {
 
 impl DurableCounter {
     /// Opens (creating, owner-only) the counter in `dir`; a file without a valid slot gives
-    /// a warning in `warnings` and the count 0.
+    /// a warning in `warnings` and the count 0. The journal's directory inventory has
+    /// already checked an existing file's type and permissions.
     pub(crate) fn open(dir: &Path, warnings: &mut Vec<String>) -> Result<Self, JournalError> {
         let path = dir.join(COUNTERS_FILE);
-        let existed = path.exists();
-        if existed {
-            fsutil::check_file(&path, warnings)?;
-        }
         let file = fsutil::open_file(&path, false, false)?;
         let mut buf = [0u8; 2 * SLOT];
         let len = file.metadata().map_err(|e| io_err("stat", &path, e))?.len();

@@ -11,7 +11,7 @@ use sha2::{Digest, Sha256};
 use wtm_belief::{BeliefCell, CellReading, fuse_readings, validate_cells, validate_readings};
 
 use crate::JournalError;
-use crate::counter::DurableCounter;
+use crate::counter::{COUNTERS_FILE, DurableCounter};
 use crate::format::{
     self, JournalMeasurement, RECORD_HEADER_LEN, RecordProblem, SNAPSHOT_CELL_LEN, SNAPSHOT_HEADER_LEN,
     SnapshotProblem,
@@ -247,6 +247,7 @@ impl Journal {
         let mut snapshots = Vec::new();
         let mut segments = Vec::new();
         let mut damaged = 0usize;
+        let mut counters_found = false;
         let mut dir_changed = false;
         let entries = fs::read_dir(&dir).map_err(|e| io_err("list directory", &dir, e))?;
         for entry in entries {
@@ -269,7 +270,10 @@ impl Journal {
                 warnings.push(format!("removed {name}, a snapshot a crash interrupted"));
             } else if name.ends_with(".damaged") {
                 damaged += 1;
-            } else if name != "lock" && name != crate::counter::COUNTERS_FILE {
+            } else if name == COUNTERS_FILE {
+                fsutil::check_file(&path, &mut warnings)?;
+                counters_found = true;
+            } else if name != "lock" {
                 warnings.push(format!("ignoring unexpected file {name}"));
             }
         }
@@ -461,9 +465,8 @@ impl Journal {
         };
         let segment_path = dir.join(log_file_name(segment_base));
         let segment_len = segment.metadata().map_err(|e| io_err("stat", &segment_path, e))?.len();
-        if !dir.join(crate::counter::COUNTERS_FILE).exists() {
-            dir_changed = true;
-        }
+        // Creating the counter file is a change of the directory too.
+        dir_changed |= !counters_found;
         let rejected = DurableCounter::open(&dir, &mut warnings)?;
         if dir_changed {
             fsutil::sync_dir(&dir_handle, &dir)?;

@@ -139,32 +139,6 @@ pub fn block_pool_enabled() -> bool {
     POOL_ENABLED.load(Ordering::Relaxed)
 }
 
-/// Allocations served from the block pool by the whole process since it started (also
-/// counted in [`allocations`]).
-pub fn pool_allocations() -> u64 {
-    POOL_ALLOCATIONS.load(Ordering::Relaxed)
-}
-
-/// Pool blocks handed out and not yet freed.
-pub fn pool_blocks_in_use() -> u64 {
-    POOL_IN_USE.load(Ordering::Relaxed)
-}
-
-/// The most pool blocks ever in use at once.
-pub fn pool_high_water() -> u64 {
-    POOL_HIGH_WATER.load(Ordering::Relaxed)
-}
-
-/// Allocations served by the system heap (every allocation not served by the pool).
-pub fn heap_allocations() -> u64 {
-    allocations().saturating_sub(pool_allocations())
-}
-
-/// Pool allocations made by the calling thread.
-pub fn thread_pool_allocations() -> u64 {
-    THREAD_POOL_ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
-}
-
 /// A global allocator that counts allocations (including reallocations), deallocations and
 /// requested bytes, per process and per thread, and serves them from [`System`] or, once
 /// [`enable_block_pool`] was called, small ones from the fixed block pool.
@@ -302,6 +276,32 @@ pub fn thread_deallocations() -> u64 {
 /// Bytes requested by the calling thread.
 pub fn thread_allocated_bytes() -> u64 {
     THREAD_BYTES.try_with(Cell::get).unwrap_or(0)
+}
+
+/// Allocations served from the block pool by the whole process since it started (also
+/// counted in [`allocations`]).
+pub fn pool_allocations() -> u64 {
+    POOL_ALLOCATIONS.load(Ordering::Relaxed)
+}
+
+/// Pool blocks handed out and not yet freed.
+pub fn pool_blocks_in_use() -> u64 {
+    POOL_IN_USE.load(Ordering::Relaxed)
+}
+
+/// The most pool blocks ever in use at once.
+pub fn pool_high_water() -> u64 {
+    POOL_HIGH_WATER.load(Ordering::Relaxed)
+}
+
+/// Allocations served by the system heap (every allocation not served by the pool).
+pub fn heap_allocations() -> u64 {
+    allocations().saturating_sub(pool_allocations())
+}
+
+/// Pool allocations made by the calling thread.
+pub fn thread_pool_allocations() -> u64 {
+    THREAD_POOL_ALLOCATIONS.try_with(Cell::get).unwrap_or(0)
 }
 
 /// True once [`CountingAllocator`] has served an allocation, i.e. it is the global allocator

@@ -77,7 +77,6 @@ fn process_set_equals_single_process_and_is_repeatable() {
 
 struct Served {
     launcher: Launcher,
-    domain: String,
 }
 
 impl Served {
@@ -90,7 +89,7 @@ impl Served {
             .stderr(Stdio::null())
             .spawn()
             .expect("launch --serve starts");
-        Self { launcher: Launcher::new(child, &domain), domain }
+        Self { launcher: Launcher::new(child, &domain) }
     }
 
     fn wait_status(
@@ -101,7 +100,7 @@ impl Served {
     ) {
         let until = Instant::now() + timeout;
         loop {
-            let last = match read_status_with(&self.domain, Duration::from_secs(1)) {
+            let last = match read_status_with(self.launcher.domain(), Duration::from_secs(1)) {
                 Ok(s) if ok(&s) => return,
                 Ok(s) => s.to_string(),
                 Err(e) => e.to_string(),
@@ -113,7 +112,8 @@ impl Served {
 
     fn stop(mut self) {
         assert!(self.launcher.stop(), "the launcher did not exit 0 on SIGTERM");
-        assert!(domain_shm_files(&self.domain).is_empty(), "left: {:?}", domain_shm_files(&self.domain));
+        let left = domain_shm_files(self.launcher.domain());
+        assert!(left.is_empty(), "left: {left:?}");
         // dropping the launcher removes the journal
     }
 }
@@ -149,14 +149,14 @@ fn killed_process_is_restarted_and_the_set_carries_on() {
         });
     }
     // It still fuses and replans: one image, then the belief moves on.
-    let out = inject(&set.domain, &["--at", "20,20,4"]);
+    let out = inject(set.launcher.domain(), &["--at", "20,20,4"]);
     assert!(out.contains("accepted 1"), "{out}");
     set.wait_status("the measurement to be fused", Duration::from_secs(30), |s| {
         s.measurements_fused.is_some_and(|n| n >= 1)
             && s.belief.as_ref().is_some_and(|b| b.source_measurement_seq >= 1)
     });
     // A bad image (altitude out of range) is rejected and counted, never fused.
-    let out = inject(&set.domain, &["--at", "20,20,6"]); // above altitude_max_m = 5
+    let out = inject(set.launcher.domain(), &["--at", "20,20,6"]); // above altitude_max_m = 5
     assert!(out.contains("rejected 1"), "{out}");
     set.wait_status("the rejection to be counted", Duration::from_secs(30), |s| {
         s.measurements_rejected.is_some_and(|n| n >= 1)

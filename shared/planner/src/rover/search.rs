@@ -486,6 +486,19 @@ impl Frontier<'_> {
     }
 }
 
+/// What both probe directions read from the planner before their loop: the grid, its width
+/// and resolution, the start's coordinates (the step coefficients are relative to it), the
+/// move offsets, the plan's stamp and the step table.
+struct ProbeFrame {
+    grid: Grid,
+    w: u32,
+    res: f64,
+    start: (u32, u32),
+    offsets: [i64; 8],
+    plan_stamp: u32,
+    steps: StepTable,
+}
+
 /// Index offsets of the eight moves on a grid of width `w` (row-major).
 fn move_offsets(w: u32) -> [i64; 8] {
     std::array::from_fn(|k| MOVES[k].0 as i64 + MOVES[k].1 as i64 * w as i64)
@@ -597,10 +610,21 @@ impl Search {
         self.plan_stamp += 1;
     }
 
-    /// Starts a probe: every cell unreached.
-    fn next_probe(&mut self) {
+    /// Starts a probe: every cell unreached; returns the probe's [`ProbeFrame`].
+    fn begin_probe(&mut self, q: &Query<'_>) -> ProbeFrame {
         self.weight.fill(UNREACHED);
         self.settled = 0;
+        let grid = self.grid;
+        let res = grid.resolution_m;
+        ProbeFrame {
+            grid,
+            w: grid.width,
+            res,
+            start: grid.coords(q.start),
+            offsets: move_offsets(grid.width),
+            plan_stamp: self.plan_stamp,
+            steps: StepTable::new(q.model, res),
+        }
     }
 
     /// The move recorded for `cell` by the last probe (entering for a forward probe,
@@ -648,14 +672,7 @@ impl Search {
         bound: &StartBound,
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) -> Option<f64> {
-        self.next_probe();
-        let grid = self.grid;
-        let w = grid.width;
-        let res = grid.resolution_m;
-        let (sx, sy) = grid.coords(q.start);
-        let offsets = move_offsets(w);
-        let plan_stamp = self.plan_stamp;
-        let steps = StepTable::new(q.model, res);
+        let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
         let Search { weight, nodes, queue, joined, to_goal, .. } = self;
         let mut f = Frontier { weight, nodes, queue };
         let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_mut_slice(), q.cells);
@@ -709,14 +726,7 @@ impl Search {
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
-        self.next_probe();
-        let grid = self.grid;
-        let w = grid.width;
-        let res = grid.resolution_m;
-        let (sx, sy) = grid.coords(q.start);
-        let offsets = move_offsets(w);
-        let plan_stamp = self.plan_stamp;
-        let steps = StepTable::new(q.model, res);
+        let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
         let Search { weight, nodes, queue, joined, to_goal, .. } = self;
         let mut f = Frontier { weight, nodes, queue };
         let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_slice(), q.cells);

@@ -67,6 +67,11 @@ impl Launcher {
         Self { child: Some(child), domain: domain.to_string() }
     }
 
+    /// The domain it serves.
+    pub fn domain(&self) -> &str {
+        &self.domain
+    }
+
     /// The launcher's pid (0 once stopped).
     pub fn id(&self) -> u32 {
         self.child.as_ref().map_or(0, Child::id)
