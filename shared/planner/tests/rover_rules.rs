@@ -101,14 +101,35 @@ fn every_error_is_reported() {
     let e = plan(&mut planner, &cells, &passable[..10], start, goal).expect_err("mask size");
     assert!(matches!(e, RoverError::MaskSize { expected: 30, got: 10, .. }));
 
-    for (mean, var) in [(f32::NAN, 0.1), (1.0, f32::INFINITY), (1.0, -0.5), (-1.0, 0.1), (f32::INFINITY, 0.1)]
-    {
-        let mut bad = cells.clone();
-        bad[grid.index(4, 1) as usize] = BeliefCell { mean, var };
-        let e = plan(&mut planner, &bad, &passable, start, goal).expect_err("invalid belief");
-        assert!(matches!(e, RoverError::InvalidBelief { ix: 4, iy: 1, .. }), "{e:?}");
-        assert!(msg(e).contains("belief cell (4, 1)"));
+    // Every kind of invalid value, at a cell inside the validation's 8-cell blocks, at one
+    // in the 6 cells left over after them (30 = 3 * 8 + 6), and at the goal.
+    let invalid = [
+        (f32::NAN, 0.1),
+        (1.0, f32::NAN),
+        (1.0, f32::INFINITY),
+        (1.0, -0.5),
+        (-1.0, 0.1),
+        (f32::INFINITY, 0.1),
+        (f32::NEG_INFINITY, 0.1),
+        (1.0, -f32::MIN_POSITIVE),
+    ];
+    for (ix, iy) in [(4, 1), (1, 4), (5, 4)] {
+        for (mean, var) in invalid {
+            let mut bad = cells.clone();
+            bad[grid.index(ix, iy) as usize] = BeliefCell { mean, var };
+            let e = plan(&mut planner, &bad, &passable, start, goal).expect_err("invalid belief");
+            assert!(
+                matches!(e, RoverError::InvalidBelief { ix: x, iy: y, .. } if (x, y) == (ix, iy)),
+                "{e:?}"
+            );
+            assert!(msg(e).contains(&format!("belief cell ({ix}, {iy})")));
+        }
     }
+    // Zero, of either sign, and the largest finite value are valid.
+    let mut edge = cells.clone();
+    edge[grid.index(4, 1) as usize] = BeliefCell { mean: -0.0, var: 0.0 };
+    edge[grid.index(1, 4) as usize] = BeliefCell { mean: f32::MAX, var: -0.0 };
+    assert!(plan(&mut planner, &edge, &passable, start, goal).is_ok());
     // An invalid belief on a keep-out cell is never driven on, so it is accepted.
     let mut bad = cells.clone();
     bad[grid.index(2, 2) as usize] = BeliefCell { mean: f32::NAN, var: -1.0 };

@@ -94,10 +94,11 @@ pub(crate) struct StartBound {
     least_a: Vec<f64>,
     levels: usize,
     res: f64,
-    /// Per probe: `prefix[j] = SCALE * (rho(0) + ... + rho(j - 1))`, `slope[j] = SCALE *
-    /// rho(j)`.
-    prefix: Vec<f64>,
-    slope: Vec<f64>,
+    /// Per probe: `sums[j] = (prefix, slope)` with `prefix = SCALE * (rho(0) + ... +
+    /// rho(j - 1))` and `slope = SCALE * rho(j)`, side by side so an evaluation reads one
+    /// cache line, not two (the table is read once per newly reached cell, and the search's
+    /// per-cell arrays evict it between reads).
+    sums: Vec<(f64, f64)>,
     start: (u32, u32),
 }
 
@@ -111,8 +112,7 @@ impl StartBound {
             least_a: vec![0.0; levels],
             levels,
             res: grid.resolution_m,
-            prefix: vec![0.0; levels + 1],
-            slope: vec![0.0; levels],
+            sums: vec![(0.0, 0.0); levels],
             start: (0, 0),
         }
     }
@@ -156,21 +156,18 @@ impl StartBound {
         let (a, b) = lower;
         let res = self.res;
         let mut sum = 0.0;
-        self.prefix[0] = 0.0;
         for j in 0..self.levels {
             let m = self.least_a[j];
             let rho = a * res * m + b * res * res * m * m;
-            self.slope[j] = SCALE * rho;
+            self.sums[j] = (SCALE * sum, SCALE * rho);
             sum += rho;
-            self.prefix[j + 1] = SCALE * sum;
         }
     }
 
     /// Copies another probe's sums (no allocation: same grid, same lengths).
     pub(crate) fn copy_from(&mut self, other: &StartBound) {
         self.least_a.copy_from_slice(&other.least_a);
-        self.prefix.copy_from_slice(&other.prefix);
-        self.slope.copy_from_slice(&other.slope);
+        self.sums.copy_from_slice(&other.sums);
         self.levels = other.levels;
         self.res = other.res;
         self.start = other.start;
@@ -184,6 +181,7 @@ impl StartBound {
         let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
         let phi = hi as f64 + OCTILE * lo as f64;
         let j = (phi as usize).min(self.levels - 1);
-        self.prefix[j] + (phi - j as f64) * self.slope[j]
+        let (prefix, slope) = self.sums[j];
+        prefix + (phi - j as f64) * slope
     }
 }

@@ -531,22 +531,48 @@ impl RoverPlanner {
             let (x, y) = g.centre(ix, iy);
             return Err(RoverError::GoalKeepOut { ix, iy, x, y });
         }
-        // One branch-free pass over the grid, written so it vectorises (`if a < b` selects
-        // map to packed min instructions, unlike `f32::min` with its NaN rule): the least
-        // mean and variance over the passable cells, and whether any passable cell is
-        // invalid (NaN, infinite or negative). Only on that error path is the grid scanned
-        // again to name the first bad cell.
+        // One branch-free pass over the grid, written so it vectorises (8 cells at a time,
+        // one accumulator per lane; `if a < b` selects map to packed min instructions,
+        // unlike `f32::min` with its NaN rule): the least mean and variance over the
+        // passable cells, and whether any passable cell is invalid (NaN, infinite or
+        // negative). An impassable cell counts as a copy of the start cell (passable,
+        // checked above), which changes neither the least values nor the verdict and
+        // costs one select per value instead of two. A finite `x` gives `x - x = 0`, a NaN
+        // or an infinity gives NaN, so the sums of `x - x` are 0 exactly when every
+        // passable value is finite; a least value below 0 flags a negative one. Only on
+        // that error path is the grid scanned again to name the first bad cell.
+        const LANES: usize = 8;
+        let fill = cells[start as usize];
+        let mut lo = [[f32::INFINITY; 2]; LANES];
+        let mut nonfinite = [[0.0f32; 2]; LANES];
+        let (cell_chunks, mask_chunks) = (cells.chunks_exact(LANES), passable.chunks_exact(LANES));
+        let tail = cell_chunks.remainder().iter().zip(mask_chunks.remainder());
+        let mut fold = |lane: usize, c: &BeliefCell, p: u8| {
+            let on = p != 0;
+            let m = if on { c.mean } else { fill.mean };
+            let v = if on { c.var } else { fill.var };
+            let l = &mut lo[lane];
+            l[0] = if m < l[0] { m } else { l[0] };
+            l[1] = if v < l[1] { v } else { l[1] };
+            nonfinite[lane][0] += m - m;
+            nonfinite[lane][1] += v - v;
+        };
+        for (c, p) in cell_chunks.zip(mask_chunks) {
+            for lane in 0..LANES {
+                fold(lane, &c[lane], p[lane]);
+            }
+        }
+        for (c, &p) in tail {
+            fold(0, c, p);
+        }
         let (mut mean_lo, mut var_lo) = (f32::INFINITY, f32::INFINITY);
         let mut bad = false;
-        for (c, &p) in cells.iter().zip(passable) {
-            let on = p != 0;
-            let valid = c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX;
-            bad |= on & !valid;
-            let m = if on { c.mean } else { f32::INFINITY };
-            let v = if on { c.var } else { f32::INFINITY };
-            mean_lo = if m < mean_lo { m } else { mean_lo };
-            var_lo = if v < var_lo { v } else { var_lo };
+        for (l, n) in lo.iter().zip(&nonfinite) {
+            mean_lo = mean_lo.min(l[0]);
+            var_lo = var_lo.min(l[1]);
+            bad |= n[0] != 0.0 || n[1] != 0.0;
         }
+        bad |= mean_lo < 0.0 || var_lo < 0.0;
         if bad {
             let found = cells.iter().zip(passable).position(|(c, &p)| {
                 p != 0 && !(c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX)

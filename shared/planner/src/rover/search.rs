@@ -303,8 +303,10 @@ impl BucketQueue {
 
     #[inline(always)]
     fn abs_bucket(&self, key: f64) -> u64 {
-        // Monotone in the key; negative (rounding) and huge values saturate.
-        let a = ((key - self.origin) * self.inv_width).clamp(0.0, 4.0e18) as u64;
+        // Monotone in the key; negative (rounding) and huge values saturate. Clamped into
+        // i64's range, so the signed conversion (one instruction on x86-64, where f64 ->
+        // u64 is a branchy sequence) is exact.
+        let a = ((key - self.origin) * self.inv_width).clamp(0.0, 4.0e18) as i64 as u64;
         a.max(self.cur)
     }
 
