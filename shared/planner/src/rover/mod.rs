@@ -547,6 +547,8 @@ impl RoverPlanner {
         let mut nonfinite = [[0.0f32; 2]; LANES];
         let (cell_chunks, mask_chunks) = (cells.chunks_exact(LANES), passable.chunks_exact(LANES));
         let tail = cell_chunks.remainder().iter().zip(mask_chunks.remainder());
+        // `x - x` on purpose: it is the finiteness test (clippy's `eq_op` takes it for a typo).
+        #[allow(clippy::eq_op)]
         let mut fold = |lane: usize, c: &BeliefCell, p: u8| {
             let on = p != 0;
             let m = if on { c.mean } else { fill.mean };
