@@ -85,7 +85,8 @@ pub enum ScenarioError {
         /// The repeated value, e.g. `name 'sand'`.
         what: String,
     },
-    /// The grid has more cells than a 32-bit index or the configured capacity allows.
+    /// The grid has more cells than the rover planner (2^30) or the configured capacity
+    /// allows.
     #[error("site.width x site.height = {width} x {height} = {cells} cells exceeds {limit_name} = {limit}")]
     GridTooLarge {
         /// Width, cells.
@@ -96,7 +97,7 @@ pub enum ScenarioError {
         cells: u64,
         /// The limit exceeded.
         limit: u64,
-        /// Which limit (`capacities.max_cells` or `the 32-bit cell index`).
+        /// Which limit (`capacities.max_cells` or `the rover planner's limit`).
         limit_name: String,
     },
     /// The cost model (sigma_unit, weight, p0, quantile_p) was refused by the planner.

@@ -401,7 +401,7 @@ fn default_solver() -> CopterSolverKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Capacities {
-    /// Most cells a grid may have (at most `u32::MAX`).
+    /// Most cells a grid may have (at most `wtm_planner::rover::MAX_GRID_CELLS`, 2^30).
     #[serde(default = "default_max_cells")]
     pub max_cells: u64,
     /// Most cells a rover path may have.

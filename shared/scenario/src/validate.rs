@@ -80,15 +80,18 @@ impl Scenario {
             limit,
             limit_name: limit_name.into(),
         };
-        if cells > u32::MAX as u64 {
-            return Err(too_large(u32::MAX as u64, "the 32-bit cell index's limit"));
+        // The rover planner's limit (2^30 cells: its queue links keep two flag bits above
+        // the cell index) is below the 32-bit cell index's.
+        let max_grid = wtm_planner::rover::MAX_GRID_CELLS as u64;
+        if cells > max_grid {
+            return Err(too_large(max_grid, "the rover planner's limit"));
         }
         let cap = &self.capacities;
-        if cap.max_cells > u32::MAX as u64 {
+        if cap.max_cells > max_grid {
             return Err(ScenarioError::range(
                 "capacities.max_cells",
                 cap.max_cells,
-                &format!("must be <= {} (a 32-bit cell index)", u32::MAX),
+                &format!("must be <= {max_grid} (the rover planner's limit)"),
             ));
         }
         if cells > cap.max_cells {

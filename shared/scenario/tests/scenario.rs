@@ -151,7 +151,11 @@ fn every_validation_error_names_key_and_problem() {
             "weight = [1, 1, \"x\", 1, 1, 1]",
             "entry 0 is a integer",
         ),
-        ("width = 800 ", "width = 70000 ", "exceeds the 32-bit cell index"),
+        (
+            "width = 800 ",
+            "width = 40000 ",
+            "= 1600000000 cells exceeds the rover planner's limit = 1073741824",
+        ),
         ("width = 800 ", "width = 0 ", "site.width = 0 must be >= 1 cell"),
         (
             "max_cells = 16777216",
@@ -161,7 +165,7 @@ fn every_validation_error_names_key_and_problem() {
         (
             "max_cells = 16777216",
             "max_cells = 9999999999",
-            "capacities.max_cells = 9999999999 must be <= 4294967295",
+            "capacities.max_cells = 9999999999 must be <= 1073741824 (the rover planner's limit)",
         ),
         ("max_path_cells = 65536", "max_path_cells = 100", "more than capacities.max_path_cells = 100"),
         ("resolution_m = 0.2 ", "resolution_m = 0.0 ", "site.resolution_m = 0 must be > 0"),
@@ -240,14 +244,14 @@ fn every_validation_error_names_key_and_problem() {
         ),
         ("iteration_cap = 10", "iteration_cap = 0", "planner.iteration_cap = 0 must be >= 1"),
     ];
-    // Two cases edit a second line: 2 images with 45 s hover each; a 70000 x 70000 grid.
+    // Two cases edit a second line: 2 images with 45 s hover each; a 40000 x 40000 grid (within a 32-bit index, above the planner's 2^30 cells).
     for (from, to, want) in cases {
         let mut text = edit(&base, from, to);
         if from.starts_with("hover_s_per_image = 5.0") && to.contains("45") {
             text = edit(&text, "max_images = 1 ", "max_images = 2 ");
         }
-        if *to == "width = 70000 " {
-            text = edit(&text, "height = 800 ", "height = 70000 ");
+        if *to == "width = 40000 " {
+            text = edit(&text, "height = 800 ", "height = 40000 ");
         }
         let err = Scenario::from_toml_str(&text, "jezero").expect_err(&format!("`{to}` must be refused"));
         let msg = err.to_string();

@@ -180,7 +180,9 @@ impl StartBound {
         let dy = y.abs_diff(self.start.1);
         let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
         let phi = hi as f64 + OCTILE * lo as f64;
-        let j = (phi as usize).min(self.levels - 1);
+        // `phi < 2^32`, and f64 -> u32 is one conversion instruction on x86-64 (f64 ->
+        // usize is a branchy sequence).
+        let j = (phi as u32 as usize).min(self.levels - 1);
         let (prefix, slope) = self.sums[j];
         prefix + (phi - j as f64) * slope
     }

@@ -47,6 +47,12 @@ use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 /// the surrogate probe). Realistic maps need a handful; the cap bounds the worst case.
 pub const DEFAULT_MAX_HULL_PROBES: usize = 64;
 
+/// The most cells a rover planner's grid may have: 2^30. The search's queue links keep
+/// two flag bits above a 30-bit cell index (see the search's `CellRecord`); a grid that
+/// large would need 32 GiB of search state alone. `wtm_scenario` refuses larger grids
+/// when a scenario loads.
+pub const MAX_GRID_CELLS: usize = search::MAX_SEARCH_CELLS;
+
 /// Which objective the rover planner minimises.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -270,9 +276,9 @@ fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {
 /// The rover planner. Build it once per grid; each [`plan`](RoverPlanner::plan) reuses
 /// its buffers and allocates nothing.
 ///
-/// Memory: about 60 bytes per grid cell (a 32-byte search record, a `u8` move, a 24-byte
-/// record of the end probes' weights to the goal, and three bytes for the legal-move table,
-/// the map it was built from and its padded copy), a
+/// Memory: 58 bytes per grid cell (the 32-byte search record with the weight, queue links
+/// and moves, a 24-byte record of the end probes' weights to the goal, and two bytes for
+/// the map the legal moves were built from and its padded copy), a
 /// bucket ring of up to 2^16 entries, octile-level tables of `sqrt(2) max(width, height)`
 /// entries, two path buffers of `max_path_cells` and the hull bookkeeping.
 ///
@@ -304,7 +310,16 @@ impl RoverPlanner {
     /// Builds a planner for `grid`, allocating every buffer: search arrays and heap sized to
     /// the grid, path buffers of `max_path_cells` cells, and hull bookkeeping for
     /// [`DEFAULT_MAX_HULL_PROBES`] probes.
+    ///
+    /// # Panics
+    /// If `grid` has more than [`MAX_GRID_CELLS`] cells (a scenario that loads never has).
     pub fn new(grid: Grid, max_path_cells: usize) -> Self {
+        assert!(
+            grid.cells() <= MAX_GRID_CELLS,
+            "a {} x {} grid has more than the rover planner's {MAX_GRID_CELLS} cells",
+            grid.width,
+            grid.height
+        );
         Self {
             grid,
             max_path_cells,

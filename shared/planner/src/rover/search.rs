@@ -11,23 +11,31 @@
 //! expensive part and lets the search flood the cheap region around the start (the old
 //! forward search settled ~90 % of an 800 x 800 map, the backward one ~10-30 %).
 //!
-//! **Queue:** an exact circular bucket queue with intrusive lists through per-cell queue
+//! **Queue:** an exact circular bucket queue with intrusive lists through the per-cell
 //! records (see [`BucketQueue`]): push and decrease-key are O(1), capacity is exactly the
 //! grid, and it pops the least key, equal keys in list order (deterministic). A consistent bound
 //! makes the popped keys non-decreasing; a key that f64 rounding puts an ulp below the
 //! last popped key is taken at once, which changes only the order of keys equal up to
 //! rounding.
 //!
-//! **Per-cell work:** the legal moves of every cell are one byte of a table built when the
-//! passability map changes (not per plan); the bound at a cell is evaluated once, when the
-//! cell is first reached, and kept in its queue record; the surrogate coefficient is
-//! computed when a cell is settled, together with the weights of all eight moves into it
-//! ([`StepTable`]); testing a neighbour is one load of its weight and one compare (settled
-//! cells hold a negated weight).
+//! **Per-cell state:** one 32-byte [`CellRecord`] per cell, aligned to its half cache line,
+//! holds everything a probe reads or writes about the cell: its weight, queue key and list
+//! links, its legal moves (rebuilt only when the passability map changes) and the move
+//! recorded with its weight. A probe is memory-bound (the open frontier's rows outgrow L1),
+//! so what counts is how many cache lines a settled cell touches: with the weight, the
+//! queue record and the move table in three arrays, as before, settling a cell and
+//! relaxing its neighbours touched three lines per cell; with one record, one. Callgrind's
+//! cache simulation of an 800 x 800 surrogate probe: 2.96M L1 misses before, 2.62M after.
+//!
+//! **Per-cell work:** the bound at a cell is evaluated once, when the cell is first
+//! reached (a decrease-key moves the key by the weight's change); the surrogate
+//! coefficient is computed when a cell is settled, together with the weights of all eight
+//! moves into it ([`StepTable`]); testing a neighbour is one load of its weight, guarded by
+//! the probe stamp, and one compare (settled cells hold a negated weight).
 //!
 //! Everything here works in preallocated arrays sized to the grid when the planner is
-//! built; a probe starts by filling the weight array with +inf (a streaming write of 8
-//! bytes per cell, about 2 % of an 800 x 800 surrogate probe).
+//! built. A probe starts by bumping a stamp, not by resetting the grid: a record whose
+//! stamp is not the probe's reads as unreached.
 
 use wtm_belief::{BeliefCell, Grid};
 
@@ -94,41 +102,68 @@ pub(crate) struct Query<'a> {
     pub goal: u32,
 }
 
+/// `next` of the last node of a list.
 const NIL: u32 = u32::MAX;
-/// `slot` of a cell in the overflow list.
-const OVERFLOW: u32 = u32::MAX;
+/// `prev` flag: the node is the first of its list; the low bits name the list (a ring slot,
+/// or [`OVERFLOW_LIST`] for the overflow list).
+const HEAD: u32 = 1 << 31;
+/// `prev` flag: the node is in the overflow list.
+const OVERFLOW_LIST: u32 = 1 << 30;
+/// `prev`'s cell-index bits.
+const LINK: u32 = OVERFLOW_LIST - 1;
+/// The most cells a search can hold: the queue links keep two flag bits above the index.
+pub(crate) const MAX_SEARCH_CELLS: usize = LINK as usize + 1;
+/// [`CellRecord::moves`]: the legal moves (per map) in the low byte ...
+const LEGAL: u16 = 0xff;
+/// ... and the recorded move (per probe) above them.
+const MOVE_SHIFT: u16 = 8;
 /// Buckets per key unit: the width is `estimate / (BUCKETS_PER_CELL * cells)`.
 const BUCKETS_PER_CELL: f64 = 2.0;
 
-/// Per-cell queue record: the key, the bound and the bucket list links (valid while the
-/// cell is open) and the recorded move (valid from the cell's last relaxation on). Only the
-/// open cells (a few thousand on an 800 x 800 map) are touched; the hot per-neighbour test
-/// reads the separate weight array.
+/// The search state of one cell, 32 bytes, two to a cache line (see the module docs).
+///
+/// Three things are derived rather than stored:
+/// - **the bound `h`**, which a decrease-key needs for the new key `g' + h`: it is
+///   `key + (g' - g)`. That differs from `g' + h` by a few ulps of the key, far inside the
+///   bounds' own slack (every bound is scaled down by at least `1e-9`, so along any path
+///   the keys grow by at least `1e-9` of each step's weight, about 1e-12 here, against
+///   rounding of about 1e-15), so the pop order, and the search's exactness, are unchanged;
+/// - **the bucket slot**, which unlinking a list's first node needs: that node's `prev`
+///   holds [`HEAD`] and the slot (or [`OVERFLOW_LIST`]), and every node of the overflow
+///   list carries [`OVERFLOW_LIST`], so a decrease-key knows whether the node is in the
+///   ring, where its bucket is the one its key maps to now (see [`BucketQueue::decrease`]);
+/// - **whether the probe reached the cell**: `stamp` is the probe's stamp from the cell's
+///   first relaxation on, so no per-probe reset of the grid is needed.
 #[derive(Debug, Clone, Copy)]
-#[repr(C)]
-struct QNode {
-    /// Queue key `g + h`.
+#[repr(C, align(32))]
+struct CellRecord {
+    /// Queue key `g + h`, valid while the cell is open.
     key: f64,
-    /// The probe's bound `h` at the cell, computed once when the cell is first reached, so
-    /// a decrease-key does not evaluate the bound again.
-    h: f64,
-    /// Bucket list links.
+    /// The least weight from the probe's source found so far, **negated** once the cell is
+    /// settled; valid if `stamp` is the probe's ([`UNREACHED`] otherwise). Weights are
+    /// `>= 0`, so a settled cell fails every `candidate < weight` test by sign alone.
+    weight: f64,
+    /// The stamp of the last probe that reached the cell.
+    stamp: u32,
+    /// Low byte ([`LEGAL`]): bit `n` set if the move to neighbour `cell + MOVES[n]` is
+    /// legal (see [`Search::prepare_moves`]), so the hot loops test one byte instead of up
+    /// to eight passability reads with edge checks. Above it ([`MOVE_SHIFT`]): the move
+    /// recorded with the cell's weight by the last probe that lowered it: for a forward
+    /// probe the move that entered the cell, for a backward one the move that leaves it
+    /// towards the goal (read back by [`Search::cell_move`]).
+    moves: u16,
+    /// The next node of the list, or [`NIL`].
     next: u32,
+    /// The previous node (with [`OVERFLOW_LIST`] in the overflow list), or [`HEAD`] and the
+    /// list's name for its first node.
     prev: u32,
-    /// Bucket slot ([`OVERFLOW`] for the overflow list).
-    slot: u32,
-    /// The move recorded with the cell's weight: for a forward probe the move that entered
-    /// the cell, for a backward one the move that leaves it towards the goal (read back by
-    /// [`Search::cell_move`]). Popping keeps it, so it stays valid once the cell is settled.
-    /// It sits in the record's padding, where a separate byte array cost a write to a
-    /// second cache line per relaxation (callgrind: about one L1 write miss per settled
-    /// cell on an 800 x 800 probe).
-    mv: u8,
 }
 
-impl Default for QNode {
+const _: () = assert!(std::mem::size_of::<CellRecord>() == 32);
+
+impl Default for CellRecord {
     fn default() -> Self {
-        Self { key: 0.0, h: 0.0, next: NIL, prev: NIL, slot: 0, mv: 0 }
+        Self { key: 0.0, weight: UNREACHED, stamp: 0, moves: 0, next: NIL, prev: HEAD }
     }
 }
 
@@ -227,20 +262,20 @@ impl StepTable {
 }
 
 /// The exact circular bucket queue ("Dial" with real keys) of a probe, over the per-cell
-/// [`QNode`]s it links through.
+/// [`CellRecord`]s it links through.
 ///
 /// Bucket `a = floor((key - origin) / width)`, `B` buckets in a ring (a bitmap finds the
 /// next non-empty one), an overflow list for keys `B` or more buckets ahead, and intrusive
-/// doubly-linked lists through the nodes, so push and decrease-key are O(1) and the
+/// doubly-linked lists through the records, so push and decrease-key are O(1) and the
 /// capacity is exactly the grid. It is **exact**: a pop scans the first non-empty bucket
 /// for its least key (the bucket map is monotone in the key, so that is the global least),
 /// taking at once a key not above the last popped one (nothing open can be smaller);
 /// equal keys go in list order, so the order is deterministic. The width only sets the
 /// speed: it is chosen per probe so a bucket holds about one open cell.
 ///
-/// Kept apart from the node array (its methods borrow the nodes) so the hot loops hold the
-/// nodes, the queue and the other per-cell arrays as disjoint borrows: the compiler then
-/// keeps their pointers in registers instead of reloading them after every store.
+/// Kept apart from the record array (its methods borrow the records) so the hot loops hold
+/// the records and the queue as disjoint borrows: the compiler then keeps their pointers in
+/// registers instead of reloading them after every store.
 #[derive(Debug, Clone)]
 struct BucketQueue {
     heads: Vec<u32>,
@@ -311,59 +346,61 @@ impl BucketQueue {
     }
 
     #[inline(always)]
-    fn push(&mut self, nodes: &mut [QNode], v: u32, key: f64) {
+    fn push(&mut self, records: &mut [CellRecord], v: u32, key: f64) {
         let a = self.abs_bucket(key);
         let ring = self.heads.len() as u64;
-        let (slot, head) = if a - self.cur < ring {
+        let (first, head) = if a - self.cur < ring {
             let slot = (a & (ring - 1)) as usize;
             self.bits[slot >> 6] |= 1u64 << (slot & 63);
-            let head = std::mem::replace(&mut self.heads[slot], v);
-            (slot as u32, head)
+            (HEAD | slot as u32, std::mem::replace(&mut self.heads[slot], v))
         } else {
             self.overflow_min = self.overflow_min.min(a);
-            (OVERFLOW, std::mem::replace(&mut self.overflow, v))
+            (HEAD | OVERFLOW_LIST, std::mem::replace(&mut self.overflow, v))
         };
-        let n = &mut nodes[v as usize];
+        let n = &mut records[v as usize];
         n.key = key;
         n.next = head;
-        n.prev = NIL;
-        n.slot = slot;
+        n.prev = first;
         if head != NIL {
-            nodes[head as usize].prev = v;
+            records[head as usize].prev = v | (first & OVERFLOW_LIST);
         }
     }
 
     #[inline(always)]
-    fn unlink(&mut self, nodes: &mut [QNode], v: u32) {
-        let n = nodes[v as usize];
-        if n.prev != NIL {
-            nodes[n.prev as usize].next = n.next;
-        } else if n.slot == OVERFLOW {
+    fn unlink(&mut self, records: &mut [CellRecord], v: u32) {
+        let n = records[v as usize];
+        if n.prev & HEAD == 0 {
+            records[(n.prev & LINK) as usize].next = n.next;
+        } else if n.prev & OVERFLOW_LIST != 0 {
             self.overflow = n.next;
         } else {
-            let slot = n.slot as usize;
+            let slot = (n.prev & LINK) as usize;
             self.heads[slot] = n.next;
             if n.next == NIL {
                 self.bits[slot >> 6] &= !(1u64 << (slot & 63));
             }
         }
         if n.next != NIL {
-            nodes[n.next as usize].prev = n.prev;
+            // The next node takes over `prev` as it is: the flags and the list's name if
+            // `v` was the first.
+            records[n.next as usize].prev = n.prev;
         }
     }
 
     /// Lowers an open cell's key.
+    ///
+    /// A node in the ring sits in bucket `abs_bucket(old key)` as computed *now*: it was
+    /// pushed into `max(b, cur)` with `b` its key's bucket, and `cur` has not moved since
+    /// if it was the larger (`cur` never passes a non-empty bucket). So when the new key
+    /// maps to the same bucket, only the key changes.
     #[inline(always)]
-    fn decrease(&mut self, nodes: &mut [QNode], v: u32, key: f64) {
-        let a = self.abs_bucket(key);
-        let ring = self.heads.len() as u64;
-        let slot = nodes[v as usize].slot;
-        if slot != OVERFLOW && a - self.cur < ring && (a & (ring - 1)) as u32 == slot {
-            // Same bucket: only the key changes.
-            nodes[v as usize].key = key;
+    fn decrease(&mut self, records: &mut [CellRecord], v: u32, key: f64) {
+        let n = records[v as usize];
+        if n.prev & OVERFLOW_LIST == 0 && self.abs_bucket(key) == self.abs_bucket(n.key) {
+            records[v as usize].key = key;
         } else {
-            self.unlink(nodes, v);
-            self.push(nodes, v, key);
+            self.unlink(records, v);
+            self.push(records, v, key);
         }
     }
 
@@ -393,26 +430,26 @@ impl BucketQueue {
     }
 
     /// Moves the overflow list back into the ring, with bucket `from` as the current one.
-    fn drain(&mut self, nodes: &mut [QNode], from: u64) {
+    fn drain(&mut self, records: &mut [CellRecord], from: u64) {
         self.drains += 1;
         self.cur = from;
         let mut e = std::mem::replace(&mut self.overflow, NIL);
         self.overflow_min = u64::MAX;
         while e != NIL {
-            let n = nodes[e as usize];
-            self.push(nodes, e, n.key);
+            let n = records[e as usize];
+            self.push(records, e, n.key);
             e = n.next;
         }
     }
 
     /// Removes and returns an open cell of least key, or `None` when the queue is empty.
     #[inline(always)]
-    fn pop(&mut self, nodes: &mut [QNode]) -> Option<u32> {
+    fn pop(&mut self, records: &mut [CellRecord]) -> Option<u32> {
         loop {
             let p = self.next_bucket();
             if self.overflow != NIL && p.is_none_or(|p| self.overflow_min <= p) {
                 let from = p.map_or(self.overflow_min, |p| p.min(self.overflow_min));
-                self.drain(nodes, from.max(self.cur));
+                self.drain(records, from.max(self.cur));
                 continue;
             }
             let p = p?;
@@ -420,69 +457,77 @@ impl BucketQueue {
             let slot = (p as usize) & (self.heads.len() - 1);
             let mut e = self.heads[slot];
             let mut best = e;
-            let mut best_key = nodes[e as usize].key;
+            let mut best_key = records[e as usize].key;
             while best_key > self.last_key {
-                e = nodes[e as usize].next;
+                e = records[e as usize].next;
                 if e == NIL {
                     break;
                 }
-                let k = nodes[e as usize].key;
+                let k = records[e as usize].key;
                 if k < best_key {
                     best = e;
                     best_key = k;
                 }
             }
-            self.unlink(nodes, best);
+            self.unlink(records, best);
             self.last_key = best_key;
             return Some(best);
         }
     }
 }
 
-/// The per-probe view of the search state a hot loop works on: the weight array, the queue
-/// records (with the recorded moves) and the queue, as disjoint borrows (so the loop keeps their
-/// pointers in registers instead of reloading them after every store).
+/// The per-probe view of the search state a hot loop works on: the cell records and the
+/// queue, as disjoint borrows (so the loop keeps their pointers in registers instead of
+/// reloading them after every store), and the probe's stamp.
 struct Frontier<'a> {
-    weight: &'a mut [f64],
-    nodes: &'a mut [QNode],
+    records: &'a mut [CellRecord],
     queue: &'a mut BucketQueue,
+    stamp: u32,
 }
 
 impl Frontier<'_> {
     /// Opens the probe's source cell with bound `h` (the queue was started at key `h`).
+    /// The probe's weight of cell `u` ([`UNREACHED`] if the probe has not reached it).
+    #[inline(always)]
+    fn weight(&self, u: usize) -> f64 {
+        let n = &self.records[u];
+        if n.stamp == self.stamp { n.weight } else { UNREACHED }
+    }
+
     fn open_source(&mut self, cell: u32, h: f64) {
-        self.weight[cell as usize] = 0.0;
-        self.nodes[cell as usize].h = h;
-        self.queue.push(self.nodes, cell, h);
+        self.records[cell as usize].weight = 0.0;
+        self.records[cell as usize].stamp = self.stamp;
+        self.queue.push(self.records, cell, h);
     }
 
     /// Pops an open cell of least key and settles it: returns it with its weight, now
-    /// stored negated (see [`Search`]'s `weight`; -0.0 for the source, which no candidate
+    /// stored negated (see [`CellRecord::weight`]; -0.0 for the source, which no candidate
     /// `>= 0` is below either).
     #[inline(always)]
     fn settle_next(&mut self) -> Option<(u32, f64)> {
-        let v = self.queue.pop(self.nodes)?;
-        let g = self.weight[v as usize];
-        self.weight[v as usize] = -g;
+        let v = self.queue.pop(self.records)?;
+        let g = self.records[v as usize].weight;
+        self.records[v as usize].weight = -g;
         Some((v, g))
     }
 
     /// Offers weight `ng` to cell `u`, entered (forward) or left (backward) by move `k`;
     /// `old` is its current weight. Taken only if strictly lower, which settled cells
     /// (negative weight) never are; a cell reached for the first time gets its bound from
-    /// `bound`, evaluated only then.
+    /// `bound`, evaluated only then (a lowered key is the old one moved by the weight's
+    /// change, see [`CellRecord`]).
     #[inline(always)]
     fn relax(&mut self, u: usize, k: usize, ng: f64, old: f64, bound: impl FnOnce() -> f64) {
         if ng < old {
-            self.weight[u] = ng;
-            self.nodes[u].mv = k as u8;
+            let n = &mut self.records[u];
+            n.weight = ng;
+            n.stamp = self.stamp;
+            n.moves = (n.moves & LEGAL) | (k as u16) << MOVE_SHIFT;
             if old == UNREACHED {
-                let h = bound();
-                self.nodes[u].h = h;
-                self.queue.push(self.nodes, u as u32, ng + h);
+                self.queue.push(self.records, u as u32, ng + bound());
             } else {
-                let h = self.nodes[u].h;
-                self.queue.decrease(self.nodes, u as u32, ng + h);
+                let key = self.records[u].key + (ng - old);
+                self.queue.decrease(self.records, u as u32, key);
             }
         }
     }
@@ -510,25 +555,17 @@ fn move_offsets(w: u32) -> [i64; 8] {
 #[derive(Debug, Clone)]
 pub(crate) struct Search {
     grid: Grid,
-    /// Per cell: the least weight from the probe's source found so far; [`UNREACHED`]
-    /// (+inf) before the cell is reached, and **negated** once it is settled. Weights are
-    /// `>= 0`, so a settled cell fails every `candidate < weight` test by sign alone and the
-    /// per-neighbour work is one load and one compare; the array is reset to +inf at the
-    /// start of each probe (a streaming fill, far cheaper than the probe).
-    weight: Vec<f64>,
-    /// Per cell: the queue record while open.
-    nodes: Vec<QNode>,
+    /// Per cell: its search state (see [`CellRecord`]).
+    records: Vec<CellRecord>,
     queue: BucketQueue,
     /// Cells settled by the last probe.
     pub settled: u64,
-    /// Per cell: bit `n` set if the move to neighbour `cell + MOVES[n]` is legal (see
-    /// [`Search::prepare_moves`]), so the hot loops test one byte instead of up to eight
-    /// passability reads with edge checks.
-    joined: Vec<u8>,
-    /// The passability map `joined` was built from (rebuilt only when it changes, which
+    /// The current probe's stamp (see [`CellRecord`]).
+    stamp: u32,
+    /// The passability map the legal moves were built from (rebuilt only when it changes, which
     /// onboard is rare: hazards and the landing keep-out move seldom).
-    joined_from: Vec<u8>,
-    joined_valid: bool,
+    moves_from: Vec<u8>,
+    moves_valid: bool,
     /// `passable` as 0/1 with a one-cell zero border, `(width + 2) x (height + 2)`.
     padded: Vec<u8>,
     /// Per plan: the end probes' exact weights to the goal.
@@ -541,13 +578,12 @@ impl Search {
         let n = grid.cells();
         Self {
             grid,
-            weight: vec![UNREACHED; n],
-            nodes: vec![QNode::default(); n],
+            records: vec![CellRecord::default(); n],
             queue: BucketQueue::new(n),
             settled: 0,
-            joined: vec![0; n],
-            joined_from: vec![0; n],
-            joined_valid: false,
+            stamp: 0,
+            moves_from: vec![0; n],
+            moves_valid: false,
             padded: vec![0; (grid.width as usize + 2) * (grid.height as usize + 2)],
             to_goal: vec![ToGoal::default(); n],
             plan_stamp: 0,
@@ -557,10 +593,10 @@ impl Search {
     /// Per plan: makes the legal-move table match `passable` (same length as the grid,
     /// checked by the caller). Compares first and rebuilds only if the map changed.
     pub(crate) fn prepare_moves(&mut self, passable: &[u8]) {
-        if self.joined_valid && self.joined_from.as_slice() == passable {
+        if self.moves_valid && self.moves_from.as_slice() == passable {
             return;
         }
-        self.joined_from.copy_from_slice(passable);
+        self.moves_from.copy_from_slice(passable);
         // A copy with a one-cell impassable border, as 0/1 bytes, so every neighbour read
         // below is in bounds without edge tests and the row loop vectorises.
         let w = self.grid.width as usize;
@@ -572,7 +608,7 @@ impl Search {
             }
         }
         let pad = &self.padded;
-        for (y, out) in self.joined.chunks_exact_mut(w).enumerate() {
+        for (y, out) in self.records.chunks_exact_mut(w).enumerate() {
             let c = (y + 1) * pw + 1;
             let row = |dy: isize, dx: isize| {
                 let o = (c as isize + dy * pw as isize + dx) as usize;
@@ -594,10 +630,10 @@ impl Search {
                     | (wst & s & sw[x]) << 5
                     | s << 6
                     | (s & e & se[x]) << 7;
-                out[x] = m * ce[x];
+                out[x].moves = (m * ce[x]) as u16;
             }
         }
-        self.joined_valid = true;
+        self.moves_valid = true;
     }
 
     /// Per plan: starts a new stamp for the end probes' tables.
@@ -612,9 +648,17 @@ impl Search {
         self.plan_stamp += 1;
     }
 
-    /// Starts a probe: every cell unreached; returns the probe's [`ProbeFrame`].
+    /// Starts a probe: a new stamp, so every cell reads as unreached (on the stamp's wrap,
+    /// once in 2^32 probes, every record's stamp is cleared); returns the probe's
+    /// [`ProbeFrame`].
     fn begin_probe(&mut self, q: &Query<'_>) -> ProbeFrame {
-        self.weight.fill(UNREACHED);
+        if self.stamp == u32::MAX {
+            for n in &mut self.records {
+                n.stamp = 0;
+            }
+            self.stamp = 0;
+        }
+        self.stamp += 1;
         self.settled = 0;
         let grid = self.grid;
         let res = grid.resolution_m;
@@ -633,7 +677,7 @@ impl Search {
     /// leaving towards the goal for a backward one; valid for cells on the found path).
     #[inline]
     pub(crate) fn cell_move(&self, cell: u32) -> usize {
-        self.nodes[cell as usize].mv as usize
+        ((self.records[cell as usize].moves >> MOVE_SHIFT) & 7) as usize
     }
 
     // ---- searches ---------------------------------------------------------------------
@@ -675,9 +719,9 @@ impl Search {
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) -> Option<f64> {
         let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
-        let Search { weight, nodes, queue, joined, to_goal, .. } = self;
-        let mut f = Frontier { weight, nodes, queue };
-        let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_mut_slice(), q.cells);
+        let Search { records, queue, to_goal, stamp, .. } = self;
+        let mut f = Frontier { records, queue, stamp: *stamp };
+        let (to_goal, cells) = (to_goal.as_mut_slice(), q.cells);
 
         let (gx, gy) = grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
@@ -707,14 +751,14 @@ impl Search {
             let tx = (vx as f64 - sx as f64) * res;
             let ty = (vy as f64 - sy as f64) * res;
             let steps_in = steps.weights(tx, ty, alpha, beta);
-            let mut legal = joined[vi];
+            let mut legal = f.records[vi].moves & LEGAL;
             while legal != 0 {
                 let n = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let u = (vi as i64 + offsets[n]) as usize;
                 // The move from u into v is the opposite of n.
                 let k = (n + 4) & 7;
-                let old = f.weight[u];
+                let old = f.weight(u);
                 f.relax(u, k, gv + steps_in[k], old, || {
                     bound.eval((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32)
                 });
@@ -729,9 +773,9 @@ impl Search {
     /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
         let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
-        let Search { weight, nodes, queue, joined, to_goal, .. } = self;
-        let mut f = Frontier { weight, nodes, queue };
-        let (joined, to_goal, cells) = (joined.as_slice(), to_goal.as_slice(), q.cells);
+        let Search { records, queue, to_goal, stamp, .. } = self;
+        let mut f = Frontier { records, queue, stamp: *stamp };
+        let (to_goal, cells) = (to_goal.as_slice(), q.cells);
         let k0 = hull_h(to_goal[q.start as usize], plan_stamp, hb, lambda, sx, sy);
         f.queue.start(grid.cells(), k0, k0 * 1.05);
         f.open_source(q.start, k0);
@@ -746,12 +790,12 @@ impl Search {
                 break;
             }
             let (ux, uy) = (u % w, u / w);
-            let mut legal = joined[ui];
+            let mut legal = f.records[ui].moves & LEGAL;
             while legal != 0 {
                 let k = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
-                let old = f.weight[v];
+                let old = f.weight(v);
                 // Settled (the sign bit covers the source's -0.0): skip the weight.
                 if old.is_sign_negative() {
                     continue;
@@ -784,7 +828,7 @@ mod queue_tests {
     #[test]
     fn pops_in_key_order_across_the_overflow() {
         let n = 3000usize;
-        let mut nodes = vec![QNode::default(); n];
+        let mut records = vec![CellRecord::default(); n];
         let mut queue = BucketQueue::new(n);
         // Width from a tiny span: the ring of 4096 buckets covers ~0.7 key units, the keys
         // run to 100.
@@ -797,15 +841,15 @@ mod queue_tests {
             if v % 7 == 6 {
                 *key = (v as f64 / 7.0).floor();
             }
-            queue.push(&mut nodes, v as u32, *key);
+            queue.push(&mut records, v as u32, *key);
         }
         for v in (0..n).step_by(3) {
             keys[v] *= 0.5;
-            queue.decrease(&mut nodes, v as u32, keys[v]);
+            queue.decrease(&mut records, v as u32, keys[v]);
         }
         let mut popped = Vec::with_capacity(n);
-        while let Some(v) = queue.pop(&mut nodes) {
-            assert_eq!(nodes[v as usize].key, keys[v as usize]);
+        while let Some(v) = queue.pop(&mut records) {
+            assert_eq!(records[v as usize].key, keys[v as usize]);
             popped.push(v);
         }
         assert_eq!(popped.len(), n, "every cell comes out once");
