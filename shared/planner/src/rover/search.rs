@@ -486,7 +486,6 @@ struct Frontier<'a> {
 }
 
 impl Frontier<'_> {
-    /// Opens the probe's source cell with bound `h` (the queue was started at key `h`).
     /// The probe's weight of cell `u` ([`UNREACHED`] if the probe has not reached it).
     #[inline(always)]
     fn weight(&self, u: usize) -> f64 {
@@ -494,6 +493,7 @@ impl Frontier<'_> {
         if n.stamp == self.stamp { n.weight } else { UNREACHED }
     }
 
+    /// Opens the probe's source cell with bound `h` (the queue was started at key `h`).
     fn open_source(&mut self, cell: u32, h: f64) {
         self.records[cell as usize].weight = 0.0;
         self.records[cell as usize].stamp = self.stamp;
@@ -634,6 +634,14 @@ impl Search {
             }
         }
         self.moves_valid = true;
+    }
+
+    /// Test hook: sets the probe and plan stamps, so a test can run plans across their
+    /// wrap-around without 2^32 probes first.
+    #[cfg(test)]
+    pub(crate) fn set_stamps(&mut self, probe: u32, plan: u32) {
+        self.stamp = probe;
+        self.plan_stamp = plan;
     }
 
     /// Per plan: starts a new stamp for the end probes' tables.

@@ -202,6 +202,54 @@ fn move_table_follows_a_changed_map() {
     assert_eq!(reopened.path, open.as_slice());
 }
 
+/// The probe stamp (which says which cells the current probe reached) and the plan stamp
+/// (which says which cells' goal weights the current plan recorded) wrap around after 2^32
+/// probes or plans. Each is checked by leaving records of another plan with the stamp the
+/// wrap comes back to, and running a plan across the wrap: it must give, bit for bit, what
+/// a fresh planner gives, down to the cells each probe settled (a stale weight to the goal
+/// can leave the path alone and still change the search), so no record of a probe or plan
+/// 2^32 earlier is taken for the current one.
+#[test]
+fn stamps_wrap_around_cleanly() {
+    let grid = Grid::new(24, 18, 0.5).expect("grid");
+    let m = model(0.95);
+    let cells: Vec<BeliefCell> = (0..grid.cells())
+        .map(|i| BeliefCell {
+            mean: 0.4 + ((i * 7919) % 13) as f32 * 0.2,
+            var: ((i * 104_729) % 11) as f32 * 0.05,
+        })
+        .collect();
+    let mut passable = vec![1u8; grid.cells()];
+    for iy in 2..15 {
+        passable[grid.index(10, iy) as usize] = 0;
+    }
+    let plan = |planner: &mut RoverPlanner, (start, goal): (u32, u32), objective| {
+        let sol = planner.plan(&m, &cells, &passable, start, goal, objective).expect("plan");
+        (sol.path.to_vec(), sol.cost.j.to_bits(), sol.probes, sol.settled_cells)
+    };
+    let a = (grid.index(1, 1), grid.index(22, 16));
+    // B: the other direction, so its records are wrong for A.
+    let b = (a.1, a.0);
+    let want = plan(&mut RoverPlanner::new(grid, grid.cells()), a, RoverObjective::Quantile);
+    assert!(want.2 >= 3, "the quantile plan must take several probes: {}", want.2);
+
+    // Probe stamp: B's single probe leaves settled records with stamp 1; the first probe
+    // after the wrap has stamp 1 again.
+    let mut planner = RoverPlanner::new(grid, grid.cells());
+    planner.search.set_stamps(0, 0);
+    plan(&mut planner, b, RoverObjective::Surrogate);
+    planner.search.set_stamps(u32::MAX, 7);
+    assert_eq!(plan(&mut planner, a, RoverObjective::Quantile), want, "across the probe stamp's wrap");
+
+    // Plan stamp: B's plan leaves its weights to the goal with plan stamp 1; the plan after
+    // the wrap has plan stamp 1 again.
+    let mut planner = RoverPlanner::new(grid, grid.cells());
+    planner.search.set_stamps(0, 0);
+    plan(&mut planner, b, RoverObjective::Quantile);
+    planner.search.set_stamps(1000, u32::MAX);
+    assert_eq!(plan(&mut planner, a, RoverObjective::Quantile), want, "across the plan stamp's wrap");
+}
+
 /// `segment_bound` is a valid lower bound: on random point sets standing in for the
 /// achievable `(M, V)` pairs, every point below a segment (one the dichotomic search would
 /// still have to find) has `J` at least the segment's bound, and the bound is never looser
