@@ -175,6 +175,21 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
+    /// Remove what process sets that died without stopping (a killed supervisor, a power
+    /// loss) left in shared memory: every domain named like launch's default
+    /// (wtm_<pid>_<hex>_<n>) whose naming process is gone and whose nodes are all dead, or
+    /// the domains given. Cleans through iceoryx2; a domain with a live node is left alone.
+    Clean {
+        /// Sweep only this domain (repeatable; for sets launched with --domain).
+        #[arg(long, value_name = "NAME")]
+        domain: Vec<String>,
+        /// Only report what would be removed.
+        #[arg(long)]
+        dry_run: bool,
+        /// Print JSON instead of lines.
+        #[arg(long)]
+        json: bool,
+    },
     /// Benchmarks that print their figures (never asserted).
     Bench {
         #[command(subcommand)]
@@ -341,6 +356,28 @@ fn run(cli: Cli) -> Result<(), String> {
                 println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
             } else {
                 print!("{report}");
+            }
+            Ok(())
+        }
+        Command::Clean { domain, dry_run, json } => {
+            use wheretomap::supervisor::sweep;
+            for d in &domain {
+                wtm_ipc::validate_domain(d).map_err(|e| e.to_string())?;
+            }
+            let domains: Vec<(String, Option<u32>)> = if domain.is_empty() {
+                sweep::unique_domains_in_shm().into_iter().map(|(d, pid)| (d, Some(pid))).collect()
+            } else {
+                domain.into_iter().map(|d| (d, None)).collect()
+            };
+            let report = sweep::sweep_domains(&domains, dry_run);
+            if json {
+                println!("{}", serde_json::to_string_pretty(&report).map_err(|e| e.to_string())?);
+            } else if report.is_empty() {
+                println!("no process-set domain found in /dev/shm");
+            } else {
+                for line in &report {
+                    println!("{line}");
+                }
             }
             Ok(())
         }

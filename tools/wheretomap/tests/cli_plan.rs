@@ -128,3 +128,28 @@ fn bad_requests_get_clear_errors() {
         !out.status.success() && String::from_utf8_lossy(&out.stderr).contains("/nonexistent/scenario.toml")
     );
 }
+
+/// `wheretomap clean` as a user runs it: a named domain with nothing in it reports an empty
+/// sweep as JSON; a dry run of the automatic sweep prints one line per domain found (or
+/// that there is none; that it removes nothing is checked in `supervisor_stale.rs`); a bad
+/// domain name is refused by name.
+#[test]
+fn clean_reports_and_refuses_bad_names() {
+    let domain = wtm_ipc::unique_domain_name();
+    let out = wheretomap(&["clean", "--domain", &domain, "--json"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let report: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    assert_eq!(report[0]["domain"], domain.as_str());
+    assert_eq!(report[0]["outcome"], "removed");
+    assert_eq!((report[0]["files_before"].as_u64(), report[0]["files_after"].as_u64()), (Some(0), Some(0)));
+
+    let out = wheretomap(&["clean", "--dry-run"]);
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let text = String::from_utf8_lossy(&out.stdout);
+    assert!(text.lines().all(|l| l.starts_with("wtm_") || l.starts_with("no process-set domain")), "{text}");
+
+    let out = wheretomap(&["clean", "--domain", "bad/name"]);
+    assert!(!out.status.success());
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(err.contains("bad/name"), "{err}");
+}

@@ -1,5 +1,6 @@
 //! After the supervisor itself is SIGKILLed (run here as a child process), the next start in
-//! the same domain cleans what the dead run left through iceoryx2 and starts cleanly; a
+//! the same domain cleans what the dead run left through iceoryx2 and starts cleanly, and so
+//! does `wheretomap clean`'s sweep without a new start, leaving a running set alone; a
 //! supervisor that gets SIGTERM stops its set and leaves nothing behind.
 
 mod supervisor_common;
@@ -8,6 +9,7 @@ use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
 use supervisor_common::*;
+use wheretomap::supervisor::sweep::{SweepOutcome, sweep_domains, unique_domains_in_shm};
 use wheretomap::supervisor::{ProcState, StopReason, Supervisor, read_status_with, run_supervisor};
 
 const CHILD_DOMAIN: &str = "WTM_SUPERVISOR_TEST_CHILD_DOMAIN";
@@ -80,6 +82,81 @@ fn start_after_killed_supervisor_cleans_stale_state() {
     assert!(sup.status().processes.iter().all(|p| p.restarts == 0));
     sup.stop().expect("stop");
     assert_domain_empty(&domain);
+}
+
+/// Waits until every node of `domain` is dead (the children of a killed supervisor die with
+/// it, by PR_SET_PDEATHSIG).
+fn wait_all_dead(domain: &str) {
+    let config = wtm_ipc::config_for_domain(domain).expect("config");
+    let end = Instant::now() + Duration::from_secs(5);
+    loop {
+        let nodes = wtm_ipc::list_nodes(&config).expect("nodes");
+        if nodes.len() >= 3 && nodes.iter().all(|n| n.state == "dead") {
+            return;
+        }
+        assert!(Instant::now() < end, "nodes not all dead: {nodes:?}");
+        std::thread::sleep(Duration::from_millis(20));
+    }
+}
+
+/// `wheretomap clean`'s sweep: a killed run's domain, named like `launch`'s default after a
+/// process that is gone, is found in /dev/shm and emptied through iceoryx2 (a dry run first
+/// changes nothing); a running set's domain is left alone and keeps running, whether it is
+/// given by name (its nodes are alive) or found (the process that named it is alive).
+#[test]
+fn sweep_removes_a_killed_runs_domain_and_leaves_a_running_set_alone() {
+    // A pid that is gone: a reaped child's.
+    let mut gone = Command::new("true").spawn().expect("spawn true");
+    let gone_pid = gone.id();
+    gone.wait().expect("reap");
+    let nanos = std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).expect("clock").as_nanos();
+    let dead_domain = format!("wtm_{gone_pid}_{nanos:x}_0");
+    let mut killed = spawn_child_supervisor(&dead_domain);
+    wait_running(&dead_domain);
+    killed.kill().expect("SIGKILL supervisor");
+    killed.wait().expect("reap supervisor");
+    wait_all_dead(&dead_domain);
+    let left = domain_files(&format!("{dead_domain}_")).len();
+    assert!(left > 0, "the killed run should have left files");
+
+    let live_domain = wtm_ipc::unique_domain_name();
+    let mut running = spawn_child_supervisor(&live_domain);
+    wait_running(&live_domain);
+    let live_files = domain_files(&format!("{live_domain}_")).len();
+
+    let found = unique_domains_in_shm();
+    assert!(found.contains(&(dead_domain.clone(), gone_pid)), "{dead_domain} not found in {found:?}");
+    let me = std::process::id();
+    assert!(found.contains(&(live_domain.clone(), me)), "{live_domain} not found in {found:?}");
+
+    let targets =
+        [(dead_domain.clone(), Some(gone_pid)), (live_domain.clone(), None), (live_domain.clone(), Some(me))];
+    let dry = sweep_domains(&targets, true);
+    assert_eq!(dry[0].outcome, SweepOutcome::WouldRemove, "{}", dry[0]);
+    assert_eq!(domain_files(&format!("{dead_domain}_")).len(), left, "a dry run removed files");
+
+    let report = sweep_domains(&targets, false);
+    assert!(
+        matches!(report[0].outcome, SweepOutcome::Removed { dead_nodes, .. } if dead_nodes >= 3),
+        "{}",
+        report[0]
+    );
+    assert_eq!(report[0].files_after, 0, "{}", report[0]);
+    assert!(
+        domain_files(&format!("{dead_domain}_")).is_empty(),
+        "{:?}",
+        domain_files(&format!("{dead_domain}_"))
+    );
+    assert!(matches!(report[1].outcome, SweepOutcome::InUse { alive } if alive >= 3), "{}", report[1]);
+    assert_eq!(report[2].outcome, SweepOutcome::CreatorAlive { pid: me }, "{}", report[2]);
+    assert_eq!(domain_files(&format!("{live_domain}_")).len(), live_files, "the running set's files changed");
+
+    // The running set still runs, and stops cleanly.
+    wait_running(&live_domain);
+    // SAFETY: signalling our own child.
+    assert_eq!(unsafe { libc::kill(running.id() as libc::pid_t, libc::SIGTERM) }, 0);
+    assert!(running.wait().expect("wait").success());
+    assert_domain_empty(&live_domain);
 }
 
 #[test]

@@ -26,6 +26,7 @@
 
 pub mod config;
 pub mod status;
+pub mod sweep;
 
 use std::collections::VecDeque;
 use std::fmt;
