@@ -20,8 +20,8 @@
 //!
 //! **Per-cell state:** one 32-byte [`CellRecord`] per cell, aligned to its half cache line,
 //! holds everything a probe reads or writes about the cell: its weight, queue key and list
-//! links, its legal moves (rebuilt only when the passability map changes) and the move
-//! recorded with its weight. A probe is memory-bound (the open frontier's rows outgrow L1),
+//! links, its legal moves (rebuilt only when the passability map changes), those still open
+//! in this probe, and the move recorded with its weight. A probe is memory-bound (the open frontier's rows outgrow L1),
 //! so what counts is how many cache lines a settled cell touches: with the weight, the
 //! queue record and the move table in three arrays, as before, settling a cell and
 //! relaxing its neighbours touched three lines per cell; with one record, one. Callgrind's
@@ -30,8 +30,9 @@
 //! **Per-cell work:** the bound at a cell is evaluated once, when the cell is first
 //! reached (a decrease-key moves the key by the weight's change); the surrogate
 //! coefficient is computed when a cell is settled, together with the weights of all eight
-//! moves into it ([`StepTable`]); testing a neighbour is one load of its weight, guarded by
-//! the probe stamp, and one compare (settled cells hold a negated weight).
+//! moves into it ([`StepTable`]); a settled cell tests only its neighbours not yet settled
+//! (its open moves, see [`Frontier::touch`]), each with one load of its weight, guarded by
+//! the probe stamp, and one compare.
 //!
 //! Everything here works in preallocated arrays sized to the grid when the planner is
 //! built. A probe starts by bumping a stamp, not by resetting the grid: a record whose
@@ -132,8 +133,9 @@ const BUCKETS_PER_CELL: f64 = 2.0;
 ///   holds [`HEAD`] and the slot (or [`OVERFLOW_LIST`]), and every node of the overflow
 ///   list carries [`OVERFLOW_LIST`], so a decrease-key knows whether the node is in the
 ///   ring, where its bucket is the one its key maps to now (see [`BucketQueue::decrease`]);
-/// - **whether the probe reached the cell**: `stamp` is the probe's stamp from the cell's
-///   first relaxation on, so no per-probe reset of the grid is needed.
+/// - **whether the probe reached the cell**: `stamp` is the probe's stamp from the first
+///   time a settled neighbour touched the cell on, so no per-probe reset of the grid is
+///   needed.
 #[derive(Debug, Clone, Copy)]
 #[repr(C, align(32))]
 struct CellRecord {
@@ -143,7 +145,7 @@ struct CellRecord {
     /// settled; valid if `stamp` is the probe's ([`UNREACHED`] otherwise). Weights are
     /// `>= 0`, so a settled cell fails every `candidate < weight` test by sign alone.
     weight: f64,
-    /// The stamp of the last probe that reached the cell.
+    /// The stamp of the last probe that touched the cell.
     stamp: u32,
     /// Low byte ([`LEGAL`]): bit `n` set if the move to neighbour `cell + MOVES[n]` is
     /// legal (see [`Search::prepare_moves`]), so the hot loops test one byte instead of up
@@ -152,6 +154,9 @@ struct CellRecord {
     /// probe the move that entered the cell, for a backward one the move that leaves it
     /// towards the goal (read back by [`Search::cell_move`]).
     moves: u16,
+    /// The legal moves towards neighbours the probe has not settled, valid if `stamp` is
+    /// the probe's (see [`Frontier::touch`]): settling the cell tests only these.
+    open: u8,
     /// The next node of the list, or [`NIL`].
     next: u32,
     /// The previous node (with [`OVERFLOW_LIST`] in the overflow list), or [`HEAD`] and the
@@ -163,7 +168,7 @@ const _: () = assert!(std::mem::size_of::<CellRecord>() == 32);
 
 impl Default for CellRecord {
     fn default() -> Self {
-        Self { key: 0.0, weight: UNREACHED, stamp: 0, moves: 0, next: NIL, prev: HEAD }
+        Self { key: 0.0, weight: UNREACHED, stamp: 0, moves: 0, open: 0, next: NIL, prev: HEAD }
     }
 }
 
@@ -486,17 +491,38 @@ struct Frontier<'a> {
 }
 
 impl Frontier<'_> {
-    /// The probe's weight of cell `u` ([`UNREACHED`] if the probe has not reached it).
+    /// Cell `u`, a neighbour of the cell being settled, which lies in direction `back`
+    /// from `u`: returns `u`'s weight ([`UNREACHED`] if the probe had not reached it) and
+    /// takes `back` out of `u`'s open moves, since that neighbour is settled now. A cell the
+    /// probe touches for the first time gets the probe's stamp and all its legal moves but
+    /// `back`. So when a cell is settled, its open moves are exactly its legal moves
+    /// towards unsettled neighbours: a neighbour settled earlier iterated its own open
+    /// moves, which held this cell (it was not settled yet), and took its bit out here. The
+    /// legal moves are symmetric, so this holds in both search directions. Settling a cell
+    /// then tests about half of its eight neighbours (the others are behind the frontier):
+    /// callgrind counts 12 % fewer instructions and 20 % fewer L1 misses per 800 x 800
+    /// probe than testing all eight for a negated weight.
     #[inline(always)]
-    fn weight(&self, u: usize) -> f64 {
-        let n = &self.records[u];
-        if n.stamp == self.stamp { n.weight } else { UNREACHED }
+    fn touch(&mut self, u: usize, back: usize) -> f64 {
+        let stamp = self.stamp;
+        let r = &mut self.records[u];
+        if r.stamp == stamp {
+            r.open &= !(1u8 << back);
+            r.weight
+        } else {
+            r.stamp = stamp;
+            r.weight = UNREACHED;
+            r.open = (r.moves & LEGAL) as u8 & !(1u8 << back);
+            UNREACHED
+        }
     }
 
     /// Opens the probe's source cell with bound `h` (the queue was started at key `h`).
     fn open_source(&mut self, cell: u32, h: f64) {
-        self.records[cell as usize].weight = 0.0;
-        self.records[cell as usize].stamp = self.stamp;
+        let r = &mut self.records[cell as usize];
+        r.weight = 0.0;
+        r.open = (r.moves & LEGAL) as u8;
+        r.stamp = self.stamp;
         self.queue.push(self.records, cell, h);
     }
 
@@ -521,7 +547,6 @@ impl Frontier<'_> {
         if ng < old {
             let n = &mut self.records[u];
             n.weight = ng;
-            n.stamp = self.stamp;
             n.moves = (n.moves & LEGAL) | (k as u16) << MOVE_SHIFT;
             if old == UNREACHED {
                 self.queue.push(self.records, u as u32, ng + bound());
@@ -759,14 +784,14 @@ impl Search {
             let tx = (vx as f64 - sx as f64) * res;
             let ty = (vy as f64 - sy as f64) * res;
             let steps_in = steps.weights(tx, ty, alpha, beta);
-            let mut legal = f.records[vi].moves & LEGAL;
+            let mut legal = f.records[vi].open;
             while legal != 0 {
                 let n = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let u = (vi as i64 + offsets[n]) as usize;
                 // The move from u into v is the opposite of n.
                 let k = (n + 4) & 7;
-                let old = f.weight(u);
+                let old = f.touch(u, k);
                 f.relax(u, k, gv + steps_in[k], old, || {
                     bound.eval((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32)
                 });
@@ -798,16 +823,12 @@ impl Search {
                 break;
             }
             let (ux, uy) = (u % w, u / w);
-            let mut legal = f.records[ui].moves & LEGAL;
+            let mut legal = f.records[ui].open;
             while legal != 0 {
                 let k = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
-                let old = f.weight(v);
-                // Settled (the sign bit covers the source's -0.0): skip the weight.
-                if old.is_sign_negative() {
-                    continue;
-                }
+                let old = f.touch(v, (k + 4) & 7);
                 let vx = (ux as i32 + MOVES[k].0) as u32;
                 let vy = (uy as i32 + MOVES[k].1) as u32;
                 let tx = (vx as f64 - sx as f64) * res;
