@@ -57,7 +57,7 @@ pub fn run_until(
     sup: &mut Supervisor,
     timeout: Duration,
     mut pred: impl FnMut(&SetStatus) -> bool,
-) -> (bool, Vec<(Instant, SupervisorEvent)>) {
+) -> (bool, Vec<(StepSpan, SupervisorEvent)>) {
     let end = Instant::now() + timeout;
     let mut events = Vec::new();
     loop {
@@ -67,10 +67,22 @@ pub fn run_until(
         if Instant::now() >= end {
             return (false, events);
         }
+        let start = Instant::now();
         let out = sup.step(Duration::from_millis(10)).expect("step");
-        let now = Instant::now();
-        events.extend(out.events.into_iter().map(|e| (now, e)));
+        let span = StepSpan { start, end: Instant::now() };
+        events.extend(out.events.into_iter().map(|e| (span, e)));
     }
+}
+
+/// When the step that reported an event ran: the event happened between `start` and `end`.
+/// (A bound between two events is exact only from the first's `start` to the second's
+/// `end`; the step may spend milliseconds, e.g. cleaning a dead node, after the event.)
+#[derive(Debug, Clone, Copy)]
+pub struct StepSpan {
+    /// Before the step.
+    pub start: Instant,
+    /// After it.
+    pub end: Instant,
 }
 
 /// (path, mode) of every file whose name starts with `prefix` under /dev/shm and
