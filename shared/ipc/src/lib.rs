@@ -276,6 +276,12 @@ pub fn list_nodes(config: &Config) -> Result<Vec<NodeInfo>, IpcError> {
     Ok(out)
 }
 
+/// The nodes of a domain that are not known dead (alive, or whose state iceoryx2 cannot
+/// tell): while any is left, nothing of the domain may be removed.
+pub fn live_nodes(config: &Config) -> Result<Vec<NodeInfo>, IpcError> {
+    Ok(list_nodes(config)?.into_iter().filter(|n| n.state != "dead").collect())
+}
+
 /// Removes the stale resources of every dead node of the domain through iceoryx2
 /// (`NodeState::Dead(view) -> view.try_remove_stale_resources()`); returns how many dead
 /// nodes were cleaned. Also removes the dead nodes from their services, and a service whose
@@ -382,7 +388,7 @@ pub struct DomainCleanup {
 /// `/tmp/iceoryx2`.
 pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcError> {
     let dead_nodes_cleaned = cleanup_dead_nodes(config)?;
-    let alive = list_nodes(config)?.iter().filter(|n| n.state != "dead").count();
+    let alive = live_nodes(config)?.len();
     if alive > 0 {
         return Err(IpcError::DomainInUse { alive });
     }

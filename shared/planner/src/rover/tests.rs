@@ -17,6 +17,27 @@ fn model(p: f64) -> CostModel {
     CostModel::new(p, s, Mat6::identity(), Mat6::identity() * 1e-3).expect("valid model")
 }
 
+/// A deterministic belief with means from `least_mean` up in steps of 0.2 and variances up
+/// to 0.5, and a passability mask with a wall at column `wall_x` over rows `wall_rows`.
+fn walled_map(
+    grid: &Grid,
+    least_mean: f32,
+    wall_x: u32,
+    wall_rows: std::ops::Range<u32>,
+) -> (Vec<BeliefCell>, Vec<u8>) {
+    let cells = (0..grid.cells())
+        .map(|i| BeliefCell {
+            mean: least_mean + ((i * 7919) % 13) as f32 * 0.2,
+            var: ((i * 104_729) % 11) as f32 * 0.05,
+        })
+        .collect();
+    let mut passable = vec![1u8; grid.cells()];
+    for iy in wall_rows {
+        passable[grid.index(wall_x, iy) as usize] = 0;
+    }
+    (cells, passable)
+}
+
 /// The closed-form box minimum against a dense scan of the box.
 #[test]
 fn box_min_matches_dense_scan() {
@@ -48,16 +69,7 @@ fn box_min_matches_dense_scan() {
 fn astar_equals_plain_dijkstra() {
     let grid = Grid::new(30, 20, 0.5).expect("grid");
     let m = model(0.95);
-    let cells: Vec<BeliefCell> = (0..grid.cells())
-        .map(|i| BeliefCell {
-            mean: 0.3 + ((i * 7919) % 13) as f32 * 0.2,
-            var: ((i * 104_729) % 11) as f32 * 0.05,
-        })
-        .collect();
-    let mut passable = vec![1u8; grid.cells()];
-    for iy in 3..17 {
-        passable[grid.index(12, iy) as usize] = 0;
-    }
+    let (cells, passable) = walled_map(&grid, 0.3, 12, 3..17);
     let q = Query { model: &m, cells: &cells, start: grid.index(2, 2), goal: grid.index(27, 15) };
     let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
     let mut search = Search::new(grid);
@@ -213,16 +225,7 @@ fn move_table_follows_a_changed_map() {
 fn stamps_wrap_around_cleanly() {
     let grid = Grid::new(24, 18, 0.5).expect("grid");
     let m = model(0.95);
-    let cells: Vec<BeliefCell> = (0..grid.cells())
-        .map(|i| BeliefCell {
-            mean: 0.4 + ((i * 7919) % 13) as f32 * 0.2,
-            var: ((i * 104_729) % 11) as f32 * 0.05,
-        })
-        .collect();
-    let mut passable = vec![1u8; grid.cells()];
-    for iy in 2..15 {
-        passable[grid.index(10, iy) as usize] = 0;
-    }
+    let (cells, passable) = walled_map(&grid, 0.4, 10, 2..15);
     let plan = |planner: &mut RoverPlanner, (start, goal): (u32, u32), objective| {
         let sol = planner.plan(&m, &cells, &passable, start, goal, objective).expect("plan");
         (sol.path.to_vec(), sol.cost.j.to_bits(), sol.probes, sol.settled_cells)

@@ -922,7 +922,7 @@ fn clean_stale(
     let mut dead = 0;
     loop {
         dead += wtm_ipc::cleanup_dead_nodes(config)?;
-        let alive: Vec<_> = wtm_ipc::list_nodes(config)?.into_iter().filter(|n| n.state != "dead").collect();
+        let alive = wtm_ipc::live_nodes(config)?;
         if alive.is_empty() {
             // A short-lived reader (`wheretomap status` polled in a loop, a client waiting for
             // the set to come up) can create its node between the listing above and the

@@ -158,11 +158,9 @@ fn sweep_one(domain: &str, creator: Option<u32>, dry_run: bool) -> SweepOutcome 
         Err(e) => return failed(e),
     };
     if dry_run {
-        return match wtm_ipc::list_nodes(&config) {
-            Ok(nodes) => match nodes.iter().filter(|n| n.state != "dead").count() {
-                0 => SweepOutcome::WouldRemove,
-                alive => SweepOutcome::InUse { alive },
-            },
+        return match wtm_ipc::live_nodes(&config) {
+            Ok(alive) if alive.is_empty() => SweepOutcome::WouldRemove,
+            Ok(alive) => SweepOutcome::InUse { alive: alive.len() },
             Err(e) => failed(e),
         };
     }
