@@ -23,7 +23,7 @@
 //! slack of `1e-6` of a step weight to absorb the rounding of the sums (about `1e-16` of
 //! the bound), so the search stays exact.
 
-use wtm_belief::Grid;
+use wtm_belief::{BeliefCell, Grid};
 use wtm_geometry::TraceQuadratic;
 
 use crate::cost::CostModel;
@@ -100,6 +100,11 @@ pub(crate) struct StartBound {
     /// per-cell arrays evict it between reads).
     sums: Vec<(f64, f64)>,
     start: (u32, u32),
+    /// Per probe: the terrain lattice's potentials (see [`TerrainBlocks`]), scaled by
+    /// `SCALE`, `(blocks_x + 1) x (blocks_y + 1)` block corners, row-major.
+    potential: Vec<f64>,
+    /// Corners per lattice row, `blocks_x + 1`.
+    corners_x: usize,
 }
 
 const INRADIUS: f64 = 0.923_879_532_511_286_7; // cos(pi / 8)
@@ -108,12 +113,15 @@ const OCTILE: f64 = std::f64::consts::SQRT_2 - 1.0;
 impl StartBound {
     pub(crate) fn new(grid: &Grid) -> Self {
         let levels = (grid.width.max(grid.height) as f64 * std::f64::consts::SQRT_2).ceil() as usize + 2;
+        let (bx, by) = TerrainBlocks::blocks(grid);
         Self {
             least_a: vec![0.0; levels],
             levels,
             res: grid.resolution_m,
             sums: vec![(0.0, 0.0); levels],
             start: (0, 0),
+            potential: vec![0.0; (bx + 1) * (by + 1)],
+            corners_x: bx + 1,
         }
     }
 
@@ -151,8 +159,23 @@ impl StartBound {
         }
     }
 
-    /// Fills the per-probe sums for weights bounded below by `A c + B c^2`.
-    pub(crate) fn prepare(&mut self, lower: (f64, f64)) {
+    /// Fills the per-probe tables for weights bounded below by `A c + B c^2` over the
+    /// whole grid (`lower`) and by `c (alpha + beta c)` with `(alpha, beta) =
+    /// coefficients(least)` over each terrain block's neighbourhood, `least` the block's
+    /// least mean and variance ([`TerrainBlocks`], prepared for this plan). `coefficients`
+    /// must be non-decreasing in the mean and the variance (every weighting's is).
+    pub(crate) fn prepare(
+        &mut self,
+        lower: (f64, f64),
+        blocks: &mut TerrainBlocks,
+        coefficients: impl Fn(BeliefCell) -> (f64, f64),
+    ) {
+        self.prepare_rings(lower);
+        blocks.solve_lattice(self.res, coefficients, &mut self.potential);
+    }
+
+    /// The ring part of [`prepare`](Self::prepare).
+    fn prepare_rings(&mut self, lower: (f64, f64)) {
         let (a, b) = lower;
         let res = self.res;
         let mut sum = 0.0;
@@ -171,6 +194,8 @@ impl StartBound {
         self.levels = other.levels;
         self.res = other.res;
         self.start = other.start;
+        self.potential.copy_from_slice(&other.potential);
+        self.corners_x = other.corners_x;
     }
 
     /// The bound at cell `(x, y)`.
@@ -184,6 +209,251 @@ impl StartBound {
         // usize is a branchy sequence).
         let j = (phi as u32 as usize).min(self.levels - 1);
         let (prefix, slope) = self.sums[j];
-        prefix + (phi - j as f64) * slope
+        let rings = prefix + (phi - j as f64) * slope;
+        rings.max(self.lattice(x, y))
+    }
+
+    /// The terrain lattice's bound at cell `(x, y)`: the bilinear interpolation of its
+    /// block's four corner potentials at the cell's centre.
+    #[inline(always)]
+    fn lattice(&self, x: u32, y: u32) -> f64 {
+        let (bx, by) = ((x / BLOCK) as usize, (y / BLOCK) as usize);
+        let fx = ((x % BLOCK) as f64 + 0.5) * (1.0 / BLOCK as f64);
+        let fy = ((y % BLOCK) as f64 + 0.5) * (1.0 / BLOCK as f64);
+        let p = by * self.corners_x + bx;
+        let pot = &self.potential;
+        let (p00, p10) = (pot[p], pot[p + 1]);
+        let (p01, p11) = (pot[p + self.corners_x], pot[p + self.corners_x + 1]);
+        let lo = p00 + fx * (p10 - p00);
+        let hi = p01 + fx * (p11 - p01);
+        lo + fy * (hi - lo)
+    }
+
+    /// The least step coefficient at octile level `phi` and beyond.
+    fn least_a_at(&self, phi: f64) -> f64 {
+        let j = (phi.max(0.0) as u32 as usize).min(self.levels - 1);
+        self.least_a[j]
+    }
+}
+
+/// Side of a terrain block, cells (a power of two, so the lattice lookup is shifts).
+const BLOCK: u32 = 4;
+
+/// The terrain lattice, the second start-centred bound of the backward searches. The ring
+/// bound knows only the least belief value of the whole grid, so it prices every cell as
+/// the cheapest bedrock; the lattice sees where the sand and rock fields are. On the
+/// bench's 800 x 800 map the surrogate probe settles 157 377 cells with both bounds
+/// against 248 687 with the rings alone (`wheretomap bench rover`).
+///
+/// **Construction.** The grid is cut into `B x B` blocks (`B` = [`BLOCK`]). Each block
+/// `A` gets a density `kappa(A) = res m (alpha + res m beta)`: `(alpha, beta)` are the
+/// weighting's coefficients of the least mean and the least variance over the passable
+/// cells within one cell of `A`, and `m` is the ring table's least step coefficient
+/// beyond the Euclidean distance from the start to those cells. The lattice of block
+/// corners is searched (Dijkstra, 4-connected) from the start block's four corners, an
+/// edge weighing `c B min(kappa)` of the (up to) two blocks beside it, `c = 1 / sqrt 2`.
+/// The bound at a cell is the bilinear interpolation of its block's corner distances `D`
+/// at the cell's centre.
+///
+/// **Consistent.** `D` is a shortest-path distance on an undirected graph, so the two
+/// ends of a lattice edge differ by at most its weight. Inside block `A` the bilinear
+/// interpolant's partial derivatives are weighted means of its edges' differences over
+/// `B`, so `|dP/dx|` and `|dP/dy|` are at most `c kappa(A)`, and its derivative along a
+/// move direction `e` is at most `c kappa(A) (|e_x| + |e_y|) <= kappa(A)` (equal on the
+/// diagonals). The straight segment between the centres of a move `u -> v` lies in cells
+/// `u` and `v`, so every block it crosses has `v` within one cell, and that block's
+/// density is at most `v`'s least weight per cell of length: `res a_k(t_v) (alpha_v +
+/// beta_v d_k a_k(t_v))`, since `a_k(t_v)` is at least `m` (the table is non-decreasing
+/// in the radius and `v` is no nearer the start than the cells `m` was read for), the
+/// coefficients are non-decreasing in the belief, and `d_k >= res`. Integrating along
+/// the segment, `P(v) - P(u) <= (d_k / res)` times that, which is `w(u, v)`. `P = 0` at
+/// the start (its block's corners are the sources), and the max of two consistent
+/// bounds is consistent.
+///
+/// **Edge cases.** A block with no passable cell within one cell of it is never crossed,
+/// so its density does not matter: it is infinite, and an edge between two such blocks is
+/// left out. Corners the lattice search cannot reach belong only to such blocks or to
+/// blocks no legal move joins to the start's side; they get `0` (a constant is
+/// consistent among cells that no move joins to the rest).
+///
+/// **Cost.** Per plan, one pass over the belief; per probe, one Dijkstra over `(w / B +
+/// 1) (h / B + 1)` corners (40 401 on 800 x 800). `B = 4` was measured best on the bench:
+/// with `B = 2` the probe settles 131 232 cells but the lattice costs more than it
+/// saves; with `B = 8` it settles 198 057.
+#[derive(Debug, Clone)]
+pub(crate) struct TerrainBlocks {
+    blocks_x: usize,
+    blocks_y: usize,
+    /// Per plan, per block: the least mean and variance over the passable cells within one
+    /// cell of it (`INFINITY` if there are none).
+    least: Vec<BeliefCell>,
+    /// Per plan, per block: a lower bound of the step coefficient over those cells.
+    least_a: Vec<f64>,
+    /// Per plan scratch: one cell row's least values per block.
+    own: Vec<BeliefCell>,
+    /// Per probe: each block's density `kappa`.
+    density: Vec<f64>,
+    /// The lattice search's heap (capacity for every push it can make: one per edge
+    /// relaxation, at most four per corner, plus the four sources), keyed by the f64
+    /// distance's bits (order-preserving for distances >= 0).
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<(u64, u32)>>,
+    /// Per plan: the block of the start cell.
+    start_block: (usize, usize),
+}
+
+impl TerrainBlocks {
+    /// Blocks per row and per column of `grid`.
+    fn blocks(grid: &Grid) -> (usize, usize) {
+        (grid.width.div_ceil(BLOCK) as usize, grid.height.div_ceil(BLOCK) as usize)
+    }
+
+    pub(crate) fn new(grid: &Grid) -> Self {
+        let (bx, by) = Self::blocks(grid);
+        let n = bx * by;
+        let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY };
+        Self {
+            blocks_x: bx,
+            blocks_y: by,
+            least: vec![inf; n],
+            least_a: vec![0.0; n],
+            own: vec![inf; bx],
+            density: vec![0.0; n],
+            heap: std::collections::BinaryHeap::with_capacity(4 * (bx + 1) * (by + 1) + 4),
+            start_block: (0, 0),
+        }
+    }
+
+    /// Per plan: the blocks' least belief values and step coefficients, for a plan whose
+    /// ring tables `rings` are prepared ([`StartBound::prepare_plan`]). `cells` and
+    /// `passable` have one entry per grid cell (checked by the caller).
+    pub(crate) fn prepare_plan(
+        &mut self,
+        grid: &Grid,
+        cells: &[BeliefCell],
+        passable: &[u8],
+        rings: &StartBound,
+    ) {
+        let (bx, by) = (self.blocks_x, self.blocks_y);
+        let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY };
+        self.least.fill(inf);
+        let w = grid.width as usize;
+        let b = BLOCK as usize;
+        let lo = |a: BeliefCell, b: BeliefCell| BeliefCell {
+            // Selects, not f32::min, so the loops have no NaN branches (beliefs on passable
+            // cells are checked finite by the caller).
+            mean: if b.mean < a.mean { b.mean } else { a.mean },
+            var: if b.var < a.var { b.var } else { a.var },
+        };
+        let row_ext = &mut self.own;
+        for (y, (row, mask)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
+            let at = |x: usize| if mask[x] != 0 { row[x] } else { inf };
+            // Per block of this row: the least values over its cells and the one cell beside
+            // it on each side.
+            for (i, (c, p)) in row.chunks(b).zip(mask.chunks(b)).enumerate() {
+                let mut m = inf;
+                for (c, &p) in c.iter().zip(p) {
+                    m = lo(m, if p != 0 { *c } else { inf });
+                }
+                if i > 0 {
+                    m = lo(m, at(i * b - 1));
+                }
+                if (i + 1) * b < w {
+                    m = lo(m, at((i + 1) * b));
+                }
+                row_ext[i] = m;
+            }
+            // The row belongs to its block row, and to the one above or below if it borders it.
+            let own = y / b;
+            let others = [
+                Some(own),
+                (y % b == 0 && own > 0).then(|| own - 1),
+                (y % b == b - 1 && own + 1 < by).then_some(own + 1),
+            ];
+            for r in others.into_iter().flatten() {
+                for (l, &e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
+                    *l = lo(*l, e);
+                }
+            }
+        }
+        // The least step coefficient over the cells within one cell of the block, from the
+        // start's offset to that rectangle.
+        self.start_block = ((rings.start.0 / BLOCK) as usize, (rings.start.1 / BLOCK) as usize);
+        let (sx, sy) = (rings.start.0 as i64, rings.start.1 as i64);
+        let (w, h) = (grid.width as i64, grid.height as i64);
+        let b = BLOCK as i64;
+        for y in 0..by {
+            let (y0, y1) = ((y as i64 * b - 1).max(0), ((y as i64 + 1) * b).min(h - 1));
+            let dy = (y0 - sy).max(sy - y1).max(0) as f64;
+            for x in 0..bx {
+                let (x0, x1) = ((x as i64 * b - 1).max(0), ((x as i64 + 1) * b).min(w - 1));
+                let dx = (x0 - sx).max(sx - x1).max(0) as f64;
+                // Every point of the rectangle is at least `r` from the start, and level `j`
+                // of the ring table holds the least coefficient beyond radius `INRADIUS j`.
+                let r = (dx * dx + dy * dy).sqrt();
+                self.least_a[y * bx + x] = rings.least_a_at(r / INRADIUS);
+            }
+        }
+    }
+
+    /// Per probe: the blocks' densities and the lattice search; writes the corner
+    /// potentials (scaled by `SCALE`) into `potential`.
+    fn solve_lattice(
+        &mut self,
+        res: f64,
+        coefficients: impl Fn(BeliefCell) -> (f64, f64),
+        potential: &mut [f64],
+    ) {
+        use std::cmp::Reverse;
+        for ((d, &l), &a) in self.density.iter_mut().zip(&self.least).zip(&self.least_a) {
+            *d = if l.mean.is_finite() {
+                let (alpha, beta) = coefficients(l);
+                res * a * (alpha + res * a * beta)
+            } else {
+                f64::INFINITY
+            };
+        }
+        let (bx, by) = (self.blocks_x, self.blocks_y);
+        let cx = bx + 1;
+        potential.fill(f64::INFINITY);
+        self.heap.clear();
+        let density = &self.density;
+        let block = |x: usize, y: usize| -> f64 {
+            if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
+        };
+        let edge = std::f64::consts::FRAC_1_SQRT_2 * BLOCK as f64;
+        let (sx, sy) = self.start_block;
+        for (x, y) in [(sx, sy), (sx + 1, sy), (sx, sy + 1), (sx + 1, sy + 1)] {
+            potential[y * cx + x] = 0.0;
+            self.heap.push(Reverse((0, (y * cx + x) as u32)));
+        }
+        while let Some(Reverse((bits, p))) = self.heap.pop() {
+            let d = f64::from_bits(bits);
+            let p = p as usize;
+            if d > potential[p] {
+                continue;
+            }
+            let (x, y) = (p % cx, p / cx);
+            // The blocks around corner (x, y): (x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)
+            // (wrapping_sub makes "x - 1" of corner 0 out of range).
+            let (xm, ym) = (x.wrapping_sub(1), y.wrapping_sub(1));
+            let moves = [
+                (x + 1 < cx, p + 1, block(x, ym).min(block(x, y))),
+                (x > 0, p.wrapping_sub(1), block(xm, ym).min(block(xm, y))),
+                (y < by, p + cx, block(xm, y).min(block(x, y))),
+                (y > 0, p.wrapping_sub(cx), block(xm, ym).min(block(x, ym))),
+            ];
+            for (ok, q, k) in moves {
+                if ok && k < f64::INFINITY {
+                    let nd = d + edge * k;
+                    if nd < potential[q] {
+                        potential[q] = nd;
+                        self.heap.push(Reverse((nd.to_bits(), q as u32)));
+                    }
+                }
+            }
+        }
+        for p in potential.iter_mut() {
+            *p = if *p < f64::INFINITY { SCALE * *p } else { 0.0 };
+        }
     }
 }

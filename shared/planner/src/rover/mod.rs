@@ -23,8 +23,9 @@
 //!   holds even if the probe budget runs out.
 //!
 //! Each probe is an exact A* search (see `search`): the surrogate probe and the two hull
-//! end probes run **backward** from the goal, guided by a start-centred octile-level bound
-//! (the cheap part of every path is near the start, where that bound errs least); the
+//! end probes run **backward** from the goal, guided by a start-centred bound, the larger
+//! of an octile-level ring bound and a terrain lattice that sees the belief block by block
+//! (the cheap part of every path is near the start, where such a bound errs least); the
 //! end probes record their exact weights to the goal, and every hull probe then runs
 //! forward guided by `h_M + lambda h_V` from them (admissible and consistent: proofs in
 //! `search::HullBound` and `bound::StartBound`). The queue is an exact circular bucket
@@ -40,7 +41,7 @@ mod search;
 use wtm_belief::{BeliefCell, Grid};
 
 use crate::cost::{CostModel, MOVES, PathCost};
-use bound::StartBound;
+use bound::{StartBound, TerrainBlocks};
 use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 
 /// Default cap on the `lambda` probes of one hull search (besides its two end probes and
@@ -278,7 +279,9 @@ fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {
 ///
 /// Memory: 58 bytes per grid cell (the 32-byte search record with the weight, queue links
 /// and moves, a 24-byte record of the end probes' weights to the goal, and two bytes for
-/// the map the legal moves were built from and its padded copy), a
+/// the map the legal moves were built from and its padded copy), about 7 bytes per cell
+/// for the terrain lattice bound (per 4 x 4 block its least belief values, step
+/// coefficient and density; per block corner three potentials and four heap entries), a
 /// bucket ring of up to 2^16 entries, octile-level tables of `sqrt(2) max(width, height)`
 /// entries, two path buffers of `max_path_cells` and the hull bookkeeping.
 ///
@@ -296,6 +299,8 @@ pub struct RoverPlanner {
     sums: StartBound,
     sums_mean: StartBound,
     sums_var: StartBound,
+    /// Per plan: the belief's least values per terrain block, for the bounds' lattice.
+    blocks: TerrainBlocks,
     /// The path of the last probe.
     scratch: Vec<u32>,
     /// The best path so far (what the solution borrows).
@@ -328,6 +333,7 @@ impl RoverPlanner {
             sums: StartBound::new(&grid),
             sums_mean: StartBound::new(&grid),
             sums_var: StartBound::new(&grid),
+            blocks: TerrainBlocks::new(&grid),
             scratch: Vec::with_capacity(max_path_cells),
             best: Vec::with_capacity(max_path_cells),
             segments: Vec::with_capacity(DEFAULT_MAX_HULL_PROBES + 1),
@@ -379,6 +385,7 @@ impl RoverPlanner {
         self.least = least;
         let q = Query { model, cells, start, goal };
         self.sums.prepare_plan(&self.grid, model, start);
+        self.blocks.prepare_plan(&self.grid, cells, passable, &self.sums);
         self.search.next_plan();
         let mut probes = 0u32;
         let mut settled = 0u64;
@@ -619,7 +626,8 @@ impl RoverPlanner {
         least: &LeastBelief,
         record: Record,
     ) -> Result<(PathCost, f64), RoverError> {
-        self.sums.prepare(weighting.lower_coefficients(least));
+        self.sums
+            .prepare(weighting.lower_coefficients(least), &mut self.blocks, |c| weighting.coefficients(c));
         let Some(weight) = self.search.backward(q, weighting, &self.sums, record) else {
             return Err(self.unreachable(q));
         };

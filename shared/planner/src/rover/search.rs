@@ -64,7 +64,7 @@ impl Weighting {
     /// The surrogate's `mu + z_p sqrt(var)` is computed here, once per settled cell, rather
     /// than tabulated for the whole grid per plan (a probe settles a fraction of it).
     #[inline(always)]
-    fn coefficients(self, cell: BeliefCell) -> (f64, f64) {
+    pub(crate) fn coefficients(self, cell: BeliefCell) -> (f64, f64) {
         let (mu, var) = (cell.mean as f64, cell.var as f64);
         match self {
             Weighting::Surrogate { z } => (mu + z * var.sqrt(), 0.0),
@@ -711,6 +711,12 @@ impl Search {
     #[inline]
     pub(crate) fn cell_move(&self, cell: u32) -> usize {
         ((self.records[cell as usize].moves >> MOVE_SHIFT) & 7) as usize
+    }
+
+    /// Test hook: the legal moves out of `cell` (bit `k` for `MOVES[k]`).
+    #[cfg(test)]
+    pub(crate) fn legal_moves(&self, cell: u32) -> u8 {
+        (self.records[cell as usize].moves & LEGAL) as u8
     }
 
     // ---- searches ---------------------------------------------------------------------

@@ -2,7 +2,7 @@
 //! enumeration of every simple path, errors, determinism, the 800 x 800 map) are in
 //! `tests/rover_*.rs`.
 
-use super::bound::box_min;
+use super::bound::{TerrainBlocks, box_min};
 use super::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -77,13 +77,15 @@ fn astar_equals_plain_dijkstra() {
     search.next_plan();
     let mut sums = StartBound::new(&grid);
     sums.prepare_plan(&grid, &m, q.start);
+    let mut blocks = TerrainBlocks::new(&grid);
+    blocks.prepare_plan(&grid, &cells, &passable, &sums);
     let mut sums_mean = StartBound::new(&grid);
     let mut sums_var = StartBound::new(&grid);
     let (mut start_mean, mut start_var) = (0.0, 0.0);
     let plain_weight = |search: &mut Search, weighting: Weighting| {
         let mut zero = StartBound::new(&grid);
         zero.prepare_plan(&grid, &m, q.start);
-        zero.prepare((0.0, 0.0));
+        zero.prepare((0.0, 0.0), &mut TerrainBlocks::new(&grid), |_| (0.0, 0.0));
         let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
         (w, search.settled)
     };
@@ -93,7 +95,7 @@ fn astar_equals_plain_dijkstra() {
         (Weighting::Lambda(0.0), Record::Mean),
         (Weighting::VarianceOnly, Record::Var),
     ] {
-        sums.prepare(weighting.lower_coefficients(&least));
+        sums.prepare(weighting.lower_coefficients(&least), &mut blocks, |c| weighting.coefficients(c));
         let with_bound = search.backward(&q, weighting, &sums, record).expect("reachable");
         let guided = search.settled;
         let path = read_backward(&search, &q, &grid);
@@ -297,4 +299,119 @@ fn segment_bound_is_valid_and_tighter_than_the_corner() {
         }
     }
     assert!(tighter > 0, "the refined corner never tightened the bound");
+}
+
+/// The backward probes' start-centred bound (rings and terrain lattice) is consistent for
+/// every legal move of every weighting, zero at the start, and the lattice tightens it:
+/// on odd-sized grids (partial edge blocks), with hazard disks and a walled-in pocket
+/// (lattice corners the start cannot reach), for starts in the middle, at an edge and in a
+/// corner. Consistency is checked without tolerance (the bound's scale leaves the slack).
+#[test]
+fn start_bound_is_consistent_and_sees_the_terrain() {
+    let mut rng = ChaCha8Rng::seed_from_u64(0x51ed_270b_2767_4c3f);
+    let m = model(0.95);
+    for (w, h) in [(37u32, 23u32), (64, 64), (9, 50)] {
+        let grid = Grid::new(w, h, 0.3).expect("grid");
+        // Smooth classes with jitter: cheap bedrock bands, expensive sand elsewhere.
+        let cells: Vec<BeliefCell> = (0..grid.cells())
+            .map(|i| {
+                let (x, y) = grid.coords(i as u32);
+                let sand = ((x as f32 * 0.31).sin() + (y as f32 * 0.17).cos()) > 0.3;
+                let j = 0.9 + 0.2 * rng.random::<f32>();
+                if sand {
+                    BeliefCell { mean: 2.2 * j, var: 1.2 * j }
+                } else {
+                    BeliefCell { mean: 0.4 * j, var: 0.01 * j }
+                }
+            })
+            .collect();
+        let mut passable = vec![1u8; grid.cells()];
+        for _ in 0..(grid.cells() / 150).max(1) {
+            let (cx, cy, r) =
+                (rng.random_range(0..w) as i64, rng.random_range(0..h) as i64, rng.random_range(1..4) as i64);
+            for (i, p) in passable.iter_mut().enumerate() {
+                let (x, y) = grid.coords(i as u32);
+                if (x as i64 - cx).pow(2) + (y as i64 - cy).pow(2) <= r * r {
+                    *p = 0;
+                }
+            }
+        }
+        // A walled pocket in the top-right corner.
+        let (px, py) = (w * 3 / 4, h * 3 / 4);
+        for (i, p) in passable.iter_mut().enumerate() {
+            let (x, y) = grid.coords(i as u32);
+            if (x == px && y >= py) || (y == py && x >= px) {
+                *p = 0;
+            }
+        }
+        let starts = [(w / 3, h / 2), (0, h / 3), (0, 0)];
+        for &(sx, sy) in &starts {
+            passable[grid.index(sx, sy) as usize] = 1;
+        }
+        let search = {
+            let mut s = Search::new(grid);
+            s.prepare_moves(&passable);
+            s
+        };
+        for (sx, sy) in starts {
+            let start = grid.index(sx, sy);
+            let mut bound = StartBound::new(&grid);
+            bound.prepare_plan(&grid, &m, start);
+            let mut blocks = TerrainBlocks::new(&grid);
+            blocks.prepare_plan(&grid, &cells, &passable, &bound);
+            let least = LeastBelief { mean: 0.36, var: 0.009, surrogate: 0.36 + m.z_p() * 0.009f64.sqrt() };
+            let mut rings_only = StartBound::new(&grid);
+            rings_only.prepare_plan(&grid, &m, start);
+            let mut tighter = 0usize;
+            for weighting in [
+                Weighting::Surrogate { z: m.z_p() },
+                Weighting::Lambda(0.0),
+                Weighting::Lambda(4.0),
+                Weighting::VarianceOnly,
+            ] {
+                bound.prepare(weighting.lower_coefficients(&least), &mut blocks, |c| {
+                    weighting.coefficients(c)
+                });
+                rings_only.prepare(
+                    weighting.lower_coefficients(&least),
+                    &mut TerrainBlocks::new(&grid),
+                    |_| (0.0, 0.0),
+                );
+                assert_eq!(bound.eval(sx, sy), 0.0, "{weighting:?}: the bound at the start");
+                let (tsx, tsy) = (sx as f64, sy as f64);
+                for v in 0..grid.cells() as u32 {
+                    if passable[v as usize] == 0 {
+                        continue;
+                    }
+                    let (vx, vy) = grid.coords(v);
+                    let (tx, ty) =
+                        ((vx as f64 - tsx) * grid.resolution_m, (vy as f64 - tsy) * grid.resolution_m);
+                    let hv = bound.eval(vx, vy);
+                    assert!(hv >= rings_only.eval(vx, vy), "the max of both bounds");
+                    tighter += (hv > rings_only.eval(vx, vy) * 1.01) as usize;
+                    let (alpha, beta) = weighting.coefficients(cells[v as usize]);
+                    for (k, &(dx, dy)) in MOVES.iter().enumerate() {
+                        // Cell v entered by move k from u = v - MOVES[k], legal if u's move k is.
+                        let (ux, uy) = (vx as i64 - dx as i64, vy as i64 - dy as i64);
+                        if ux < 0 || uy < 0 || ux >= w as i64 || uy >= h as i64 {
+                            continue;
+                        }
+                        let u = grid.index(ux as u32, uy as u32);
+                        if search.legal_moves(u) & (1 << k) == 0 {
+                            continue;
+                        }
+                        let c = m.step_coefficient(k, tx, ty, grid.resolution_m);
+                        let weight = c * (alpha + beta * c);
+                        let hu = bound.eval(ux as u32, uy as u32);
+                        assert!(
+                            hv - hu <= weight,
+                            "{weighting:?}, {w} x {h} from ({sx}, {sy}): move {k} into ({vx}, {vy}) weighs {weight:e}, the bound rises {:e}",
+                            hv - hu
+                        );
+                    }
+                }
+            }
+            assert!(tighter > grid.cells() / 10, "the lattice tightened only {tighter} cells' bounds");
+        }
+    }
 }
