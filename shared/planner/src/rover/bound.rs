@@ -105,6 +105,9 @@ pub(crate) struct StartBound {
     potential: Vec<f64>,
     /// Corners per lattice row, `blocks_x + 1`.
     corners_x: usize,
+    /// Whether this probe's bound includes the lattice ([`StartBound::prepare`]) or is the
+    /// rings alone ([`StartBound::prepare_rings`]).
+    lattice_on: bool,
 }
 
 const INRADIUS: f64 = 0.923_879_532_511_286_7; // cos(pi / 8)
@@ -122,6 +125,7 @@ impl StartBound {
             start: (0, 0),
             potential: vec![0.0; (bx + 1) * (by + 1)],
             corners_x: bx + 1,
+            lattice_on: false,
         }
     }
 
@@ -172,10 +176,18 @@ impl StartBound {
     ) {
         self.prepare_rings(lower);
         blocks.solve_lattice(self.res, coefficients, &mut self.potential);
+        self.lattice_on = true;
     }
 
-    /// The ring part of [`prepare`](Self::prepare).
-    fn prepare_rings(&mut self, lower: (f64, f64)) {
+    /// Fills the per-probe tables of the ring bound alone (the terrain lattice off).
+    ///
+    /// For the hull's end probes: the forward hull probes read an end probe's exact
+    /// weights where it settled a cell and `C - s(v)` elsewhere, so a tighter `s` both
+    /// shrinks the exact region and lowers the rest. With the lattice on the end probes too,
+    /// `wheretomap bench flight` counted 2.15e9 instructions in the hull search against
+    /// 1.93e9 without it.
+    pub(crate) fn prepare_rings(&mut self, lower: (f64, f64)) {
+        self.lattice_on = false;
         let (a, b) = lower;
         let res = self.res;
         let mut sum = 0.0;
@@ -196,6 +208,7 @@ impl StartBound {
         self.start = other.start;
         self.potential.copy_from_slice(&other.potential);
         self.corners_x = other.corners_x;
+        self.lattice_on = other.lattice_on;
     }
 
     /// The bound at cell `(x, y)`.
@@ -210,7 +223,7 @@ impl StartBound {
         let j = (phi as u32 as usize).min(self.levels - 1);
         let (prefix, slope) = self.sums[j];
         let rings = prefix + (phi - j as f64) * slope;
-        rings.max(self.lattice(x, y))
+        if self.lattice_on { rings.max(self.lattice(x, y)) } else { rings }
     }
 
     /// The terrain lattice's bound at cell `(x, y)`: the bilinear interpolation of its

@@ -626,8 +626,15 @@ impl RoverPlanner {
         least: &LeastBelief,
         record: Record,
     ) -> Result<(PathCost, f64), RoverError> {
-        self.sums
-            .prepare(weighting.lower_coefficients(least), &mut self.blocks, |c| weighting.coefficients(c));
+        // The terrain lattice guides the surrogate probe; the hull's end probes keep the
+        // ring bound alone (see `StartBound::prepare_rings`).
+        if record == Record::Nothing {
+            self.sums.prepare(weighting.lower_coefficients(least), &mut self.blocks, |c| {
+                weighting.coefficients(c)
+            });
+        } else {
+            self.sums.prepare_rings(weighting.lower_coefficients(least));
+        }
         let Some(weight) = self.search.backward(q, weighting, &self.sums, record) else {
             return Err(self.unreachable(q));
         };
