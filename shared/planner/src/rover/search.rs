@@ -1,7 +1,8 @@
 //! One probe of the rover planner: an exact A* search on the 8-connected grid for the
 //! additive weight `w(k, v) = c (alpha_v + beta_v c)`, `c = d_v a_v` of the cell `v` entered
-//! by move `k`, either **backward** (from the goal towards the start, guided by a ring bound
-//! centred on the start) or **forward** (from the start, guided by exact distances to the
+//! by move `k`, either **backward** (from the goal towards the start, guided by a bound
+//! centred on the start: rings, and for the surrogate probe a terrain lattice, see
+//! `bound::StartBound`) or **forward** (from the start, guided by exact distances to the
 //! goal from earlier backward probes).
 //!
 //! Why backward: the step coefficient `a` grows with the distance from the start (about
@@ -722,7 +723,7 @@ impl Search {
     // ---- searches ---------------------------------------------------------------------
 
     /// A backward probe: A* from the goal to the start on the reversed grid, guided by the
-    /// start-centred ring bound `towards_start`. Returns the least weight from the start to
+    /// start-centred bound `towards_start`. Returns the least weight from the start to
     /// the goal, or `None` if the start is unreachable. The path is read from the start
     /// through [`Search::cell_move`]. With `record`, every settled cell's exact weight to
     /// the goal is kept for the hull bound. Needs [`Search::prepare_moves`] for this plan.
