@@ -11,6 +11,14 @@
 //!
 //! The calls and their order are those of `wtm_planner::iteration::Mission::run`, so the
 //! final rover path and copter plan are the ones `wheretomap plan` finds.
+//!
+//! A path can arrive before the belief it was planned on: both are published with history,
+//! but each subscriber gets a publisher's history only when that publisher next updates its
+//! connections, so at start-up copter-sched's path subscriber may be served before its
+//! belief subscriber. Such a path is kept (copied into a slot allocated at start-up) and
+//! taken up again at every wake-up, the heartbeat's included, until its belief is here or
+//! a newer path replaces it. (Dropping it, as an earlier version did, stalled the whole
+//! iteration: rover-nav plans only on a new belief, so no other path came.)
 
 use std::process::ExitCode;
 
@@ -28,6 +36,15 @@ const NAME: &str = "copter-sched";
 
 fn main() -> ExitCode {
     wtm_runtime::process_main(NAME, run)
+}
+
+/// What became of a rover path.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum Handled {
+    /// Planned on, or ignored for good.
+    Done,
+    /// Planned on a fused belief this process has not received yet: keep it.
+    WaitForBelief,
 }
 
 /// The iteration in progress.
@@ -96,6 +113,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut belief: Option<BeliefSample> = None;
     let mut iteration: Option<Iteration> = None;
     let mut seq = 0u64;
+    // A path waiting for its belief (see the module docs).
+    let mut pending = wtm_ipc::boxed_zeroed::<RoverPath>();
+    let mut has_pending = false;
     harness.startup_complete();
 
     // Every wake-up, the heartbeat's too, looks at the input: a sample can arrive without a
@@ -105,29 +125,31 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             // Connection set-up in idle time (it allocates), not inside a planning cycle.
             wtm_ipc::update_connections(&[&belief_sub, &path_sub, &plan_pub, &plan_notify]);
         }
-        while let Ok(Some(path_sample)) = path_sub.receive() {
-            cycle.set_state(process_state::BUSY);
-            let path: &RoverPath = path_sample.payload();
-            if !path.is_current_version() || path.status != plan_status::OK {
-                continue;
-            }
-            // Hold the newest fused belief. One sample may be borrowed at a time, so the held
-            // one is released only when a newer one is waiting.
-            while belief_sub.has_samples().unwrap_or(false) {
-                belief = None;
-                match belief_sub.receive() {
-                    Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
-                        belief = Some(s);
-                    }
-                    Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
-                    _ => break,
+        // Hold the newest fused belief. One sample may be borrowed at a time, so the held one
+        // is released only when a newer one is waiting.
+        while belief_sub.has_samples().unwrap_or(false) {
+            belief = None;
+            match belief_sub.receive() {
+                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
+                    belief = Some(s);
                 }
+                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
+                _ => break,
             }
-            let Some(b) = &belief else { continue };
+        }
+        let mut on_path = |path: &RoverPath, cycle: &mut wtm_runtime::Cycle| -> Handled {
+            cycle.set_state(process_state::BUSY);
+            if !path.is_current_version() || path.status != plan_status::OK {
+                return Handled::Done;
+            }
+            let Some(b) = &belief else { return Handled::WaitForBelief };
             let base = b.user_header().seq;
             let (count, previous) = if path.predicted == 0 {
+                if path.belief_seq > base {
+                    return Handled::WaitForBelief; // its belief has not reached us yet
+                }
                 if path.belief_seq != base {
-                    continue; // planned on an older belief: a newer path is on its way
+                    return Handled::Done; // planned on an older belief: a newer path is on its way
                 }
                 (0, None)
             } else {
@@ -135,12 +157,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     Some(it) if !it.done && it.base_belief == base && path.belief_plan_seq == it.last_seq => {
                         (it.count, Some(it.last))
                     }
-                    _ => continue, // answers a plan that is not the latest of a live iteration
+                    _ => return Handled::Done, // answers a plan that is not the latest of a live iteration
                 }
             };
             let (plan, state) = if count >= cap {
                 // The cap: the last plan stands, re-announced as final.
-                let Some(last) = previous else { continue };
+                let Some(last) = previous else { return Handled::Done };
                 (last, iteration_state::CAP_REACHED)
             } else {
                 let problem = CopterProblem {
@@ -161,7 +183,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     }
                     Err(e) => {
                         wtm_log!(NAME, "no copter plan for rover path {}: {e}", path.seq);
-                        continue;
+                        return Handled::Done;
                     }
                 }
             };
@@ -189,6 +211,18 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     let _ = plan_notify.notify();
                 }
                 Err(e) => wtm_log!(NAME, "cannot loan a copter plan sample: {e}"),
+            }
+            Handled::Done
+        };
+        // A kept path first, then the new ones; a new path supersedes a kept one.
+        if has_pending && on_path(&pending, cycle) == Handled::Done {
+            has_pending = false;
+        }
+        while let Ok(Some(path_sample)) = path_sub.receive() {
+            let path: &RoverPath = path_sample.payload();
+            has_pending = on_path(path, cycle) == Handled::WaitForBelief;
+            if has_pending {
+                *pending = *path;
             }
         }
         cycle.set_state(process_state::IDLE);

@@ -37,6 +37,26 @@ pub const MAX_FLIGHT_POINTS: usize = MAX_IMAGES + 2;
 /// arrays / `#[repr(C)]` structs of those), for which all-zero bytes are a valid value.
 pub unsafe trait ZeroInit: Sized {}
 
+/// A heap copy of a payload, all zero: a process's own slot for a large payload it keeps
+/// across wake-ups (allocated once at start-up, written by copy afterwards), built on the
+/// heap directly rather than on the stack.
+pub fn boxed_zeroed<T: ZeroInit>() -> Box<T> {
+    // (`Box::new_zeroed` would do this, but it is newer than the workspace's MSRV.)
+    let layout = std::alloc::Layout::new::<T>();
+    if layout.size() == 0 {
+        // SAFETY: `T: ZeroInit`: all-zero bytes (here, none) are a valid `T`.
+        return Box::new(unsafe { std::mem::zeroed() });
+    }
+    // SAFETY: the layout has a non-zero size.
+    let ptr = unsafe { std::alloc::alloc_zeroed(layout) }.cast::<T>();
+    if ptr.is_null() {
+        std::alloc::handle_alloc_error(layout);
+    }
+    // SAFETY: `ptr` comes from the global allocator with `T`'s layout, as `Box` requires, and
+    // its all-zero bytes are a valid `T` (`T: ZeroInit`).
+    unsafe { Box::from_raw(ptr) }
+}
+
 /// A versioned payload: the reader checks [`Versioned::payload_version`] against
 /// [`Versioned::VERSION`] before trusting the rest of the payload.
 pub trait Versioned {

@@ -87,3 +87,13 @@ fn cell_views_are_zero_copy() {
     assert!(write_cells(&mut dst, &cells));
     assert!(!write_cells(&mut dst[..1], &cells));
 }
+
+/// `boxed_zeroed` gives an all-zero payload on the heap (a 32 KiB one, which a stack copy
+/// would not need to be).
+#[test]
+fn boxed_zeroed_is_all_zero() {
+    let p = wtm_ipc::boxed_zeroed::<wtm_ipc::RoverPath>();
+    assert_eq!((p.version, p.seq, p.len, p.status), (0, 0, 0, 0));
+    assert!(p.cells.iter().all(|&c| c == 0));
+    assert_eq!((p.mean_m, p.j), (0.0, 0.0));
+}
