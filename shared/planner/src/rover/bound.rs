@@ -309,7 +309,7 @@ pub(crate) struct TerrainBlocks {
     /// The lattice search's heap (capacity for every push it can make: one per edge
     /// relaxation, at most four per corner, plus the four sources), keyed by the f64
     /// distance's bits (order-preserving for distances >= 0).
-    heap: std::collections::BinaryHeap<std::cmp::Reverse<(u64, u32)>>,
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<u64>>,
     /// Per plan: the block of the start cell.
     start_block: (usize, usize),
 }
@@ -336,58 +336,63 @@ impl TerrainBlocks {
         }
     }
 
-    /// Per plan: the blocks' least belief values and step coefficients, for a plan whose
-    /// ring tables `rings` are prepared ([`StartBound::prepare_plan`]). `cells` and
-    /// `passable` have one entry per grid cell (checked by the caller).
-    pub(crate) fn prepare_plan(
-        &mut self,
-        grid: &Grid,
-        cells: &[BeliefCell],
-        passable: &[u8],
-        rings: &StartBound,
-    ) {
+    /// Per plan, first: forgets the last plan's least values (then [`add_row`](Self::add_row)
+    /// for every row, then [`finish_plan`](Self::finish_plan)). The rows are fed by the
+    /// planner's validation pass, so the belief is read from memory once per plan, not twice
+    /// (on 800 x 800 a separate pass cost about as much as the validation itself, ~1 ms).
+    pub(crate) fn begin_plan(&mut self) {
+        self.least.fill(BeliefCell { mean: f32::INFINITY, var: f32::INFINITY });
+    }
+
+    /// Per plan: cell row `y` of the belief and the passability mask (`width` entries each).
+    /// The values may still be invalid (the caller validates the same row and drops the
+    /// plan, and with it these tables, if one is).
+    #[inline]
+    pub(crate) fn add_row(&mut self, y: usize, row: &[BeliefCell], mask: &[u8]) {
         let (bx, by) = (self.blocks_x, self.blocks_y);
         let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY };
-        self.least.fill(inf);
-        let w = grid.width as usize;
+        let w = row.len();
         let b = BLOCK as usize;
         let lo = |a: BeliefCell, b: BeliefCell| BeliefCell {
-            // Selects, not f32::min, so the loops have no NaN branches (beliefs on passable
-            // cells are checked finite by the caller).
+            // Selects, not f32::min, so the loops have no NaN branches.
             mean: if b.mean < a.mean { b.mean } else { a.mean },
             var: if b.var < a.var { b.var } else { a.var },
         };
         let row_ext = &mut self.own;
-        for (y, (row, mask)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
-            let at = |x: usize| if mask[x] != 0 { row[x] } else { inf };
-            // Per block of this row: the least values over its cells and the one cell beside
-            // it on each side.
-            for (i, (c, p)) in row.chunks(b).zip(mask.chunks(b)).enumerate() {
-                let mut m = inf;
-                for (c, &p) in c.iter().zip(p) {
-                    m = lo(m, if p != 0 { *c } else { inf });
-                }
-                if i > 0 {
-                    m = lo(m, at(i * b - 1));
-                }
-                if (i + 1) * b < w {
-                    m = lo(m, at((i + 1) * b));
-                }
-                row_ext[i] = m;
+        let at = |x: usize| if mask[x] != 0 { row[x] } else { inf };
+        // Per block of this row: the least values over its cells and the one cell beside
+        // it on each side.
+        for (i, (c, p)) in row.chunks(b).zip(mask.chunks(b)).enumerate() {
+            let mut m = inf;
+            for (c, &p) in c.iter().zip(p) {
+                m = lo(m, if p != 0 { *c } else { inf });
             }
-            // The row belongs to its block row, and to the one above or below if it borders it.
-            let own = y / b;
-            let others = [
-                Some(own),
-                (y % b == 0 && own > 0).then(|| own - 1),
-                (y % b == b - 1 && own + 1 < by).then_some(own + 1),
-            ];
-            for r in others.into_iter().flatten() {
-                for (l, &e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
-                    *l = lo(*l, e);
-                }
+            if i > 0 {
+                m = lo(m, at(i * b - 1));
+            }
+            if (i + 1) * b < w {
+                m = lo(m, at((i + 1) * b));
+            }
+            row_ext[i] = m;
+        }
+        // The row belongs to its block row, and to the one above or below if it borders it.
+        let own = y / b;
+        let others = [
+            Some(own),
+            (y.is_multiple_of(b) && own > 0).then(|| own - 1),
+            (y % b == b - 1 && own + 1 < by).then_some(own + 1),
+        ];
+        for r in others.into_iter().flatten() {
+            for (l, &e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
+                *l = lo(*l, e);
             }
         }
+    }
+
+    /// Per plan, last: the blocks' step coefficients, for a plan whose ring tables `rings`
+    /// are prepared ([`StartBound::prepare_plan`]), after every row was added.
+    pub(crate) fn finish_plan(&mut self, grid: &Grid, rings: &StartBound) {
+        let (bx, by) = (self.blocks_x, self.blocks_y);
         // The least step coefficient over the cells within one cell of the block, from the
         // start's offset to that rectangle.
         self.start_block = ((rings.start.0 / BLOCK) as usize, (rings.start.1 / BLOCK) as usize);
@@ -406,6 +411,24 @@ impl TerrainBlocks {
                 self.least_a[y * bx + x] = rings.least_a_at(r / INRADIUS);
             }
         }
+    }
+
+    /// Per plan, all at once (tests): [`begin_plan`](Self::begin_plan), every row,
+    /// [`finish_plan`](Self::finish_plan).
+    #[cfg(test)]
+    pub(crate) fn prepare_plan(
+        &mut self,
+        grid: &Grid,
+        cells: &[BeliefCell],
+        passable: &[u8],
+        rings: &StartBound,
+    ) {
+        self.begin_plan();
+        let w = grid.width as usize;
+        for (y, (row, mask)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
+            self.add_row(y, row, mask);
+        }
+        self.finish_plan(grid, rings);
     }
 
     /// Per probe: the blocks' densities and the lattice search; writes the corner
@@ -434,17 +457,24 @@ impl TerrainBlocks {
             if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
         };
         let edge = std::f64::consts::FRAC_1_SQRT_2 * BLOCK as f64;
+        // Heap entries are one u64: the distance as f32 bits (order-preserving for values
+        // >= 0) above the corner index. The f32 key orders the pops only approximately;
+        // the search stays exact because it is label-correcting: a corner is expanded with
+        // its current exact (f64) distance whenever its key is the one popped, and every
+        // improvement pushes it again, so when the heap is empty no edge can lower any
+        // distance. An entry whose key is not the corner's current one is stale.
+        let key = |d: f64| (d as f32).to_bits() as u64;
         let (sx, sy) = self.start_block;
         for (x, y) in [(sx, sy), (sx + 1, sy), (sx, sy + 1), (sx + 1, sy + 1)] {
             potential[y * cx + x] = 0.0;
-            self.heap.push(Reverse((0, (y * cx + x) as u32)));
+            self.heap.push(Reverse((y * cx + x) as u64));
         }
-        while let Some(Reverse((bits, p))) = self.heap.pop() {
-            let d = f64::from_bits(bits);
-            let p = p as usize;
-            if d > potential[p] {
+        while let Some(Reverse(entry)) = self.heap.pop() {
+            let p = (entry & 0xffff_ffff) as usize;
+            if entry >> 32 != key(potential[p]) {
                 continue;
             }
+            let d = potential[p];
             let (x, y) = (p % cx, p / cx);
             // The blocks around corner (x, y): (x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)
             // (wrapping_sub makes "x - 1" of corner 0 out of range).
@@ -460,7 +490,7 @@ impl TerrainBlocks {
                     let nd = d + edge * k;
                     if nd < potential[q] {
                         potential[q] = nd;
-                        self.heap.push(Reverse((nd.to_bits(), q as u32)));
+                        self.heap.push(Reverse(key(nd) << 32 | q as u64));
                     }
                 }
             }

@@ -385,7 +385,7 @@ impl RoverPlanner {
         self.least = least;
         let q = Query { model, cells, start, goal };
         self.sums.prepare_plan(&self.grid, model, start);
-        self.blocks.prepare_plan(&self.grid, cells, passable, &self.sums);
+        self.blocks.finish_plan(&self.grid, &self.sums);
         self.search.next_plan();
         let mut probes = 0u32;
         let mut settled = 0u64;
@@ -567,8 +567,6 @@ impl RoverPlanner {
         let fill = cells[start as usize];
         let mut lo = [[f32::INFINITY; 2]; LANES];
         let mut nonfinite = [[0.0f32; 2]; LANES];
-        let (cell_chunks, mask_chunks) = (cells.chunks_exact(LANES), passable.chunks_exact(LANES));
-        let tail = cell_chunks.remainder().iter().zip(mask_chunks.remainder());
         // `x - x` on purpose: it is the finiteness test (clippy's `eq_op` takes it for a typo).
         #[allow(clippy::eq_op)]
         let mut fold = |lane: usize, c: &BeliefCell, p: u8| {
@@ -581,13 +579,22 @@ impl RoverPlanner {
             nonfinite[lane][0] += m - m;
             nonfinite[lane][1] += v - v;
         };
-        for (c, p) in cell_chunks.zip(mask_chunks) {
-            for lane in 0..LANES {
-                fold(lane, &c[lane], p[lane]);
+        // Row by row, so the terrain blocks take each row while it is in the cache (one read
+        // of the belief per plan for both).
+        let w = width as usize;
+        self.blocks.begin_plan();
+        for (y, (row, mrow)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
+            let (cell_chunks, mask_chunks) = (row.chunks_exact(LANES), mrow.chunks_exact(LANES));
+            let tail = cell_chunks.remainder().iter().zip(mask_chunks.remainder());
+            for (c, p) in cell_chunks.zip(mask_chunks) {
+                for lane in 0..LANES {
+                    fold(lane, &c[lane], p[lane]);
+                }
             }
-        }
-        for (c, &p) in tail {
-            fold(0, c, p);
+            for (c, &p) in tail {
+                fold(0, c, p);
+            }
+            self.blocks.add_row(y, row, mrow);
         }
         let (mut mean_lo, mut var_lo) = (f32::INFINITY, f32::INFINITY);
         let mut bad = false;
