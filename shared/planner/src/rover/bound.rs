@@ -206,7 +206,11 @@ impl StartBound {
         self.levels = other.levels;
         self.res = other.res;
         self.start = other.start;
-        self.potential.copy_from_slice(&other.potential);
+        // The hull's end probes, whose bounds are kept this way, run with the rings alone:
+        // then the lattice's potentials are not read, and not copied.
+        if other.lattice_on {
+            self.potential.copy_from_slice(&other.potential);
+        }
         self.corners_x = other.corners_x;
         self.lattice_on = other.lattice_on;
     }
@@ -306,10 +310,12 @@ pub(crate) struct TerrainBlocks {
     own: Vec<BeliefCell>,
     /// Per probe: each block's density `kappa`.
     density: Vec<f64>,
-    /// The lattice search's heap (capacity for every push it can make: one per edge
-    /// relaxation, at most four per corner, plus the four sources), keyed by the f64
-    /// distance's bits (order-preserving for distances >= 0).
-    heap: std::collections::BinaryHeap<std::cmp::Reverse<u64>>,
+    /// The lattice search's heap, one `u128` per entry: the f64 distance's bits
+    /// (order-preserving for distances >= 0) above the corner index, so entries compare in
+    /// one integer comparison and in exact distance order. Capacity for every push it can
+    /// make: each corner is expanded once (an entry is live only while its distance is the
+    /// corner's), so at most four pushes per corner, plus the four sources.
+    heap: std::collections::BinaryHeap<std::cmp::Reverse<u128>>,
     /// Per plan: the block of the start cell.
     start_block: (usize, usize),
 }
@@ -457,24 +463,18 @@ impl TerrainBlocks {
             if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
         };
         let edge = std::f64::consts::FRAC_1_SQRT_2 * BLOCK as f64;
-        // Heap entries are one u64: the distance as f32 bits (order-preserving for values
-        // >= 0) above the corner index. The f32 key orders the pops only approximately;
-        // the search stays exact because it is label-correcting: a corner is expanded with
-        // its current exact (f64) distance whenever its key is the one popped, and every
-        // improvement pushes it again, so when the heap is empty no edge can lower any
-        // distance. An entry whose key is not the corner's current one is stale.
-        let key = |d: f64| (d as f32).to_bits() as u64;
+        // An entry whose distance is not the corner's current one is stale.
+        let entry = |d: f64, p: usize| (d.to_bits() as u128) << 32 | p as u128;
         let (sx, sy) = self.start_block;
         for (x, y) in [(sx, sy), (sx + 1, sy), (sx, sy + 1), (sx + 1, sy + 1)] {
             potential[y * cx + x] = 0.0;
-            self.heap.push(Reverse((y * cx + x) as u64));
+            self.heap.push(Reverse(entry(0.0, y * cx + x)));
         }
-        while let Some(Reverse(entry)) = self.heap.pop() {
-            let p = (entry & 0xffff_ffff) as usize;
-            if entry >> 32 != key(potential[p]) {
+        while let Some(Reverse(e)) = self.heap.pop() {
+            let (p, d) = ((e & 0xffff_ffff) as usize, f64::from_bits((e >> 32) as u64));
+            if d != potential[p] {
                 continue;
             }
-            let d = potential[p];
             let (x, y) = (p % cx, p / cx);
             // The blocks around corner (x, y): (x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)
             // (wrapping_sub makes "x - 1" of corner 0 out of range).
@@ -490,7 +490,7 @@ impl TerrainBlocks {
                     let nd = d + edge * k;
                     if nd < potential[q] {
                         potential[q] = nd;
-                        self.heap.push(Reverse(key(nd) << 32 | q as u64));
+                        self.heap.push(Reverse(entry(nd, q)));
                     }
                 }
             }
