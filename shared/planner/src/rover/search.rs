@@ -119,8 +119,15 @@ pub(crate) const MAX_SEARCH_CELLS: usize = LINK as usize + 1;
 const LEGAL: u16 = 0xff;
 /// ... and the recorded move (per probe) above them.
 const MOVE_SHIFT: u16 = 8;
-/// Buckets per key unit: the width is `estimate / (BUCKETS_PER_CELL * cells)`.
-const BUCKETS_PER_CELL: f64 = 2.0;
+/// Buckets per cell of the surrogate probe's queue: its width is `span / (4 cells)`.
+/// Measured with alternating builds on the rover bench: ~0.5 ms faster than 2 per cell
+/// (fewer cells per scanned bucket outweigh the more frequent bucket moves of decrease-keys);
+/// 0.5 was ~1 ms slower and 32 overran the ring.
+const SURROGATE_BUCKETS_PER_CELL: f64 = 4.0;
+/// Buckets per cell of the hull's probes (end probes and forward probes): 2. With 4, as
+/// for the surrogate probe, `wheretomap bench flight` counted 2.18e9 instructions in the
+/// hull search against 2.06e9, and the bench's hull search took ~120 ms against ~116 ms.
+const HULL_BUCKETS_PER_CELL: f64 = 2.0;
 
 /// The search state of one cell, 32 bytes, two to a cache line (see the module docs).
 ///
@@ -317,15 +324,15 @@ impl BucketQueue {
     /// `origin` and whose answer is expected near `estimate` (any positive width keeps it
     /// exact; the width only sets the speed).
     ///
-    /// The width is `span / (2 cells)`, so a bucket holds about one open cell and a pop
-    /// scans a list of a few. Keys more than the ring's `B` buckets ahead wait in the
+    /// The width is `span / (per_cell cells)`, so a bucket holds about one open cell and a
+    /// pop scans a list of a few. Keys more than the ring's `B` buckets ahead wait in the
     /// overflow list, which is re-bucketed only when the ring runs dry up to its least
     /// entry: at most once per `B` buckets of progress, each pass as long as that list.
     /// (Spanning the largest possible step weight with the ring instead, as an earlier
     /// version did, left the overflow idle but made the buckets of the `V`-weighted and
     /// high-`lambda` probes hold hundreds of cells each, and their scans dominated the
     /// hull search: `wheretomap bench flight` counted 4.9e9 instructions against 2.4e9.)
-    fn start(&mut self, cells: usize, origin: f64, estimate: f64) {
+    fn start(&mut self, cells: usize, origin: f64, estimate: f64, per_cell: f64) {
         self.heads.fill(NIL);
         self.bits.fill(0);
         self.cur = 0;
@@ -333,7 +340,7 @@ impl BucketQueue {
         self.overflow_min = u64::MAX;
         self.drains = 0;
         let span = if estimate.is_finite() && estimate > origin { estimate - origin } else { 1.0 };
-        let mut width = span / (BUCKETS_PER_CELL * cells as f64);
+        let mut width = span / (per_cell * cells as f64);
         if width.is_nan() || width <= 0.0 {
             width = 1.0;
         }
@@ -564,12 +571,73 @@ impl Frontier<'_> {
 /// move offsets, the plan's stamp and the step table.
 struct ProbeFrame {
     grid: Grid,
-    w: u32,
     res: f64,
     start: (u32, u32),
     offsets: [i64; 8],
     plan_stamp: u32,
     steps: StepTable,
+    rows: RowDivider,
+}
+
+/// Cell index to `(x, y)` for a grid of width `w`, by one multiplication instead of a
+/// division (a 32-bit `div` costs about 26 cycles, once per settled cell).
+///
+/// Exact for every `u32` index and every width `w >= 2` with `M = floor(2^64 / w) + 1`
+/// and `v / w = floor(M v / 2^64)` (Lemire, Kaser and Kurz, "Faster remainder by direct
+/// computation", 2019, Theorem 1 with N = 32, F = 64); width 1 is the identity.
+#[derive(Debug, Clone, Copy)]
+struct RowDivider {
+    w: u32,
+    /// `M`, or 0 for width 1.
+    magic: u64,
+}
+
+impl RowDivider {
+    fn new(w: u32) -> Self {
+        Self { w, magic: if w >= 2 { u64::MAX / w as u64 + 1 } else { 0 } }
+    }
+
+    /// `(v % w, v / w)`.
+    #[inline(always)]
+    fn coords(self, v: u32) -> (u32, u32) {
+        if self.magic == 0 {
+            return (0, v);
+        }
+        let y = ((self.magic as u128 * v as u128) >> 64) as u32;
+        (v - y * self.w, y)
+    }
+}
+
+/// Asks the cache for `slice[i]` ahead of its use (a no-op off x86-64). `i` may be out of
+/// range (a neighbour row beyond the grid's edge): the address is then only hinted, never
+/// read, so there is no bounds check to pay for.
+#[inline(always)]
+fn prefetch<T>(slice: &[T], i: usize) {
+    #[cfg(target_arch = "x86_64")]
+    {
+        let p = slice.as_ptr().wrapping_add(i).cast::<i8>();
+        // SAFETY: a prefetch is a hint: it never faults, reads nothing into the program and
+        // changes no memory, whatever the address; `wrapping_add` forms the pointer without
+        // any out-of-bounds arithmetic being undefined.
+        unsafe { std::arch::x86_64::_mm_prefetch::<{ std::arch::x86_64::_MM_HINT_T0 }>(p) }
+    }
+    #[cfg(not(target_arch = "x86_64"))]
+    let _ = (slice, i);
+}
+
+/// Called when a probe reaches cell `u` for the first time: asks the cache for the
+/// records that settling `u` will read, some hundreds of pops later while `u` waits in the
+/// queue: its neighbours in the rows above and below (three 32-byte records a row, so two
+/// cache lines; the row of `u` itself is mostly cached, since `u`'s record was just read).
+/// The 800 x 800 grid's records are 20 MB, so without this the first read of each row
+/// neighbour waited for memory. Measured with alternating builds on the rover bench (with
+/// the belief prefetch of the backward probe): the surrogate probe ~0.8 ms faster (~5 %).
+#[inline(always)]
+fn prefetch_rows(records: &[CellRecord], u: usize, row: usize) {
+    prefetch(records, u.wrapping_sub(row + 1));
+    prefetch(records, u.wrapping_sub(row - 1));
+    prefetch(records, u.wrapping_add(row - 1));
+    prefetch(records, u.wrapping_add(row + 1));
 }
 
 /// Index offsets of the eight moves on a grid of width `w` (row-major).
@@ -698,12 +766,12 @@ impl Search {
         let res = grid.resolution_m;
         ProbeFrame {
             grid,
-            w: grid.width,
             res,
             start: grid.coords(q.start),
             offsets: move_offsets(grid.width),
             plan_stamp: self.plan_stamp,
             steps: StepTable::new(q.model, res),
+            rows: RowDivider::new(grid.width),
         }
     }
 
@@ -758,16 +826,18 @@ impl Search {
         bound: &StartBound,
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) -> Option<f64> {
-        let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
+        let ProbeFrame { grid, res, start: (sx, sy), offsets, plan_stamp, steps, rows } = self.begin_probe(q);
         let Search { records, queue, to_goal, stamp, .. } = self;
         let mut f = Frontier { records, queue, stamp: *stamp };
         let (to_goal, cells) = (to_goal.as_mut_slice(), q.cells);
 
         let (gx, gy) = grid.coords(q.goal);
         let k0 = bound.eval(gx, gy);
-        f.queue.start(grid.cells(), k0, k0 * 1.5);
+        let per_cell = if REC == 0 { SURROGATE_BUCKETS_PER_CELL } else { HULL_BUCKETS_PER_CELL };
+        f.queue.start(grid.cells(), k0, k0 * 1.5, per_cell);
         f.open_source(q.goal, k0);
 
+        let row = grid.width as usize;
         let mut settled = 0u64;
         let mut found = None;
         while let Some((v, gv)) = f.settle_next() {
@@ -784,7 +854,7 @@ impl Search {
                 found = Some(gv);
                 break;
             }
-            let (vx, vy) = (v % w, v / w);
+            let (vx, vy) = rows.coords(v);
             let (alpha, beta) = coefficients(cells[vi]);
             // Same expression as CostModel::for_each_step, so the coefficient is the one
             // the exact evaluation uses.
@@ -799,6 +869,11 @@ impl Search {
                 // The move from u into v is the opposite of n.
                 let k = (n + 4) & 7;
                 let old = f.touch(u, k);
+                if old == UNREACHED {
+                    // Settling `u` reads its belief (the weights of the moves into it).
+                    prefetch_rows(f.records, u, row);
+                    prefetch(cells, u);
+                }
                 f.relax(u, k, gv + steps_in[k], old, || {
                     bound.eval((vx as i32 + MOVES[n].0) as u32, (vy as i32 + MOVES[n].1) as u32)
                 });
@@ -812,14 +887,15 @@ impl Search {
     /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
-        let ProbeFrame { grid, w, res, start: (sx, sy), offsets, plan_stamp, steps } = self.begin_probe(q);
+        let ProbeFrame { grid, res, start: (sx, sy), offsets, plan_stamp, steps, rows } = self.begin_probe(q);
         let Search { records, queue, to_goal, stamp, .. } = self;
         let mut f = Frontier { records, queue, stamp: *stamp };
         let (to_goal, cells) = (to_goal.as_slice(), q.cells);
         let k0 = hull_h(to_goal[q.start as usize], plan_stamp, hb, lambda, sx, sy);
-        f.queue.start(grid.cells(), k0, k0 * 1.05);
+        f.queue.start(grid.cells(), k0, k0 * 1.05, HULL_BUCKETS_PER_CELL);
         f.open_source(q.start, k0);
 
+        let row = grid.width as usize;
         let mut settled = 0u64;
         let mut found = false;
         while let Some((u, gu)) = f.settle_next() {
@@ -829,13 +905,19 @@ impl Search {
                 found = true;
                 break;
             }
-            let (ux, uy) = (u % w, u / w);
+            let (ux, uy) = rows.coords(u);
             let mut legal = f.records[ui].open;
             while legal != 0 {
                 let k = legal.trailing_zeros() as usize;
                 legal &= legal - 1;
                 let v = (ui as i64 + offsets[k]) as usize;
                 let old = f.touch(v, (k + 4) & 7);
+                if old == UNREACHED {
+                    // Settling `v` reads the beliefs of the cells it enters, in those rows too.
+                    prefetch_rows(f.records, v, row);
+                    prefetch(cells, v.wrapping_sub(row));
+                    prefetch(cells, v.wrapping_add(row));
+                }
                 let vx = (ux as i32 + MOVES[k].0) as u32;
                 let vy = (uy as i32 + MOVES[k].1) as u32;
                 let tx = (vx as f64 - sx as f64) * res;
@@ -868,7 +950,7 @@ mod queue_tests {
         let mut queue = BucketQueue::new(n);
         // Width from a tiny span: the ring of 4096 buckets covers ~0.7 key units, the keys
         // run to 100.
-        queue.start(n, 0.0, 1.0);
+        queue.start(n, 0.0, 1.0, HULL_BUCKETS_PER_CELL);
         let mut rng = ChaCha8Rng::seed_from_u64(0x2545_f491_4f6c_dd1d);
         let mut keys = vec![0.0; n];
         for (v, key) in keys.iter_mut().enumerate() {
@@ -894,6 +976,49 @@ mod queue_tests {
         let mut seen = vec![false; n];
         for &v in &popped {
             assert!(!std::mem::replace(&mut seen[v as usize], true), "cell {v} popped twice");
+        }
+    }
+}
+
+#[cfg(test)]
+mod divider_tests {
+    use super::RowDivider;
+
+    /// `RowDivider::coords` is `(v % w, v / w)` for every width class: small widths
+    /// exhaustively over the first indices, and every width at the indices around the
+    /// multiples of it where a multiply-shift divider would first go wrong, up to
+    /// `u32::MAX`.
+    #[test]
+    fn row_divider_matches_division() {
+        let mut widths: Vec<u32> = (1..=1100).collect();
+        widths.extend([
+            1 << 12,
+            4093,
+            65_535,
+            65_536,
+            65_537,
+            1 << 20,
+            999_983,
+            u32::MAX / 3,
+            u32::MAX - 1,
+            u32::MAX,
+        ]);
+        for &w in &widths {
+            let d = RowDivider::new(w);
+            let check = |v: u32| assert_eq!(d.coords(v), (v % w, v / w), "width {w}, index {v}");
+            for v in 0..5000 {
+                check(v);
+            }
+            // Around multiples of w spread over the whole u32 range, and the top.
+            for k in (0..=u32::MAX / w).step_by(((u32::MAX / w) as usize / 4000).max(1)) {
+                let m = k as u64 * w as u64;
+                for v in [m.saturating_sub(1), m, m + 1, m + w as u64 - 1] {
+                    if v <= u32::MAX as u64 {
+                        check(v as u32);
+                    }
+                }
+            }
+            check(u32::MAX);
         }
     }
 }
