@@ -373,6 +373,9 @@ pub struct DomainCleanup {
     pub services_removed: usize,
     /// Whether the domain's persistent node-counter segment was removed.
     pub global_mgmt_removed: bool,
+    /// Files of half-created dead nodes that iceoryx2 could not clean, removed by hand (see
+    /// [`remove_domain_resources`], step 4).
+    pub unlisted_node_files_removed: usize,
 }
 
 /// Shutdown cleanup of a domain, through iceoryx2 only. A clean shutdown needs nothing
@@ -381,7 +384,14 @@ pub struct DomainCleanup {
 /// 2. if no live node is left, force-removes the services that still exist (orphans);
 ///    if a live node remains it returns [`IpcError::DomainInUse`] and touches nothing;
 /// 3. removes the domain's persistent 16-byte node-counter segment (`*.global_mgmt`), which
-///    iceoryx2 0.10 otherwise leaves in `/dev/shm` even after a clean shutdown.
+///    iceoryx2 0.10 otherwise leaves in `/dev/shm` even after a clean shutdown;
+/// 4. removes node files iceoryx2 cannot clean: a process killed while its node was being
+///    created leaves the node's monitor files (`<prefix><node id>.node_monitor`, `_context`,
+///    `_owner_lock`) and its `<node id>/` directory of tags, but not yet the node's details;
+///    `Node::list` reports such a node as dead, and its `try_remove_stale_resources` fails
+///    without the details, every time (seen after SIGKILLs in the chaos test). With no live
+///    node left and no process of the domain starting (see below), every remaining node file
+///    with the domain's prefix is such a leftover.
 ///
 /// Call it after every process of the domain has exited (the supervisor, last thing before
 /// it exits; tests, at their end). After it the domain has no file in `/dev/shm` or under
@@ -433,7 +443,58 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
     // dropped; callers promise that no process of the domain starts concurrently.
     let global_mgmt_removed =
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<IpcService>(config) }.unwrap_or(false);
-    Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed })
+    let unlisted_node_files_removed = remove_unlisted_node_files(config);
+    Ok(DomainCleanup {
+        dead_nodes_cleaned,
+        services_removed,
+        global_mgmt_removed,
+        unlisted_node_files_removed,
+    })
+}
+
+/// Step 4 of [`remove_domain_resources`] (only called with no live node left): in
+/// iceoryx2's node directory, removes the domain's
+/// node-monitor files (`<prefix><node id>.node_monitor*`) and, for each such node id, the
+/// directory `<node id>/` if every file in it carries the domain's prefix (the directory
+/// name has none, so a directory holding another domain's file is left alone). Returns the
+/// files removed. Errors (a file gone meanwhile, no such directory) only mean less removed.
+fn remove_unlisted_node_files(config: &Config) -> usize {
+    let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+    let prefix = config.global.prefix.to_string();
+    let suffix = config.global.node.monitor_suffix.to_string();
+    let Ok(entries) = std::fs::read_dir(&dir) else {
+        return 0;
+    };
+    let mut removed = 0;
+    let mut ids = Vec::new();
+    for e in entries.flatten() {
+        let name = e.file_name().to_string_lossy().into_owned();
+        let Some(rest) = name.strip_prefix(&prefix) else { continue };
+        let Some((id, _)) = rest.split_once(&suffix) else { continue };
+        if id.is_empty() || !id.bytes().all(|b| b.is_ascii_digit()) {
+            continue;
+        }
+        if std::fs::remove_file(e.path()).is_ok() {
+            removed += 1;
+        }
+        ids.push(id.to_string());
+    }
+    ids.sort();
+    ids.dedup();
+    for id in ids {
+        let node_dir = dir.join(&id);
+        let Ok(files) = std::fs::read_dir(&node_dir) else { continue };
+        let files: Vec<_> = files.flatten().collect();
+        if files.iter().all(|f| f.file_name().to_string_lossy().starts_with(&prefix) && f.path().is_file()) {
+            for f in &files {
+                if std::fs::remove_file(f.path()).is_ok() {
+                    removed += 1;
+                }
+            }
+            let _ = std::fs::remove_dir(&node_dir);
+        }
+    }
+    removed
 }
 
 /// Where POSIX shared memory lives on Linux (`shm_open` names are files here).

@@ -59,3 +59,68 @@ fn crashed_node_is_cleaned_up() {
     let left = common::domain_files(&guard.prefix());
     assert!(left.is_empty(), "left behind: {left:?}");
 }
+
+/// A process killed while its node is being created leaves the node's monitor files and its
+/// directory of tags but no details, a dead node iceoryx2 cannot clean:
+/// `remove_domain_resources` removes its files (and only the domain's own). The files are laid
+/// out as such a chaos run left them.
+#[test]
+fn half_created_node_files_are_removed() {
+    let domain = unique_domain_name();
+    let other = format!("{domain}_x");
+    let config = config_for_domain(&domain).expect("config");
+    let other_config = config_for_domain(&other).expect("config");
+    let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+    std::fs::create_dir_all(&dir).expect("node dir");
+    let plant = |prefix: &str, id: &str| {
+        use std::os::unix::fs::PermissionsExt;
+        // As iceoryx2 leaves them: an unlocked state file and owner lock, and the context
+        // finalised (read-only) with the 16-byte id of a process that is gone, so the node
+        // reads as dead; no `node.details` in the tag directory.
+        for (suffix, bytes) in
+            [(".node_monitor", 0usize), (".node_monitor_context", 16), (".node_monitor_owner_lock", 0)]
+        {
+            let path = dir.join(format!("{prefix}{id}{suffix}"));
+            std::fs::write(&path, vec![0u8; bytes]).expect("monitor file");
+            let mode = if bytes == 16 { 0o400 } else { 0o600 };
+            std::fs::set_permissions(&path, std::fs::Permissions::from_mode(mode)).expect("mode");
+        }
+        std::fs::create_dir_all(dir.join(id)).expect("tag dir");
+        std::fs::write(
+            dir.join(id).join(format!("{prefix}9bf92c2b992ee0d44e8f903579ec69f1d6629699.service_tag")),
+            b"",
+        )
+        .expect("tag");
+    };
+    let (prefix, other_prefix) = (format!("{domain}_"), format!("{other}_"));
+    // Node ids no other run uses (iceoryx2's are 31-digit numbers; the tag directories have
+    // no domain prefix, so a shared id would mix runs).
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let (id, other_id) = (
+        format!("9{:010}{nanos:020}", std::process::id()),
+        format!("8{:010}{nanos:020}", std::process::id()),
+    );
+    plant(&prefix, &id);
+    plant(&other_prefix, &other_id);
+    assert_eq!(
+        common::domain_files(&prefix).len(),
+        8,
+        "planted (the other domain's names extend this one's)"
+    );
+
+    // (iceoryx2's own dead-node cleanup may take some of the files before it fails.)
+    let cleanup = remove_domain_resources(&config).expect("no live node");
+    assert!(cleanup.unlisted_node_files_removed >= 3, "{cleanup:?}");
+    assert!(!dir.join(&id).exists(), "the node's tag directory is gone");
+    let left = common::domain_files(&other_prefix);
+    assert_eq!(left.len(), 4, "the other domain's files are untouched: {left:?}");
+    let left: Vec<_> =
+        common::domain_files(&prefix).into_iter().filter(|(p, _)| !p.contains(&other_prefix)).collect();
+    assert!(left.is_empty(), "files of the domain left: {left:?}");
+
+    let cleanup = remove_domain_resources(&other_config).expect("no live node");
+    assert!(cleanup.unlisted_node_files_removed >= 3, "{cleanup:?}");
+    assert!(common::domain_files(&other_prefix).is_empty());
+    assert!(!dir.join(&other_id).exists(), "the other node's tag directory is gone");
+}

@@ -172,6 +172,10 @@ fn run(tag: &str, kills: bool) -> Outcome {
     watcher.stop();
     assert!(set.stop(), "the launcher did not exit 0 on SIGTERM");
     assert!(domain_shm_files(&domain).is_empty());
+    // A process killed while creating its node leaves node files iceoryx2 cannot clean;
+    // the launcher's shutdown removes them (`wtm_ipc::remove_domain_resources`, step 4).
+    let left = domain_node_files(&domain);
+    assert!(left.is_empty(), "node files of the domain left: {left:?}");
     drop(set); // removes the journal
     Outcome { fingerprint, path, restarts, kills: killed, resends: inject_text }
 }

@@ -625,10 +625,11 @@ impl Supervisor {
                 if self.opts.log {
                     wtm_runtime::wtm_log!(
                         WHO,
-                        "stopped; domain {} cleaned ({} dead node(s), {} orphan service(s)); {} file(s) left",
+                        "stopped; domain {} cleaned ({} dead node(s), {} orphan service(s), {} stale node file(s)); {} file(s) left",
                         self.domain,
                         c.dead_nodes_cleaned,
                         c.services_removed,
+                        c.unlisted_node_files_removed,
                         leftover_shm_files.len()
                     );
                 }

@@ -34,6 +34,8 @@ pub enum SweepOutcome {
         dead_nodes: usize,
         /// Orphan services removed.
         services: usize,
+        /// Files of half-created dead nodes iceoryx2 could not clean, removed by hand.
+        node_files: usize,
     },
     /// `--dry-run`: it would have been cleaned (no node alive).
     WouldRemove,
@@ -72,9 +74,9 @@ impl fmt::Display for DomainSweep {
     fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
         let files = format!("{} file(s) in {SHM_DIR} -> {}", self.files_before, self.files_after);
         match &self.outcome {
-            SweepOutcome::Removed { dead_nodes, services } => write!(
+            SweepOutcome::Removed { dead_nodes, services, node_files } => write!(
                 f,
-                "{}: removed ({dead_nodes} dead node(s), {services} orphan service(s); {files})",
+                "{}: removed ({dead_nodes} dead node(s), {services} orphan service(s), {node_files} stale node file(s); {files})",
                 self.domain
             ),
             SweepOutcome::WouldRemove => {
@@ -165,7 +167,11 @@ fn sweep_one(domain: &str, creator: Option<u32>, dry_run: bool) -> SweepOutcome 
         };
     }
     match wtm_ipc::remove_domain_resources(&config) {
-        Ok(c) => SweepOutcome::Removed { dead_nodes: c.dead_nodes_cleaned, services: c.services_removed },
+        Ok(c) => SweepOutcome::Removed {
+            dead_nodes: c.dead_nodes_cleaned,
+            services: c.services_removed,
+            node_files: c.unlisted_node_files_removed,
+        },
         Err(wtm_ipc::IpcError::DomainInUse { alive }) => SweepOutcome::InUse { alive },
         Err(e) => failed(e),
     }
