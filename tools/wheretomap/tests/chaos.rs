@@ -4,6 +4,7 @@
 //! measurements: nothing was lost, nothing applied twice, nothing corrupted.
 
 mod common;
+mod supervisor_common;
 
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
@@ -174,8 +175,8 @@ fn run(tag: &str, kills: bool) -> Outcome {
     assert!(domain_shm_files(&domain).is_empty());
     // A process killed while creating its node leaves node files iceoryx2 cannot clean;
     // the launcher's shutdown removes them (`wtm_ipc::remove_domain_resources`, step 4).
-    let left = domain_node_files(&domain);
-    assert!(left.is_empty(), "node files of the domain left: {left:?}");
+    let left = supervisor_common::domain_files(&format!("{domain}_"));
+    assert!(left.is_empty(), "files of the domain left: {left:?}");
     drop(set); // removes the journal
     Outcome { fingerprint, path, restarts, kills: killed, resends: inject_text }
 }

@@ -103,23 +103,3 @@ impl Drop for Launcher {
         remove_journal(&self.domain);
     }
 }
-
-/// Files of `domain` under iceoryx2's root directory (`/tmp/iceoryx2` on Linux: node
-/// monitors and tags, static service configs), recursively.
-pub fn domain_node_files(domain: &str) -> Vec<String> {
-    fn walk(dir: &Path, prefix: &str, out: &mut Vec<String>) {
-        let Ok(rd) = std::fs::read_dir(dir) else { return };
-        for e in rd.flatten() {
-            let p = e.path();
-            if p.is_dir() {
-                walk(&p, prefix, out);
-            } else if e.file_name().to_string_lossy().starts_with(prefix) {
-                out.push(p.display().to_string());
-            }
-        }
-    }
-    let Ok(config) = wtm_ipc::config_for_domain(domain) else { return Vec::new() };
-    let mut out = Vec::new();
-    walk(Path::new(&config.global.root_path().to_string()), &format!("{domain}_"), &mut out);
-    out
-}
