@@ -580,7 +580,9 @@ struct ProbeFrame {
 }
 
 /// Cell index to `(x, y)` for a grid of width `w`, by one multiplication instead of a
-/// division (a 32-bit `div` costs about 26 cycles, once per settled cell).
+/// division (a 32-bit `div` takes some 26 cycles, once per settled cell). On the bench's
+/// x86 VM it made no difference in time on its own (the out-of-order core hides the
+/// division behind the rest of the loop); kept for cores that cannot.
 ///
 /// Exact for every `u32` index and every width `w >= 2` with `M = floor(2^64 / w) + 1`
 /// and `v / w = floor(M v / 2^64)` (Lemire, Kaser and Kurz, "Faster remainder by direct
