@@ -375,10 +375,10 @@ pub struct DomainCleanup {
     pub global_mgmt_removed: bool,
     /// Files of half-created dead nodes that iceoryx2 could not clean, removed by hand (see
     /// [`remove_domain_resources`], step 4).
-    pub unlisted_node_files_removed: usize,
+    pub stale_node_files_removed: usize,
 }
 
-/// Shutdown cleanup of a domain, through iceoryx2 only. A clean shutdown needs nothing
+/// Shutdown cleanup of a domain, through iceoryx2 (but step 4). A clean shutdown needs nothing
 /// (dropping the last port/node of a service removes it); this handles the remains of crashes:
 /// 1. cleans every dead node ([`cleanup_dead_nodes`]);
 /// 2. if no live node is left, force-removes the services that still exist (orphans);
@@ -443,22 +443,17 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
     // dropped; callers promise that no process of the domain starts concurrently.
     let global_mgmt_removed =
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<IpcService>(config) }.unwrap_or(false);
-    let unlisted_node_files_removed = remove_unlisted_node_files(config);
-    Ok(DomainCleanup {
-        dead_nodes_cleaned,
-        services_removed,
-        global_mgmt_removed,
-        unlisted_node_files_removed,
-    })
+    let stale_node_files_removed = remove_stale_node_files(config);
+    Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed, stale_node_files_removed })
 }
 
 /// Step 4 of [`remove_domain_resources`] (only called with no live node left): in
-/// iceoryx2's node directory, removes the domain's
-/// node-monitor files (`<prefix><node id>.node_monitor*`) and, for each such node id, the
-/// directory `<node id>/` if every file in it carries the domain's prefix (the directory
-/// name has none, so a directory holding another domain's file is left alone). Returns the
-/// files removed. Errors (a file gone meanwhile, no such directory) only mean less removed.
-fn remove_unlisted_node_files(config: &Config) -> usize {
+/// iceoryx2's node directory, removes the domain's node-monitor files (`<prefix><node
+/// id>.node_monitor*`) and, for each such node id, the directory `<node id>/` if every file
+/// in it carries the domain's prefix (the directory name has none, so a directory holding
+/// another domain's file is left alone). Returns the files removed. Errors (a file gone
+/// meanwhile, no such directory) only mean less removed.
+fn remove_stale_node_files(config: &Config) -> usize {
     let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
     let prefix = config.global.prefix.to_string();
     let suffix = config.global.node.monitor_suffix.to_string();

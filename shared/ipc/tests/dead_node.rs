@@ -111,7 +111,7 @@ fn half_created_node_files_are_removed() {
 
     // (iceoryx2's own dead-node cleanup may take some of the files before it fails.)
     let cleanup = remove_domain_resources(&config).expect("no live node");
-    assert!(cleanup.unlisted_node_files_removed >= 3, "{cleanup:?}");
+    assert!(cleanup.stale_node_files_removed >= 3, "{cleanup:?}");
     assert!(!dir.join(&id).exists(), "the node's tag directory is gone");
     let left = common::domain_files(&other_prefix);
     assert_eq!(left.len(), 4, "the other domain's files are untouched: {left:?}");
@@ -120,7 +120,7 @@ fn half_created_node_files_are_removed() {
     assert!(left.is_empty(), "files of the domain left: {left:?}");
 
     let cleanup = remove_domain_resources(&other_config).expect("no live node");
-    assert!(cleanup.unlisted_node_files_removed >= 3, "{cleanup:?}");
+    assert!(cleanup.stale_node_files_removed >= 3, "{cleanup:?}");
     assert!(common::domain_files(&other_prefix).is_empty());
     assert!(!dir.join(&other_id).exists(), "the other node's tag directory is gone");
 }

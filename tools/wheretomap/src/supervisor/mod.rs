@@ -629,7 +629,7 @@ impl Supervisor {
                         self.domain,
                         c.dead_nodes_cleaned,
                         c.services_removed,
-                        c.unlisted_node_files_removed,
+                        c.stale_node_files_removed,
                         leftover_shm_files.len()
                     );
                 }

@@ -170,7 +170,7 @@ fn sweep_one(domain: &str, creator: Option<u32>, dry_run: bool) -> SweepOutcome 
         Ok(c) => SweepOutcome::Removed {
             dead_nodes: c.dead_nodes_cleaned,
             services: c.services_removed,
-            node_files: c.unlisted_node_files_removed,
+            node_files: c.stale_node_files_removed,
         },
         Err(wtm_ipc::IpcError::DomainInUse { alive }) => SweepOutcome::InUse { alive },
         Err(e) => failed(e),
