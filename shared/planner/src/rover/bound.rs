@@ -103,6 +103,11 @@ pub(crate) struct StartBound {
     /// Per probe: the terrain lattice's potentials (see [`TerrainBlocks`]), scaled by
     /// `SCALE`, `(blocks_x + 1) x (blocks_y + 1)` block corners, row-major.
     potential: Vec<f64>,
+    /// Per probe: the value at each block's centre, the apex of its four fan triangles
+    /// (see [`TerrainBlocks`]), `blocks_x x blocks_y`, row-major.
+    centre: Vec<f64>,
+    /// Blocks per lattice row, `blocks_x`.
+    blocks_x: usize,
     /// Corners per lattice row, `blocks_x + 1`.
     corners_x: usize,
     /// Whether this probe's bound includes the lattice ([`StartBound::prepare`]) or is the
@@ -124,6 +129,8 @@ impl StartBound {
             sums: vec![(0.0, 0.0); levels],
             start: (0, 0),
             potential: vec![0.0; (bx + 1) * (by + 1)],
+            centre: vec![0.0; bx * by],
+            blocks_x: bx,
             corners_x: bx + 1,
             lattice_on: false,
         }
@@ -175,7 +182,7 @@ impl StartBound {
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) {
         self.prepare_rings(lower);
-        blocks.solve_lattice(self.res, coefficients, &mut self.potential);
+        blocks.solve_lattice(self.res, coefficients, &mut self.potential, &mut self.centre);
         self.lattice_on = true;
     }
 
@@ -210,7 +217,9 @@ impl StartBound {
         // then the lattice's potentials are not read, and not copied.
         if other.lattice_on {
             self.potential.copy_from_slice(&other.potential);
+            self.centre.copy_from_slice(&other.centre);
         }
+        self.blocks_x = other.blocks_x;
         self.corners_x = other.corners_x;
         self.lattice_on = other.lattice_on;
     }
@@ -230,20 +239,19 @@ impl StartBound {
         if self.lattice_on { rings.max(self.lattice(x, y)) } else { rings }
     }
 
-    /// The terrain lattice's bound at cell `(x, y)`: the bilinear interpolation of its
-    /// block's four corner potentials at the cell's centre.
+    /// The terrain lattice's bound at cell `(x, y)`: the linear interpolation, at the cell's
+    /// centre, on the fan triangle of its block that holds it (see [`TerrainBlocks`]): a fixed
+    /// combination ([`FAN`]) of the block's four corner potentials and its centre value.
     #[inline(always)]
     fn lattice(&self, x: u32, y: u32) -> f64 {
         let (bx, by) = ((x / BLOCK) as usize, (y / BLOCK) as usize);
-        let fx = ((x % BLOCK) as f64 + 0.5) * (1.0 / BLOCK as f64);
-        let fy = ((y % BLOCK) as f64 + 0.5) * (1.0 / BLOCK as f64);
+        let t = &FAN[((y % BLOCK) * BLOCK + x % BLOCK) as usize];
         let p = by * self.corners_x + bx;
         let pot = &self.potential;
         let (p00, p10) = (pot[p], pot[p + 1]);
         let (p01, p11) = (pot[p + self.corners_x], pot[p + self.corners_x + 1]);
-        let lo = p00 + fx * (p10 - p00);
-        let hi = p01 + fx * (p11 - p01);
-        lo + fy * (hi - lo)
+        let m = self.centre[by * self.blocks_x + bx];
+        t[0] * p00 + t[1] * p10 + t[2] * p01 + t[3] * p11 + t[4] * m
     }
 
     /// The least step coefficient at octile level `phi` and beyond.
@@ -256,10 +264,66 @@ impl StartBound {
 /// Side of a terrain block, cells (a power of two, so the lattice lookup is shifts).
 const BLOCK: u32 = 4;
 
+/// The weights of the fan interpolation at each cell of a block, row-major by the cell's
+/// offset in the block: `[corner (0, 0), (1, 0), (0, 1), (1, 1), centre]`. A cell centre
+/// at `(fx, fy)` (in block sides) lies in the triangle of the nearest block edge (on a
+/// diagonal, in either: the interpolant is continuous); on the bottom triangle, for one,
+/// `f = p00 + (p10 - p00) fx + (2 m - p00 - p10) fy` (the corners at the base, the centre
+/// `m` at the apex), and the other three are the same turned.
+const FAN: [[f64; 5]; (BLOCK * BLOCK) as usize] = fan_weights();
+
+/// The interval of centre values that keep a block's four fan triangles within density
+/// `kappa`, for corner values `[p00, p10, p01, p11]` and `side = B kappa`: per side `(p, q)`,
+/// `|2 m - p - q| <= min(side, sqrt 2 side - |q - p|)` (see [`TerrainBlocks`]). Never empty
+/// when the sides differ by at most `side` and the diagonals by at most `sqrt 2 side`.
+#[inline(always)]
+fn fan_centre_interval(p: [f64; 4], side: f64) -> (f64, f64) {
+    let diagonal = std::f64::consts::SQRT_2 * side;
+    let (mut lo, mut hi) = (f64::NEG_INFINITY, f64::INFINITY);
+    for (a, b) in [(p[0], p[1]), (p[2], p[3]), (p[0], p[2]), (p[1], p[3])] {
+        let r = side.min(diagonal - (b - a).abs());
+        lo = lo.max((a + b - r) * 0.5);
+        hi = hi.min((a + b + r) * 0.5);
+    }
+    (lo, hi)
+}
+
+const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
+    let mut out = [[0.0; 5]; (BLOCK * BLOCK) as usize];
+    let b = BLOCK as f64;
+    let mut j = 0;
+    while j < BLOCK {
+        let mut i = 0;
+        while i < BLOCK {
+            let (fx, fy) = ((i as f64 + 0.5) / b, (j as f64 + 0.5) / b);
+            let (u, v) = (fx - 0.5, fy - 0.5);
+            let au = if u < 0.0 { -u } else { u };
+            out[(j * BLOCK + i) as usize] = if v <= -au {
+                // Bottom: base (0, 0) - (1, 0).
+                [1.0 - fx - fy, fx - fy, 0.0, 0.0, 2.0 * fy]
+            } else if v >= au {
+                // Top: base (0, 1) - (1, 1).
+                let gy = 1.0 - fy;
+                [0.0, 0.0, 1.0 - fx - gy, fx - gy, 2.0 * gy]
+            } else if u < 0.0 {
+                // Left: base (0, 0) - (0, 1).
+                [1.0 - fy - fx, 0.0, fy - fx, 0.0, 2.0 * fx]
+            } else {
+                // Right: base (1, 0) - (1, 1).
+                let gx = 1.0 - fx;
+                [0.0, 1.0 - fy - gx, 0.0, fy - gx, 2.0 * gx]
+            };
+            i += 1;
+        }
+        j += 1;
+    }
+    out
+}
+
 /// The terrain lattice, the second start-centred bound of the backward searches. The ring
 /// bound knows only the least belief value of the whole grid, so it prices every cell as
 /// the cheapest bedrock; the lattice sees where the sand and rock fields are. On the
-/// bench's 800 x 800 map the surrogate probe settles 157 377 cells with both bounds
+/// bench's 800 x 800 map the surrogate probe settles 101 648 cells with both bounds
 /// against 248 687 with the rings alone (`wheretomap bench rover`).
 ///
 /// **Construction.** The grid is cut into `B x B` blocks (`B` = [`BLOCK`]). Each block
@@ -267,36 +331,73 @@ const BLOCK: u32 = 4;
 /// weighting's coefficients of the least mean and the least variance over the passable
 /// cells within one cell of `A`, and `m` is the ring table's least step coefficient
 /// beyond the Euclidean distance from the start to those cells. The lattice of block
-/// corners is searched (Dijkstra, 4-connected) from the start block's four corners, an
-/// edge weighing `c B min(kappa)` of the (up to) two blocks beside it, `c = 1 / sqrt 2`.
-/// The bound at a cell is the bilinear interpolation of its block's corner distances `D`
-/// at the cell's centre.
+/// corners is searched (Dijkstra, 8-connected) from the start block's four corners: a
+/// side of a block weighs `B min(kappa)` of the (up to) two blocks beside it, a diagonal
+/// across block `A` weighs `sqrt 2 B kappa(A)`. Each block is cut into four triangles,
+/// its centre joined to its corners (a fan), and the bound at a cell is the linear
+/// interpolation, on the triangle holding the cell's centre, of the corner distances `D`
+/// and a value `m_A` chosen for the centre (below).
 ///
-/// **Consistent.** `D` is a shortest-path distance on an undirected graph, so the two
-/// ends of a lattice edge differ by at most its weight. Inside block `A` the bilinear
-/// interpolant's partial derivatives are weighted means of its edges' differences over
-/// `B`, so `|dP/dx|` and `|dP/dy|` are at most `c kappa(A)`, and its derivative along a
-/// move direction `e` is at most `c kappa(A) (|e_x| + |e_y|) <= kappa(A)` (equal on the
-/// diagonals). The straight segment between the centres of a move `u -> v` lies in cells
-/// `u` and `v`, so every block it crosses has `v` within one cell, and that block's
-/// density is at most `v`'s least weight per cell of length: `res a_k(t_v) (alpha_v +
-/// beta_v d_k a_k(t_v))`, since `a_k(t_v)` is at least `m` (the table is non-decreasing
-/// in the radius and `v` is no nearer the start than the cells `m` was read for), the
-/// coefficients are non-decreasing in the belief, and `d_k >= res`. Integrating along
-/// the segment, `P(v) - P(u) <= (d_k / res)` times that, which is `w(u, v)`. `P = 0` at
-/// the start (its block's corners are the sources), and the max of two consistent
-/// bounds is consistent.
+/// **The centre.** On the triangle over side `(p, q)` (length `B`) the interpolant's
+/// slope along the side is `(q - p) / B` and across it `(2 m_A - p - q) / B`. A move
+/// direction `e` (one of the eight, `|e| = 1`) sees a slope of at most `kappa(A)` exactly
+/// when the gradient lies in the octagon `|g_x|, |g_y| <= kappa`, `|g_x| + |g_y| <= sqrt 2
+/// kappa`, so the triangle is within the density when `|2 m_A - p - q| <= r = min(B kappa,
+/// sqrt 2 B kappa - |q - p|)` (the side's own slope is within `kappa` by the side's edge).
+/// That is an interval for `m_A` per side, and `m_A` is the largest value in all four.
+/// **They always intersect** (by Helly's theorem in one dimension, when every two do),
+/// for any corners whose sides differ by at most `L = B kappa` and diagonals by at most
+/// `sqrt 2 L`, which the lattice distances satisfy (its edges). With `L = 1`,
+/// `r(t) = min(1, sqrt 2 - |t|)`:
+/// - two sides meeting at corner `a`, to `b` and `c` (`x = |b - a|`, `y = |c - a|`): the
+///   intervals meet iff `|b - c| <= r(x) + r(y)`. If `b - a` and `c - a` have one sign,
+///   `|b - c| = |x - y|`, and with `x >= y`: `x <= sqrt 2 - 1` gives `r(x) = 1 >= x`; else
+///   `r(x) + r(y) = sqrt 2 - x + min(1, sqrt 2 - y) >= x - y` as `min(1 + y, sqrt 2) >= 1
+///   >= 2 x - sqrt 2`. Otherwise `|b - c| = x + y <= sqrt 2` (the diagonal), and
+///   `r(x) + r(y)` is `2`, `sqrt 2 + 1 - x` (`>= x + y` as `2 x + y <= 2 + (sqrt 2 - 1)`),
+///   or `2 sqrt 2 - x - y >= x + y`.
+/// - opposite sides `(a, b)` and `(c, d)` (`a` below `c`, `b` below `d`; `x = |a - b|`,
+///   `z = |c - d|`): they meet iff `S = |(a + b) - (c + d)| <= r(x) + r(z)`; negating all
+///   values if needed, `S = (a + b) - (c + d)`. If `x, z <= sqrt 2 - 1`: `S = (a - c) +
+///   (b - d) <= 2`. If `x > sqrt 2 - 1 >= z` and `a >= b` (so `b = a - x`): `S = (a - d) +
+///   (a - c) - x <= sqrt 2 + 1 - x = r(x) + r(z)`; if `b > a`: `S = (b - c) + (b - d) - x`,
+///   the same. The case `z > sqrt 2 - 1 >= x` is the mirror image. If both exceed it,
+///   `S = 2 (max(a, b) - min(c, d)) - x - z`, and `max(a, b) - min(c, d)` is a side
+///   (`<= 1`) or a diagonal (`<= sqrt 2`), so `S <= 2 sqrt 2 - x - z = r(x) + r(z)`.
+///
+/// The test `fan_centre_interval_is_never_empty` checks this on random and extreme
+/// corners. The start's block gets `m_A = 0` (its corners are 0, and 0 is in its
+/// intervals), so the bound is 0 at the start.
+///
+/// **Consistent.** The interpolant `P` is continuous (triangles share sides, blocks share
+/// corners) and piecewise linear, and on each triangle of block `A` its slope along a
+/// move direction is at most `kappa(A)` (above). The straight segment between the centres
+/// of a move `u -> v` lies in cells `u` and `v`, so every block it crosses has `v` within
+/// one cell, and that block's density is at most `v`'s least weight per cell of length:
+/// `res a_k(t_v) (alpha_v + beta_v d_k a_k(t_v))`, since `a_k(t_v)` is at least `m` (the
+/// table is non-decreasing in the radius and `v` is no nearer the start than the cells
+/// `m` was read for), the coefficients are non-decreasing in the belief, and `d_k >= res`.
+/// Integrating along the segment, `P(v) - P(u) <= (d_k / res)` times that, which is
+/// `w(u, v)`. `P = 0` at the start, and the max of two consistent bounds is consistent.
+///
+/// **Why a fan.** The lattice distance from a point grows like the octile norm, a cone
+/// with ridges along the diagonals through the start; a bilinear interpolant of such
+/// corners has slope `sqrt 2 kappa` along a diagonal, too steep, so an earlier version
+/// searched a 4-connected lattice with sides weighing `B min(kappa) / sqrt 2` to keep it
+/// within the density: axis-parallel travel was priced at 71 % of its cost, and the probe
+/// settled 157 377 cells. The fan's triangles hold a ridge along either diagonal exactly.
 ///
 /// **Edge cases.** A block with no passable cell within one cell of it is never crossed,
-/// so its density does not matter: it is infinite, and an edge between two such blocks is
-/// left out. Corners the lattice search cannot reach belong only to such blocks or to
-/// blocks no legal move joins to the start's side; they get `0` (a constant is
-/// consistent among cells that no move joins to the rest).
+/// so its density does not matter: it is infinite, and no edge is taken across or beside
+/// it alone. Corners the lattice search cannot reach belong only to such blocks or to
+/// blocks no legal move joins to the start's side; they get `0`, as do their blocks'
+/// centres (a constant is consistent among cells that no move joins to the rest).
 ///
 /// **Cost.** Per plan, one pass over the belief; per probe, one Dijkstra over `(w / B +
-/// 1) (h / B + 1)` corners (40 401 on 800 x 800). `B = 4` was measured best on the bench:
-/// with `B = 2` the probe settles 131 232 cells but the lattice costs more than it
-/// saves; with `B = 8` it settles 198 057.
+/// 1) (h / B + 1)` corners (40 401 on 800 x 800) and one pass over the blocks for their
+/// centres. `B = 4` was measured best on the bench with the 4-connected lattice: with
+/// `B = 2` the probe settled 131 232 cells but the lattice cost more than it saved; with
+/// `B = 8` it settled 198 057.
 #[derive(Debug, Clone)]
 pub(crate) struct TerrainBlocks {
     blocks_x: usize,
@@ -337,7 +438,7 @@ impl TerrainBlocks {
             least_a: vec![0.0; n],
             own: vec![inf; bx],
             density: vec![0.0; n],
-            heap: std::collections::BinaryHeap::with_capacity(4 * (bx + 1) * (by + 1) + 4),
+            heap: std::collections::BinaryHeap::with_capacity(8 * (bx + 1) * (by + 1) + 4),
             start_block: (0, 0),
         }
     }
@@ -437,13 +538,15 @@ impl TerrainBlocks {
         self.finish_plan(grid, rings);
     }
 
-    /// Per probe: the blocks' densities and the lattice search; writes the corner
-    /// potentials (scaled by `SCALE`) into `potential`.
+    /// Per probe: the blocks' densities, the lattice search and the blocks' centre values;
+    /// writes the corner potentials (scaled by `SCALE`) into `potential` and the centre
+    /// values into `centre`.
     fn solve_lattice(
         &mut self,
         res: f64,
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
         potential: &mut [f64],
+        centre: &mut [f64],
     ) {
         use std::cmp::Reverse;
         for ((d, &l), &a) in self.density.iter_mut().zip(&self.least).zip(&self.least_a) {
@@ -459,10 +562,12 @@ impl TerrainBlocks {
         potential.fill(f64::INFINITY);
         self.heap.clear();
         let density = &self.density;
+        // Out of range (including "x - 1" of corner 0, made huge by wrapping_sub) reads as
+        // no block: infinite density, so no edge is taken there and no range test is needed.
         let block = |x: usize, y: usize| -> f64 {
             if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
         };
-        let edge = std::f64::consts::FRAC_1_SQRT_2 * BLOCK as f64;
+        let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
         // An entry whose distance is not the corner's current one is stale.
         let entry = |d: f64, p: usize| (d.to_bits() as u128) << 32 | p as u128;
         let (sx, sy) = self.start_block;
@@ -476,18 +581,25 @@ impl TerrainBlocks {
                 continue;
             }
             let (x, y) = (p % cx, p / cx);
-            // The blocks around corner (x, y): (x - 1, y - 1), (x, y - 1), (x - 1, y), (x, y)
-            // (wrapping_sub makes "x - 1" of corner 0 out of range).
+            // The blocks around corner (x, y): south-west (x - 1, y - 1), south-east
+            // (x, y - 1), north-west (x - 1, y), north-east (x, y).
             let (xm, ym) = (x.wrapping_sub(1), y.wrapping_sub(1));
+            let (sw, se, nw, ne) = (block(xm, ym), block(x, ym), block(xm, y), block(x, y));
             let moves = [
-                (x + 1 < cx, p + 1, block(x, ym).min(block(x, y))),
-                (x > 0, p.wrapping_sub(1), block(xm, ym).min(block(xm, y))),
-                (y < by, p + cx, block(xm, y).min(block(x, y))),
-                (y > 0, p.wrapping_sub(cx), block(xm, ym).min(block(x, ym))),
+                // Along a block side, between the two blocks beside it ...
+                (p + 1, side * se.min(ne)),
+                (p.wrapping_sub(1), side * sw.min(nw)),
+                (p + cx, side * nw.min(ne)),
+                (p.wrapping_sub(cx), side * sw.min(se)),
+                // ... and across a block, corner to corner.
+                (p + cx + 1, diagonal * ne),
+                (p.wrapping_sub(cx + 1), diagonal * sw),
+                (p.wrapping_sub(cx) + 1, diagonal * se),
+                (p + cx - 1, diagonal * nw),
             ];
-            for (ok, q, k) in moves {
-                if ok && k < f64::INFINITY {
-                    let nd = d + edge * k;
+            for (q, k) in moves {
+                if k < f64::INFINITY {
+                    let nd = d + k;
                     if nd < potential[q] {
                         potential[q] = nd;
                         self.heap.push(Reverse(entry(nd, q)));
@@ -495,8 +607,127 @@ impl TerrainBlocks {
                 }
             }
         }
+        // Each block's centre: the largest value in the four intervals that keep its fan
+        // triangles within its density (never empty, see the type's docs), from the
+        // potentials and densities both scaled by `SCALE`, so the slack that absorbs
+        // rounding stays. A block whose density is infinite has no passable cell (never
+        // evaluated); one whose corners the search did not reach (all or none of a finite
+        // block's corners are reached, through its own sides and diagonals) holds no cell
+        // the start can reach: both get 0, like their corners. So does the start's block
+        // (its corners are the sources), so the bound is 0 on it, and at the start.
+        let start = sy * bx + sx;
+        for (i, c) in centre.iter_mut().enumerate() {
+            let (x, y) = (i % bx, i / bx);
+            let p = y * cx + x;
+            let (p00, p10, p01, p11) =
+                (potential[p], potential[p + 1], potential[p + cx], potential[p + cx + 1]);
+            let k = SCALE * density[i];
+            *c = if k < f64::INFINITY && p00 < f64::INFINITY && i != start {
+                let (p00, p10, p01, p11) = (SCALE * p00, SCALE * p10, SCALE * p01, SCALE * p11);
+                fan_centre_interval([p00, p10, p01, p11], side * k).1
+            } else {
+                0.0
+            };
+        }
         for p in potential.iter_mut() {
             *p = if *p < f64::INFINITY { SCALE * *p } else { 0.0 };
+        }
+    }
+}
+
+#[cfg(test)]
+mod fan_tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::{BLOCK, FAN, fan_centre_interval};
+
+    const S2: f64 = std::f64::consts::SQRT_2;
+
+    /// Whether the fan of corners `p` and centre `m` keeps every triangle's gradient in the
+    /// octagon of density `kappa` (side length 1 here), up to `tol`.
+    fn fan_within(p: [f64; 4], m: f64, kappa: f64, tol: f64) -> bool {
+        // Per side (p, q): slope along it q - p, across it 2 m - p - q (side length 1).
+        [(p[0], p[1]), (p[2], p[3]), (p[0], p[2]), (p[1], p[3])].iter().all(|&(a, b)| {
+            let (along, across) = ((b - a).abs(), (2.0 * m - a - b).abs());
+            along <= kappa + tol && across <= kappa + tol && along + across <= S2 * kappa + tol
+        })
+    }
+
+    /// The lemma in `TerrainBlocks`' docs: for corners whose sides differ by at most
+    /// `kappa` and diagonals by at most `sqrt 2 kappa`, the centre interval is not empty,
+    /// and its top keeps all four triangles within the density. Checked on random corners,
+    /// on corners pushed to the constraints' ends, and on every combination of the values
+    /// where the proof's cases meet.
+    #[test]
+    fn fan_centre_interval_is_never_empty() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x6a09_e667_f3bc_c908);
+        let mut checked = 0usize;
+        let mut check = |p: [f64; 4], kappa: f64| {
+            let ok = |a: f64, b: f64, lim: f64| (a - b).abs() <= lim;
+            let valid = ok(p[0], p[1], kappa)
+                && ok(p[2], p[3], kappa)
+                && ok(p[0], p[2], kappa)
+                && ok(p[1], p[3], kappa)
+                && ok(p[0], p[3], S2 * kappa)
+                && ok(p[1], p[2], S2 * kappa);
+            if !valid {
+                return;
+            }
+            checked += 1;
+            let (lo, hi) = fan_centre_interval(p, kappa);
+            let tol = 1e-12 * kappa.max(p.iter().fold(0.0f64, |m, v| m.max(v.abs())));
+            assert!(lo <= hi + tol, "empty centre interval [{lo}, {hi}] for corners {p:?}, kappa {kappa}");
+            assert!(fan_within(p, hi, kappa, tol), "centre {hi} leaves the density for corners {p:?}");
+        };
+        for _ in 0..200_000 {
+            let kappa = 10f64.powf(rng.random_range(-3.0..3.0));
+            let pick = |rng: &mut ChaCha8Rng, lo: f64, hi: f64| match rng.random_range(0..4) {
+                0 => lo,
+                1 => hi,
+                _ => rng.random_range(lo..=hi),
+            };
+            let base = rng.random_range(0.0..100.0) * kappa;
+            let p10 = base + pick(&mut rng, -kappa, kappa);
+            let p01 = base + pick(&mut rng, -kappa, kappa);
+            let (lo, hi) = (
+                (p10.max(p01) - kappa).max(base - S2 * kappa),
+                (p10.min(p01) + kappa).min(base + S2 * kappa),
+            );
+            if lo > hi {
+                continue;
+            }
+            let p11 = pick(&mut rng, lo, hi);
+            check([base, p10, p01, p11], kappa);
+        }
+        let t = S2 - 1.0;
+        let values = [0.0, t, -t, 1.0, -1.0, S2, -S2, 1.0 - t, t - 1.0, S2 - t, t - S2, 0.5, -0.5];
+        for &b in &values {
+            for &c in &values {
+                for &d in &values {
+                    check([0.0, b, c, d], 1.0);
+                }
+            }
+        }
+        assert!(checked > 50_000, "only {checked} valid corner sets");
+    }
+
+    /// The fan weights interpolate: they sum to 1, and reproduce a plane exactly (the fan
+    /// of a linear function's corners and centre is that function).
+    #[test]
+    fn fan_weights_reproduce_planes() {
+        let b = BLOCK as f64;
+        for (i, w) in FAN.iter().enumerate() {
+            let (fx, fy) = (((i as u32 % BLOCK) as f64 + 0.5) / b, ((i as u32 / BLOCK) as f64 + 0.5) / b);
+            assert!((w.iter().sum::<f64>() - 1.0).abs() < 1e-15, "cell {i}: weights {w:?}");
+            let plane = |x: f64, y: f64| 3.0 + 2.0 * x - 5.0 * y;
+            let v = w[0] * plane(0.0, 0.0)
+                + w[1] * plane(1.0, 0.0)
+                + w[2] * plane(0.0, 1.0)
+                + w[3] * plane(1.0, 1.0)
+                + w[4] * plane(0.5, 0.5);
+            assert!((v - plane(fx, fy)).abs() < 1e-12, "cell {i}: {v} against {}", plane(fx, fy));
+            assert!(w.iter().all(|&x| x >= 0.0), "cell {i}: a negative weight {w:?}");
         }
     }
 }
