@@ -594,7 +594,7 @@ impl TerrainBlocks {
                 // ... and across a block, corner to corner.
                 (p + cx + 1, diagonal * ne),
                 (p.wrapping_sub(cx + 1), diagonal * sw),
-                (p.wrapping_sub(cx) + 1, diagonal * se),
+                (p.wrapping_sub(cx).wrapping_add(1), diagonal * se),
                 (p + cx - 1, diagonal * nw),
             ];
             for (q, k) in moves {

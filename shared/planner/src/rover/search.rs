@@ -237,10 +237,16 @@ fn hull_h(t: ToGoal, plan_stamp: u32, hb: &HullBound<'_>, lambda: f64, x: u32, y
 /// The eight step coefficients' quadratics in structure-of-arrays form, so the weights of
 /// all eight moves into a cell are computed together (the loop vectorises). Each lane is
 /// the same expression as [`CostModel::step_coefficient`], so the values are identical.
+///
+/// **Symmetric models.** When the quadratic of every orthogonal heading equals that of
+/// heading 0 and every diagonal one that of heading 1 (bit for bit; an isotropic
+/// `Sigma`, as in the paper, gives that), the eight weights take two evaluations instead
+/// of eight: the same expression on the same values, so the weights are identical.
 #[derive(Debug, Clone, Copy)]
 struct StepTable {
     d: [f64; 8],
     c: [[f64; 8]; 6],
+    symmetric: bool,
 }
 
 impl StepTable {
@@ -248,8 +254,9 @@ impl StepTable {
         let d = std::array::from_fn(|k| {
             if crate::cost::is_diagonal(k) { res * std::f64::consts::SQRT_2 } else { res }
         });
-        let c = std::array::from_fn(|j| std::array::from_fn(|k| model.quadratic(k).c[j]));
-        Self { d, c }
+        let c: [[f64; 8]; 6] = std::array::from_fn(|j| std::array::from_fn(|k| model.quadratic(k).c[j]));
+        let symmetric = c.iter().all(|row| (2..8).all(|k| row[k].to_bits() == row[k % 2].to_bits()));
+        Self { d, c, symmetric }
     }
 
     /// `c_k = d_k a_k(tx, ty)` of move `k`.
@@ -264,6 +271,15 @@ impl StepTable {
     #[inline(always)]
     fn weights(&self, tx: f64, ty: f64, alpha: f64, beta: f64) -> [f64; 8] {
         let c = &self.c;
+        if self.symmetric {
+            let [orthogonal, diagonal] = std::array::from_fn(|k| {
+                let a =
+                    c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
+                let ck = self.d[k] * a;
+                ck * (alpha + beta * ck)
+            });
+            return [orthogonal, diagonal, orthogonal, diagonal, orthogonal, diagonal, orthogonal, diagonal];
+        }
         let mut out = [0.0; 8];
         for k in 0..8 {
             let a = c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
@@ -1021,6 +1037,51 @@ mod divider_tests {
                 }
             }
             check(u32::MAX);
+        }
+    }
+}
+
+#[cfg(test)]
+mod step_table_tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use wtm_geometry::Mat6;
+
+    use super::StepTable;
+    use crate::cost::CostModel;
+
+    /// The step table's weights are, bit for bit, `c (alpha + beta c)` with the cost model's
+    /// own step coefficient `c`, for an isotropic `Sigma` (which takes the two-evaluation
+    /// path) and for a random one (which must not).
+    #[test]
+    fn weights_match_the_cost_model_bit_for_bit() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x3c6e_f372_fe94_f82b);
+        let mut isotropic = Mat6::zeros();
+        for i in 0..3 {
+            isotropic[(i, i)] = 4e-4;
+            isotropic[(i + 3, i + 3)] = 1e-6;
+        }
+        let a = Mat6::from_fn(|_, _| rng.random_range(-1e-2..1e-2));
+        let anisotropic = a * a.transpose() + Mat6::identity() * 1e-6;
+        for (sigma, symmetric) in [(isotropic, true), (anisotropic, false)] {
+            let model = CostModel::new(0.9, sigma, Mat6::identity(), Mat6::identity() * 1e-3).expect("model");
+            let res = 0.25;
+            let table = StepTable::new(&model, res);
+            assert_eq!(table.symmetric, symmetric, "symmetry detected wrongly");
+            for _ in 0..2000 {
+                let (tx, ty) = (rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
+                let (alpha, beta) = (rng.random_range(0.0..3.0), rng.random_range(0.0..2.0));
+                let w = table.weights(tx, ty, alpha, beta);
+                for (k, &wk) in w.iter().enumerate() {
+                    let c = model.step_coefficient(k, tx, ty, res);
+                    assert_eq!(
+                        wk.to_bits(),
+                        (c * (alpha + beta * c)).to_bits(),
+                        "heading {k} at ({tx}, {ty})"
+                    );
+                    assert_eq!(table.coefficient(k, tx, ty).to_bits(), c.to_bits(), "heading {k}");
+                }
+            }
         }
     }
 }
