@@ -1,23 +1,23 @@
-//! The goal-directed lower bound `h` of the A* search, exact (admissible and consistent),
-//! so the first time the goal is settled its weight is the optimum, as in plain Dijkstra.
+//! The start-centred lower bounds `h` of the backward A* probes (from the goal towards the
+//! start): consistent for every move and 0 at the start, so every settled cell's weight
+//! is exact, as in plain Dijkstra, and the first time the start is settled its weight is
+//! the optimum.
 //!
 //! Every step weight is `c (alpha_v + beta_v c)` with `c = d_k a_k(t_v) >= 0`, and
 //! `alpha_v >= A`, `beta_v >= B >= 0` over the passable cells, so a step entering `v` by
 //! move `k` weighs at least `f(d_k a_k(t_v))` with `f(c) = A c + B c^2`, increasing.
 //! `a_k(t) = tr(W Ad S Ad^T) = |L^T (A0 + tx Ex + ty Ey) K|_F^2` (W = L L^T, S = K K^T) is a
-//! convex quadratic in `t`, so its least value over any box of cells is computed exactly.
+//! convex quadratic in `t`, growing with the distance from the start.
 //!
-//! Two consistent bounds, combined by `max` (which stays consistent):
-//! - **Rings around the goal.** The `j`-th step before the goal enters a cell within
-//!   Chebyshev distance `j` of the goal. With `g(r)` the least step weight over the box of
-//!   Chebyshev radius `r` around the goal, a cell at Chebyshev distance `n` needs at least
-//!   `G(n) = g(0) + ... + g(n-1)`. Consistency: a neighbour `v` of `u` has
-//!   `n_u <= n_v + 1`, so `G(n_u) <= G(n_v) + g(n_v) <= G(n_v) + w(u, v)`. This is the
-//!   bound that sees the growth of `a` with the distance from the start.
-//! - **Octile.** With `L_o`, `L_d` the least orthogonal and diagonal step weights over the
-//!   whole grid, any path covering `(dx, dy)` has `n_o + n_d >= max` and
-//!   `n_o + 2 n_d >= dx + dy`; the least of `L_o n_o + L_d n_d` over that region is at one
-//!   of its three vertices, and one step changes the constraints by at most one step's worth.
+//! Two bounds, each consistent on its own ([`StartBound`] evaluates one or the other):
+//! - **Rings** around the start: the octile level of a cell and the least step
+//!   coefficient beyond each level, priced with the grid's least belief values. The hull's
+//!   end probes use it (see [`StartBound::prepare_rings`] for why).
+//! - **The terrain lattice** ([`TerrainBlocks`]): per-block densities from the belief, an
+//!   8-connected search over the block corners and a fan interpolant. The surrogate probe
+//!   uses it alone: it prices each block by its own belief, and on the bench's 800 x 800
+//!   map the max of both bounds settled 101 648 cells against 101 348 with the lattice
+//!   alone, and evaluating both cost 4.7M instructions more per probe.
 //!
 //! Rounding: the bound is scaled by `1 - 1e-6`, which keeps it consistent and leaves a
 //! slack of `1e-6` of a step weight to absorb the rounding of the sums (about `1e-16` of
@@ -170,18 +170,17 @@ impl StartBound {
         }
     }
 
-    /// Fills the per-probe tables for weights bounded below by `A c + B c^2` over the
-    /// whole grid (`lower`) and by `c (alpha + beta c)` with `(alpha, beta) =
-    /// coefficients(least)` over each terrain block's neighbourhood, `least` the block's
-    /// least mean and variance ([`TerrainBlocks`], prepared for this plan). `coefficients`
-    /// must be non-decreasing in the mean and the variance (every weighting's is).
+    /// Fills the per-probe tables of the terrain lattice for weights bounded below by
+    /// `c (alpha + beta c)` with `(alpha, beta) = coefficients(least)` over each terrain
+    /// block's neighbourhood, `least` the block's least mean and variance
+    /// ([`TerrainBlocks`], prepared for this plan). `coefficients` must be non-decreasing in
+    /// the mean and the variance (every weighting's is). The probe's bound is then the
+    /// lattice alone (see the module docs).
     pub(crate) fn prepare(
         &mut self,
-        lower: (f64, f64),
         blocks: &mut TerrainBlocks,
         coefficients: impl Fn(BeliefCell) -> (f64, f64),
     ) {
-        self.prepare_rings(lower);
         blocks.solve_lattice(self.res, coefficients, &mut self.potential, &mut self.centre);
         self.lattice_on = true;
     }
@@ -224,9 +223,16 @@ impl StartBound {
         self.lattice_on = other.lattice_on;
     }
 
-    /// The bound at cell `(x, y)`.
+    /// The bound at cell `(x, y)`: the terrain lattice's for a probe prepared with it
+    /// ([`StartBound::prepare`]), else the rings' ([`StartBound::prepare_rings`]).
     #[inline(always)]
     pub(crate) fn eval(&self, x: u32, y: u32) -> f64 {
+        if self.lattice_on { self.lattice(x, y) } else { self.rings(x, y) }
+    }
+
+    /// The ring bound at cell `(x, y)`.
+    #[inline(always)]
+    fn rings(&self, x: u32, y: u32) -> f64 {
         let dx = x.abs_diff(self.start.0);
         let dy = y.abs_diff(self.start.1);
         let (hi, lo) = if dx > dy { (dx, dy) } else { (dy, dx) };
@@ -235,8 +241,7 @@ impl StartBound {
         // usize is a branchy sequence).
         let j = (phi as u32 as usize).min(self.levels - 1);
         let (prefix, slope) = self.sums[j];
-        let rings = prefix + (phi - j as f64) * slope;
-        if self.lattice_on { rings.max(self.lattice(x, y)) } else { rings }
+        prefix + (phi - j as f64) * slope
     }
 
     /// The terrain lattice's bound at cell `(x, y)`: the linear interpolation, at the cell's
@@ -378,7 +383,7 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 /// table is non-decreasing in the radius and `v` is no nearer the start than the cells
 /// `m` was read for), the coefficients are non-decreasing in the belief, and `d_k >= res`.
 /// Integrating along the segment, `P(v) - P(u) <= (d_k / res)` times that, which is
-/// `w(u, v)`. `P = 0` at the start, and the max of two consistent bounds is consistent.
+/// `w(u, v)`, and `P = 0` at the start.
 ///
 /// **Why a fan.** The lattice distance from a point grows like the octile norm, a cone
 /// with ridges along the diagonals through the start; a bilinear interpolant of such

@@ -636,9 +636,7 @@ impl RoverPlanner {
         // The terrain lattice guides the surrogate probe; the hull's end probes keep the
         // ring bound alone (see `StartBound::prepare_rings`).
         if record == Record::Nothing {
-            self.sums.prepare(weighting.lower_coefficients(least), &mut self.blocks, |c| {
-                weighting.coefficients(c)
-            });
+            self.sums.prepare(&mut self.blocks, |c| weighting.coefficients(c));
         } else {
             self.sums.prepare_rings(weighting.lower_coefficients(least));
         }

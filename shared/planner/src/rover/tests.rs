@@ -85,7 +85,7 @@ fn astar_equals_plain_dijkstra() {
     let plain_weight = |search: &mut Search, weighting: Weighting| {
         let mut zero = StartBound::new(&grid);
         zero.prepare_plan(&grid, &m, q.start);
-        zero.prepare((0.0, 0.0), &mut TerrainBlocks::new(&grid), |_| (0.0, 0.0));
+        zero.prepare(&mut TerrainBlocks::new(&grid), |_| (0.0, 0.0));
         let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
         (w, search.settled)
     };
@@ -95,7 +95,13 @@ fn astar_equals_plain_dijkstra() {
         (Weighting::Lambda(0.0), Record::Mean),
         (Weighting::VarianceOnly, Record::Var),
     ] {
-        sums.prepare(weighting.lower_coefficients(&least), &mut blocks, |c| weighting.coefficients(c));
+        // As the planner: the lattice for probes that record nothing, the rings for the
+        // hull's end probes.
+        if record == Record::Nothing {
+            sums.prepare(&mut blocks, |c| weighting.coefficients(c));
+        } else {
+            sums.prepare_rings(weighting.lower_coefficients(&least));
+        }
         let with_bound = search.backward(&q, weighting, &sums, record).expect("reachable");
         let guided = search.settled;
         let path = read_backward(&search, &q, &grid);
@@ -301,8 +307,9 @@ fn segment_bound_is_valid_and_tighter_than_the_corner() {
     assert!(tighter > 0, "the refined corner never tightened the bound");
 }
 
-/// The backward probes' start-centred bound (rings and terrain lattice) is consistent for
-/// every legal move of every weighting, zero at the start, and the lattice tightens it:
+/// The backward probes' start-centred bounds (the rings, and the terrain lattice) are each
+/// consistent for every legal move of every weighting and zero at the start, and the
+/// lattice is tighter than the rings on many cells:
 /// on odd-sized grids (partial edge blocks), with hazard disks and a walled-in pocket
 /// (lattice corners the start cannot reach), for starts in the middle, at an edge and in a
 /// corner. Consistency is checked without tolerance (the bound's scale leaves the slack).
@@ -369,15 +376,11 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                 Weighting::Lambda(4.0),
                 Weighting::VarianceOnly,
             ] {
-                bound.prepare(weighting.lower_coefficients(&least), &mut blocks, |c| {
-                    weighting.coefficients(c)
-                });
-                rings_only.prepare(
-                    weighting.lower_coefficients(&least),
-                    &mut TerrainBlocks::new(&grid),
-                    |_| (0.0, 0.0),
-                );
-                assert_eq!(bound.eval(sx, sy), 0.0, "{weighting:?}: the bound at the start");
+                bound.prepare(&mut blocks, |c| weighting.coefficients(c));
+                rings_only.prepare_rings(weighting.lower_coefficients(&least));
+                for (name, b) in [("lattice", &bound), ("rings", &rings_only)] {
+                    assert_eq!(b.eval(sx, sy), 0.0, "{weighting:?}: the {name} bound at the start");
+                }
                 let (tsx, tsy) = (sx as f64, sy as f64);
                 for v in 0..grid.cells() as u32 {
                     if passable[v as usize] == 0 {
@@ -386,9 +389,7 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                     let (vx, vy) = grid.coords(v);
                     let (tx, ty) =
                         ((vx as f64 - tsx) * grid.resolution_m, (vy as f64 - tsy) * grid.resolution_m);
-                    let hv = bound.eval(vx, vy);
-                    assert!(hv >= rings_only.eval(vx, vy), "the max of both bounds");
-                    tighter += (hv > rings_only.eval(vx, vy) * 1.01) as usize;
+                    tighter += (bound.eval(vx, vy) > rings_only.eval(vx, vy) * 1.01) as usize;
                     let (alpha, beta) = weighting.coefficients(cells[v as usize]);
                     for (k, &(dx, dy)) in MOVES.iter().enumerate() {
                         // Cell v entered by move k from u = v - MOVES[k], legal if u's move k is.
@@ -402,12 +403,13 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                         }
                         let c = m.step_coefficient(k, tx, ty, grid.resolution_m);
                         let weight = c * (alpha + beta * c);
-                        let hu = bound.eval(ux as u32, uy as u32);
-                        assert!(
-                            hv - hu <= weight,
-                            "{weighting:?}, {w} x {h} from ({sx}, {sy}): move {k} into ({vx}, {vy}) weighs {weight:e}, the bound rises {:e}",
-                            hv - hu
-                        );
+                        for (name, b) in [("lattice", &bound), ("rings", &rings_only)] {
+                            let rise = b.eval(vx, vy) - b.eval(ux as u32, uy as u32);
+                            assert!(
+                                rise <= weight,
+                                "{name}, {weighting:?}, {w} x {h} from ({sx}, {sy}): move {k} into ({vx}, {vy}) weighs {weight:e}, the bound rises {rise:e}",
+                            );
+                        }
                     }
                 }
             }
