@@ -23,6 +23,8 @@
 //! slack of `1e-6` of a step weight to absorb the rounding of the sums (about `1e-16` of
 //! the bound), so the search stays exact.
 
+use wide::bytemuck::cast;
+use wide::{f32x4, i32x4};
 use wtm_belief::{BeliefCell, Grid};
 use wtm_geometry::TraceQuadratic;
 
@@ -269,6 +271,66 @@ impl StartBound {
 /// Side of a terrain block, cells (a power of two, so the lattice lookup is shifts).
 const BLOCK: u32 = 4;
 
+/// The lesser of two values by a select (no NaN branch, so loops stay branch-free; a NaN
+/// only ever comes from a belief the validation refuses).
+#[inline(always)]
+fn lo2(a: f32, b: f32) -> f32 {
+    if b < a { b } else { a }
+}
+
+/// [`lo2`] of `[mean, var]` pairs.
+#[inline(always)]
+fn lo_pair(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
+    [lo2(a[0], b[0]), lo2(a[1], b[1])]
+}
+
+/// The validation's accumulators over one plan's belief, fed by
+/// [`TerrainBlocks::scan_row`]: the least mean and variance over the passable cells, and
+/// whether any passable value is not finite. An impassable cell counts as `fill` (the
+/// start cell, passable and so checked too), which changes neither the least values nor
+/// the verdict. A finite `x` gives `x - x = 0`, a NaN or an infinity gives NaN, so the
+/// sums of `x - x` are 0 exactly when every passable value is finite; a least value
+/// below 0 flags a negative one.
+#[derive(Debug, Clone, Copy)]
+pub(crate) struct BeliefScan {
+    fill: f32x4,
+    fill_cell: BeliefCell,
+    /// Lanes `[mean, var, mean, var]`.
+    least: f32x4,
+    nonfinite: f32x4,
+}
+
+impl BeliefScan {
+    pub(crate) fn new(fill: BeliefCell) -> Self {
+        Self {
+            fill: f32x4::new([fill.mean, fill.var, fill.mean, fill.var]),
+            fill_cell: fill,
+            least: f32x4::splat(f32::INFINITY),
+            nonfinite: f32x4::splat(0.0),
+        }
+    }
+
+    /// Two cells, `[mean, var, mean, var]`.
+    #[inline(always)]
+    // `v - v` on purpose: it is the finiteness test (clippy's `eq_op` takes it for a typo).
+    #[allow(clippy::eq_op)]
+    fn fold(&mut self, v: f32x4) {
+        self.least = self.least.fast_min(v);
+        self.nonfinite += v - v;
+    }
+
+    /// One cell.
+    fn fold_one(&mut self, c: BeliefCell) {
+        self.fold(f32x4::new([c.mean, c.var, c.mean, c.var]));
+    }
+
+    /// `(least mean, least variance, whether a passable value is not finite)`.
+    pub(crate) fn result(&self) -> (f32, f32, bool) {
+        let (l, n) = (self.least.to_array(), self.nonfinite.to_array());
+        (lo2(l[0], l[2]), lo2(l[1], l[3]), n.iter().any(|&x| x != 0.0))
+    }
+}
+
 /// The weights of the fan interpolation at each cell of a block, row-major by the cell's
 /// offset in the block: `[corner (0, 0), (1, 0), (0, 1), (1, 1), centre]`. A cell centre
 /// at `(fx, fy)` (in block sides) lies in the triangle of the nearest block edge (on a
@@ -412,8 +474,8 @@ pub(crate) struct TerrainBlocks {
     least: Vec<BeliefCell>,
     /// Per plan, per block: a lower bound of the step coefficient over those cells.
     least_a: Vec<f64>,
-    /// Per plan scratch: one cell row's least values per block.
-    own: Vec<BeliefCell>,
+    /// Per plan scratch: one cell row's least `[mean, var]` per block.
+    own: Vec<[f32; 2]>,
     /// Per probe: each block's density `kappa`.
     density: Vec<f64>,
     /// The lattice search's heap, one `u128` per entry: the f64 distance's bits
@@ -441,14 +503,14 @@ impl TerrainBlocks {
             blocks_y: by,
             least: vec![inf; n],
             least_a: vec![0.0; n],
-            own: vec![inf; bx],
+            own: vec![[f32::INFINITY; 2]; bx],
             density: vec![0.0; n],
             heap: std::collections::BinaryHeap::with_capacity(8 * (bx + 1) * (by + 1) + 4),
             start_block: (0, 0),
         }
     }
 
-    /// Per plan, first: forgets the last plan's least values (then [`add_row`](Self::add_row)
+    /// Per plan, first: forgets the last plan's least values (then [`scan_row`](Self::scan_row)
     /// for every row, then [`finish_plan`](Self::finish_plan)). The rows are fed by the
     /// planner's validation pass, so the belief is read from memory once per plan, not twice
     /// (on 800 x 800 a separate pass cost about as much as the validation itself, ~1 ms).
@@ -456,36 +518,63 @@ impl TerrainBlocks {
         self.least.fill(BeliefCell { mean: f32::INFINITY, var: f32::INFINITY });
     }
 
-    /// Per plan: cell row `y` of the belief and the passability mask (`width` entries each).
-    /// The values may still be invalid (the caller validates the same row and drops the
-    /// plan, and with it these tables, if one is).
-    #[inline]
-    pub(crate) fn add_row(&mut self, y: usize, row: &[BeliefCell], mask: &[u8]) {
+    /// Per plan: cell row `y` of the belief and the passability mask (`width` entries each),
+    /// in one pass for both jobs: the validation's least values and finiteness test over
+    /// the row's passable cells go into `scan`, and each block's least values over its
+    /// passable cells and the one cell beside it on each side go into the blocks' table.
+    /// The values may still be invalid (the caller drops the plan, and with it these
+    /// tables, if one is).
+    ///
+    /// Four cells at a time in two `f32x4` vectors (the `wide` crate: SSE2 on x86-64,
+    /// plain arrays elsewhere): blends with the mask, lane-wise minima, and the block's
+    /// side cells carried from one group to the next. Measured against the scalar passes
+    /// it replaced (a validation fold, then a per-block scan), callgrind counted 8.5M
+    /// against 14.0M instructions for an 800 x 800 belief.
+    pub(crate) fn scan_row(&mut self, y: usize, row: &[BeliefCell], mask: &[u8], scan: &mut BeliefScan) {
         let (bx, by) = (self.blocks_x, self.blocks_y);
-        let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY };
-        let w = row.len();
         let b = BLOCK as usize;
-        let lo = |a: BeliefCell, b: BeliefCell| BeliefCell {
-            // Selects, not f32::min, so the loops have no NaN branches.
-            mean: if b.mean < a.mean { b.mean } else { a.mean },
-            var: if b.var < a.var { b.var } else { a.var },
-        };
+        let inf2 = [f32::INFINITY; 2];
+        let inf = f32x4::splat(f32::INFINITY);
         let row_ext = &mut self.own;
-        let at = |x: usize| if mask[x] != 0 { row[x] } else { inf };
-        // Per block of this row: the least values over its cells and the one cell beside
-        // it on each side.
-        for (i, (c, p)) in row.chunks(b).zip(mask.chunks(b)).enumerate() {
-            let mut m = inf;
-            for (c, &p) in c.iter().zip(p) {
-                m = lo(m, if p != 0 { *c } else { inf });
-            }
+        let (cells4, mask4) = (row.chunks_exact(4), mask.chunks_exact(4));
+        let (tail_cells, tail_mask) = (cells4.remainder(), mask4.remainder());
+        let full = row.len() / 4;
+        // Carried: the least values of the last group, its last cell and the one before's.
+        let (mut prev_min, mut prev_last, mut prev2_last) = (inf2, inf2, inf2);
+        for (i, (c, p)) in cells4.zip(mask4).enumerate() {
+            let a = f32x4::new([c[0].mean, c[0].var, c[1].mean, c[1].var]);
+            let d = f32x4::new([c[2].mean, c[2].var, c[3].mean, c[3].var]);
+            let (p0, p1, p2, p3) = (p[0] as i32, p[1] as i32, p[2] as i32, p[3] as i32);
+            // All ones in the lanes of impassable cells.
+            let off_a: f32x4 = cast(i32x4::new([p0, p0, p1, p1]).simd_eq(i32x4::ZERO));
+            let off_d: f32x4 = cast(i32x4::new([p2, p2, p3, p3]).simd_eq(i32x4::ZERO));
+            scan.fold(off_a.bitselect(scan.fill, a));
+            scan.fold(off_d.bitselect(scan.fill, d));
+            let (a, d) = (off_a.bitselect(inf, a).to_array(), off_d.bitselect(inf, d).to_array());
+            let m = [lo2(a[0], d[0]), lo2(a[1], d[1]), lo2(a[2], d[2]), lo2(a[3], d[3])];
             if i > 0 {
-                m = lo(m, at(i * b - 1));
+                row_ext[i - 1] = lo_pair(lo_pair(prev_min, prev2_last), [a[0], a[1]]);
             }
-            if (i + 1) * b < w {
-                m = lo(m, at((i + 1) * b));
+            prev2_last = prev_last;
+            prev_last = [d[2], d[3]];
+            prev_min = lo_pair([m[0], m[1]], [m[2], m[3]]);
+        }
+        // A partial last block (width not a multiple of 4), cell by cell.
+        let mut tail_min = inf2;
+        let mut tail_first = inf2;
+        for (j, (c, &p)) in tail_cells.iter().zip(tail_mask).enumerate() {
+            scan.fold_one(if p != 0 { *c } else { scan.fill_cell });
+            let v = if p != 0 { [c.mean, c.var] } else { inf2 };
+            tail_min = lo_pair(tail_min, v);
+            if j == 0 {
+                tail_first = v;
             }
-            row_ext[i] = m;
+        }
+        if full > 0 {
+            row_ext[full - 1] = lo_pair(lo_pair(prev_min, prev2_last), tail_first);
+        }
+        if !tail_cells.is_empty() {
+            row_ext[full] = lo_pair(tail_min, prev_last);
         }
         // The row belongs to its block row, and to the one above or below if it borders it.
         let own = y / b;
@@ -495,8 +584,8 @@ impl TerrainBlocks {
             (y % b == b - 1 && own + 1 < by).then_some(own + 1),
         ];
         for r in others.into_iter().flatten() {
-            for (l, &e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
-                *l = lo(*l, e);
+            for (l, e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
+                *l = BeliefCell { mean: lo2(l.mean, e[0]), var: lo2(l.var, e[1]) };
             }
         }
     }
@@ -537,8 +626,9 @@ impl TerrainBlocks {
     ) {
         self.begin_plan();
         let w = grid.width as usize;
+        let mut scan = BeliefScan::new(cells[0]);
         for (y, (row, mask)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
-            self.add_row(y, row, mask);
+            self.scan_row(y, row, mask, &mut scan);
         }
         self.finish_plan(grid, rings);
     }
@@ -733,6 +823,81 @@ mod fan_tests {
                 + w[4] * plane(0.5, 0.5);
             assert!((v - plane(fx, fy)).abs() < 1e-12, "cell {i}: {v} against {}", plane(fx, fy));
             assert!(w.iter().all(|&x| x >= 0.0), "cell {i}: a negative weight {w:?}");
+        }
+    }
+}
+
+#[cfg(test)]
+mod scan_tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+    use wtm_belief::{BeliefCell, Grid};
+
+    use super::{BLOCK, BeliefScan, TerrainBlocks};
+
+    /// The one-pass row scan gives, for every block, the least mean and variance over the
+    /// passable cells within one cell of it, and over the whole grid the least passable
+    /// values and the finiteness verdict, as a direct scan does: on widths with and without
+    /// a partial last block, narrower than one block too, with impassable cells holding
+    /// garbage (NaN, negative) that must be ignored.
+    #[test]
+    fn row_scan_matches_a_direct_scan() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x1f83_d9ab_fb41_bd6b);
+        for (w, h) in [(37u32, 23u32), (64, 9), (3, 11), (1, 5), (41, 1), (8, 8)] {
+            let grid = Grid::new(w, h, 0.5).expect("grid");
+            let n = grid.cells();
+            let mut passable: Vec<u8> = (0..n).map(|_| rng.random_range(0..5u8).min(1)).collect();
+            passable[0] = 1;
+            let cells: Vec<BeliefCell> = (0..n)
+                .map(|i| {
+                    if passable[i] == 0 && rng.random_range(0..3) == 0 {
+                        BeliefCell { mean: f32::NAN, var: -1.0 }
+                    } else {
+                        BeliefCell { mean: rng.random_range(0.0..3.0), var: rng.random_range(0.0..2.0) }
+                    }
+                })
+                .collect();
+            let mut blocks = TerrainBlocks::new(&grid);
+            blocks.begin_plan();
+            let mut scan = BeliefScan::new(cells[0]);
+            for (y, (row, mask)) in
+                cells.chunks_exact(w as usize).zip(passable.chunks_exact(w as usize)).enumerate()
+            {
+                blocks.scan_row(y, row, mask, &mut scan);
+            }
+            let on = |i: usize| passable[i] != 0;
+            let lm = (0..n).filter(|&i| on(i)).map(|i| cells[i].mean).fold(f32::INFINITY, f32::min);
+            let lv = (0..n).filter(|&i| on(i)).map(|i| cells[i].var).fold(f32::INFINITY, f32::min);
+            assert_eq!(scan.result(), (lm, lv, false), "{w} x {h}: the validation's least values");
+            let b = BLOCK as i64;
+            for by in 0..blocks.blocks_y {
+                for bx in 0..blocks.blocks_x {
+                    let (mut m, mut v) = (f32::INFINITY, f32::INFINITY);
+                    for y in (by as i64 * b - 1).max(0)..((by as i64 + 1) * b + 1).min(h as i64) {
+                        for x in (bx as i64 * b - 1).max(0)..((bx as i64 + 1) * b + 1).min(w as i64) {
+                            let i = (y * w as i64 + x) as usize;
+                            if on(i) {
+                                m = m.min(cells[i].mean);
+                                v = v.min(cells[i].var);
+                            }
+                        }
+                    }
+                    let got = blocks.least[by * blocks.blocks_x + bx];
+                    assert_eq!((got.mean, got.var), (m, v), "{w} x {h}: block ({bx}, {by})");
+                }
+            }
+            // A passable non-finite value is flagged.
+            let mut bad = cells.clone();
+            let i = (0..n).rev().find(|&i| on(i)).expect("a passable cell");
+            bad[i].var = f32::INFINITY;
+            let mut scan = BeliefScan::new(bad[0]);
+            blocks.begin_plan();
+            for (y, (row, mask)) in
+                bad.chunks_exact(w as usize).zip(passable.chunks_exact(w as usize)).enumerate()
+            {
+                blocks.scan_row(y, row, mask, &mut scan);
+            }
+            assert!(scan.result().2, "{w} x {h}: an infinite variance at cell {i} went unseen");
         }
     }
 }

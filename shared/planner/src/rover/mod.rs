@@ -41,7 +41,7 @@ mod search;
 use wtm_belief::{BeliefCell, Grid};
 
 use crate::cost::{CostModel, MOVES, PathCost};
-use bound::{StartBound, TerrainBlocks};
+use bound::{BeliefScan, StartBound, TerrainBlocks};
 use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 
 /// Default cap on the `lambda` probes of one hull search (besides its two end probes and
@@ -553,57 +553,19 @@ impl RoverPlanner {
             let (x, y) = g.centre(ix, iy);
             return Err(RoverError::GoalKeepOut { ix, iy, x, y });
         }
-        // One branch-free pass over the grid, written so it vectorises (8 cells at a time,
-        // one accumulator per lane; `if a < b` selects map to packed min instructions,
-        // unlike `f32::min` with its NaN rule): the least mean and variance over the
-        // passable cells, and whether any passable cell is invalid (NaN, infinite or
-        // negative). An impassable cell counts as a copy of the start cell (passable,
-        // checked above), which changes neither the least values nor the verdict and
-        // costs one select per value instead of two. A finite `x` gives `x - x = 0`, a NaN
-        // or an infinity gives NaN, so the sums of `x - x` are 0 exactly when every
-        // passable value is finite; a least value below 0 flags a negative one. Only on
-        // that error path is the grid scanned again to name the first bad cell.
-        const LANES: usize = 8;
-        let fill = cells[start as usize];
-        let mut lo = [[f32::INFINITY; 2]; LANES];
-        let mut nonfinite = [[0.0f32; 2]; LANES];
-        // `x - x` on purpose: it is the finiteness test (clippy's `eq_op` takes it for a typo).
-        #[allow(clippy::eq_op)]
-        let mut fold = |lane: usize, c: &BeliefCell, p: u8| {
-            let on = p != 0;
-            let m = if on { c.mean } else { fill.mean };
-            let v = if on { c.var } else { fill.var };
-            let l = &mut lo[lane];
-            l[0] = if m < l[0] { m } else { l[0] };
-            l[1] = if v < l[1] { v } else { l[1] };
-            nonfinite[lane][0] += m - m;
-            nonfinite[lane][1] += v - v;
-        };
-        // Row by row, so the terrain blocks take each row while it is in the cache (one read
-        // of the belief per plan for both).
+        // One pass over the grid for the validation and the terrain blocks (see
+        // `TerrainBlocks::scan_row`), row by row, so the belief is read from memory once per
+        // plan: the least mean and variance over the passable cells, and whether any
+        // passable cell is invalid (NaN, infinite or negative). Only on that error path is
+        // the grid scanned again to name the first bad cell.
         let w = width as usize;
+        let mut scan = BeliefScan::new(cells[start as usize]);
         self.blocks.begin_plan();
         for (y, (row, mrow)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
-            let (cell_chunks, mask_chunks) = (row.chunks_exact(LANES), mrow.chunks_exact(LANES));
-            let tail = cell_chunks.remainder().iter().zip(mask_chunks.remainder());
-            for (c, p) in cell_chunks.zip(mask_chunks) {
-                for lane in 0..LANES {
-                    fold(lane, &c[lane], p[lane]);
-                }
-            }
-            for (c, &p) in tail {
-                fold(0, c, p);
-            }
-            self.blocks.add_row(y, row, mrow);
+            self.blocks.scan_row(y, row, mrow, &mut scan);
         }
-        let (mut mean_lo, mut var_lo) = (f32::INFINITY, f32::INFINITY);
-        let mut bad = false;
-        for (l, n) in lo.iter().zip(&nonfinite) {
-            mean_lo = mean_lo.min(l[0]);
-            var_lo = var_lo.min(l[1]);
-            bad |= n[0] != 0.0 || n[1] != 0.0;
-        }
-        bad |= mean_lo < 0.0 || var_lo < 0.0;
+        let (mean_lo, var_lo, nonfinite) = scan.result();
+        let bad = nonfinite || mean_lo < 0.0 || var_lo < 0.0;
         if bad {
             let found = cells.iter().zip(passable).position(|(c, &p)| {
                 p != 0 && !(c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX)
