@@ -23,14 +23,15 @@
 //!   holds even if the probe budget runs out.
 //!
 //! Each probe is an exact A* search (see `search`): the surrogate probe and the two hull
-//! end probes run **backward** from the goal, guided by a start-centred bound, the larger
-//! of an octile-level ring bound and a terrain lattice that sees the belief block by block
-//! (the cheap part of every path is near the start, where such a bound errs least); the
-//! end probes record their exact weights to the goal, and every hull probe then runs
-//! forward guided by `h_M + lambda h_V` from them (admissible and consistent: proofs in
-//! `search::HullBound` and `bound::StartBound`). The queue is an exact circular bucket
-//! queue with intrusive lists and an overflow list for far keys. The reported cost is always recomputed from the path with
-//! [`CostModel::evaluate_path`].
+//! end probes run **backward** from the goal, guided by a start-centred bound (the cheap
+//! part of every path is near the start, where such a bound errs least): for the surrogate
+//! probe a terrain lattice that sees the belief block by block, for the end probes an
+//! octile-level ring bound; the end probes record their exact weights to the goal, and
+//! every hull probe then runs forward guided by `h_M + lambda h_V` from them (admissible
+//! and consistent: proofs in `search::HullBound`, `bound::StartBound` and
+//! `bound::TerrainBlocks`). The queue is an exact circular bucket queue with intrusive
+//! lists and an overflow list for far keys. The reported cost is always recomputed from
+//! the path with [`CostModel::evaluate_path`].
 //!
 //! Allocation: [`RoverPlanner::new`] allocates every buffer; [`RoverPlanner::plan`]
 //! allocates nothing.
