@@ -464,7 +464,9 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 /// 1) (h / B + 1)` corners (40 401 on 800 x 800) and one pass over the blocks for their
 /// centres. `B = 4` was measured best on the bench with the 4-connected lattice: with
 /// `B = 2` the probe settled 131 232 cells but the lattice cost more than it saved; with
-/// `B = 8` it settled 198 057.
+/// `B = 8` it settled 198 057. For the fan lattice a scratch evaluation on the same map
+/// gave 76 475 settled cells with `B = 2` (for four times the corners) and 143 499 with
+/// `B = 8`.
 #[derive(Debug, Clone)]
 pub(crate) struct TerrainBlocks {
     blocks_x: usize,
@@ -527,9 +529,11 @@ impl TerrainBlocks {
     ///
     /// Four cells at a time in two `f32x4` vectors (the `wide` crate: SSE2 on x86-64,
     /// plain arrays elsewhere): blends with the mask, lane-wise minima, and the block's
-    /// side cells carried from one group to the next. Measured against the scalar passes
-    /// it replaced (a validation fold, then a per-block scan), callgrind counted 8.5M
-    /// against 14.0M instructions for an 800 x 800 belief.
+    /// side cells carried from one group to the next. Against the scalar passes it replaced
+    /// (a validation fold, then a per-block scan) callgrind counted ~10M against ~20M
+    /// instructions per 800 x 800 plan; the bench's time did not change measurably (the
+    /// pass is bound by reading the 5.8 MB of belief and mask), but a slower core would see
+    /// the instructions.
     pub(crate) fn scan_row(&mut self, y: usize, row: &[BeliefCell], mask: &[u8], scan: &mut BeliefScan) {
         let (bx, by) = (self.blocks_x, self.blocks_y);
         let b = BLOCK as usize;
