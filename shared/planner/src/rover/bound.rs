@@ -271,6 +271,37 @@ impl StartBound {
 /// Side of a terrain block, cells (a power of two, so the lattice lookup is shifts).
 const BLOCK: u32 = 4;
 
+/// An entry of the lattice search's heap: a distance's bits (order-preserving for
+/// distances >= 0) and its corner, ordered (and equal) by the distance alone, least first,
+/// so entries compare in one integer comparison: the order among equal distances does not
+/// change the distances found. `std`'s heap of packed `u128` entries, compared in two,
+/// counted 1.6M instructions more per 800 x 800 probe.
+#[derive(Debug, Clone, Copy)]
+struct LatticeEntry {
+    key: u64,
+    corner: u32,
+}
+
+impl PartialEq for LatticeEntry {
+    fn eq(&self, other: &Self) -> bool {
+        self.key == other.key
+    }
+}
+
+impl Eq for LatticeEntry {}
+
+impl Ord for LatticeEntry {
+    fn cmp(&self, other: &Self) -> std::cmp::Ordering {
+        other.key.cmp(&self.key)
+    }
+}
+
+impl PartialOrd for LatticeEntry {
+    fn partial_cmp(&self, other: &Self) -> Option<std::cmp::Ordering> {
+        Some(self.cmp(other))
+    }
+}
+
 /// The lesser of two values by a select (no NaN branch, so loops stay branch-free; a NaN
 /// only ever comes from a belief the validation refuses).
 #[inline(always)]
@@ -480,12 +511,10 @@ pub(crate) struct TerrainBlocks {
     own: Vec<[f32; 2]>,
     /// Per probe: each block's density `kappa`.
     density: Vec<f64>,
-    /// The lattice search's heap, one `u128` per entry: the f64 distance's bits
-    /// (order-preserving for distances >= 0) above the corner index, so entries compare in
-    /// one integer comparison and in exact distance order. Capacity for every push it can
-    /// make: each corner is expanded once (an entry is live only while its distance is the
-    /// corner's), so at most four pushes per corner, plus the four sources.
-    heap: std::collections::BinaryHeap<std::cmp::Reverse<u128>>,
+    /// The lattice search's heap ([`LatticeEntry`]). Capacity for every push it can make:
+    /// each corner is expanded once (an entry is live only while its distance is the
+    /// corner's), so at most eight pushes per corner, plus the four sources.
+    heap: std::collections::BinaryHeap<LatticeEntry>,
     /// Per plan: the block of the start cell.
     start_block: (usize, usize),
 }
@@ -647,7 +676,6 @@ impl TerrainBlocks {
         potential: &mut [f64],
         centre: &mut [f64],
     ) {
-        use std::cmp::Reverse;
         for ((d, &l), &a) in self.density.iter_mut().zip(&self.least).zip(&self.least_a) {
             *d = if l.mean.is_finite() {
                 let (alpha, beta) = coefficients(l);
@@ -668,14 +696,14 @@ impl TerrainBlocks {
         };
         let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
         // An entry whose distance is not the corner's current one is stale.
-        let entry = |d: f64, p: usize| (d.to_bits() as u128) << 32 | p as u128;
+        let entry = |d: f64, p: usize| LatticeEntry { key: d.to_bits(), corner: p as u32 };
         let (sx, sy) = self.start_block;
         for (x, y) in [(sx, sy), (sx + 1, sy), (sx, sy + 1), (sx + 1, sy + 1)] {
             potential[y * cx + x] = 0.0;
-            self.heap.push(Reverse(entry(0.0, y * cx + x)));
+            self.heap.push(entry(0.0, y * cx + x));
         }
-        while let Some(Reverse(e)) = self.heap.pop() {
-            let (p, d) = ((e & 0xffff_ffff) as usize, f64::from_bits((e >> 32) as u64));
+        while let Some(e) = self.heap.pop() {
+            let (p, d) = (e.corner as usize, f64::from_bits(e.key));
             if d != potential[p] {
                 continue;
             }
@@ -701,7 +729,7 @@ impl TerrainBlocks {
                     let nd = d + k;
                     if nd < potential[q] {
                         potential[q] = nd;
-                        self.heap.push(Reverse(entry(nd, q)));
+                        self.heap.push(entry(nd, q));
                     }
                 }
             }
