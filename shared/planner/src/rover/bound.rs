@@ -108,8 +108,6 @@ pub(crate) struct StartBound {
     /// Per probe: the value at each block's centre, the apex of its four fan triangles
     /// (see [`TerrainBlocks`]), `blocks_x x blocks_y`, row-major.
     centre: Vec<f64>,
-    /// Blocks per lattice row, `blocks_x`.
-    blocks_x: usize,
     /// Corners per lattice row, `blocks_x + 1`.
     corners_x: usize,
     /// Whether this probe's bound includes the lattice ([`StartBound::prepare`]) or is the
@@ -132,7 +130,6 @@ impl StartBound {
             start: (0, 0),
             potential: vec![0.0; (bx + 1) * (by + 1)],
             centre: vec![0.0; bx * by],
-            blocks_x: bx,
             corners_x: bx + 1,
             lattice_on: false,
         }
@@ -220,7 +217,6 @@ impl StartBound {
             self.potential.copy_from_slice(&other.potential);
             self.centre.copy_from_slice(&other.centre);
         }
-        self.blocks_x = other.blocks_x;
         self.corners_x = other.corners_x;
         self.lattice_on = other.lattice_on;
     }
@@ -257,7 +253,7 @@ impl StartBound {
         let pot = &self.potential;
         let (p00, p10) = (pot[p], pot[p + 1]);
         let (p01, p11) = (pot[p + self.corners_x], pot[p + self.corners_x + 1]);
-        let m = self.centre[by * self.blocks_x + bx];
+        let m = self.centre[by * (self.corners_x - 1) + bx];
         t[0] * p00 + t[1] * p10 + t[2] * p01 + t[3] * p11 + t[4] * m
     }
 
@@ -324,9 +320,8 @@ fn lo_pair(a: [f32; 2], b: [f32; 2]) -> [f32; 2] {
 /// below 0 flags a negative one.
 #[derive(Debug, Clone, Copy)]
 pub(crate) struct BeliefScan {
+    /// Lanes `[mean, var, mean, var]`, like the two below.
     fill: f32x4,
-    fill_cell: BeliefCell,
-    /// Lanes `[mean, var, mean, var]`.
     least: f32x4,
     nonfinite: f32x4,
 }
@@ -335,7 +330,6 @@ impl BeliefScan {
     pub(crate) fn new(fill: BeliefCell) -> Self {
         Self {
             fill: f32x4::new([fill.mean, fill.var, fill.mean, fill.var]),
-            fill_cell: fill,
             least: f32x4::splat(f32::INFINITY),
             nonfinite: f32x4::splat(0.0),
         }
@@ -348,11 +342,6 @@ impl BeliefScan {
     fn fold(&mut self, v: f32x4) {
         self.least = self.least.fast_min(v);
         self.nonfinite += v - v;
-    }
-
-    /// One cell.
-    fn fold_one(&mut self, c: BeliefCell) {
-        self.fold(f32x4::new([c.mean, c.var, c.mean, c.var]));
     }
 
     /// `(least mean, least variance, whether a passable value is not finite)`.
@@ -596,7 +585,7 @@ impl TerrainBlocks {
         let mut tail_min = inf2;
         let mut tail_first = inf2;
         for (j, (c, &p)) in tail_cells.iter().zip(tail_mask).enumerate() {
-            scan.fold_one(if p != 0 { *c } else { scan.fill_cell });
+            scan.fold(if p != 0 { f32x4::new([c.mean, c.var, c.mean, c.var]) } else { scan.fill });
             let v = if p != 0 { [c.mean, c.var] } else { inf2 };
             tail_min = lo_pair(tail_min, v);
             if j == 0 {
@@ -734,6 +723,10 @@ impl TerrainBlocks {
                 }
             }
         }
+        // Scaled by `SCALE` (an unreached corner stays infinite until the end).
+        for p in potential.iter_mut() {
+            *p *= SCALE;
+        }
         // Each block's centre: the largest value in the four intervals that keep its fan
         // triangles within its density (never empty, see the type's docs), from the
         // potentials and densities both scaled by `SCALE`, so the slack that absorbs
@@ -744,20 +737,19 @@ impl TerrainBlocks {
         // (its corners are the sources), so the bound is 0 on it, and at the start.
         let start = sy * bx + sx;
         for (i, c) in centre.iter_mut().enumerate() {
-            let (x, y) = (i % bx, i / bx);
-            let p = y * cx + x;
-            let (p00, p10, p01, p11) =
-                (potential[p], potential[p + 1], potential[p + cx], potential[p + cx + 1]);
+            let p = (i / bx) * cx + i % bx;
+            let corners = [potential[p], potential[p + 1], potential[p + cx], potential[p + cx + 1]];
             let k = SCALE * density[i];
-            *c = if k < f64::INFINITY && p00 < f64::INFINITY && i != start {
-                let (p00, p10, p01, p11) = (SCALE * p00, SCALE * p10, SCALE * p01, SCALE * p11);
-                fan_centre_interval([p00, p10, p01, p11], side * k).1
+            *c = if k < f64::INFINITY && corners[0] < f64::INFINITY && i != start {
+                fan_centre_interval(corners, side * k).1
             } else {
                 0.0
             };
         }
         for p in potential.iter_mut() {
-            *p = if *p < f64::INFINITY { SCALE * *p } else { 0.0 };
+            if *p == f64::INFINITY {
+                *p = 0.0;
+            }
         }
     }
 }

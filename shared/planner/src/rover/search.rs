@@ -270,21 +270,17 @@ impl StepTable {
     /// `c_k (alpha + beta c_k)` with `c_k = d_k a_k(tx, ty)`, for every move `k`.
     #[inline(always)]
     fn weights(&self, tx: f64, ty: f64, alpha: f64, beta: f64) -> [f64; 8] {
-        let c = &self.c;
+        let weight = |k: usize| {
+            let ck = self.coefficient(k, tx, ty);
+            ck * (alpha + beta * ck)
+        };
         if self.symmetric {
-            let [orthogonal, diagonal] = std::array::from_fn(|k| {
-                let a =
-                    c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
-                let ck = self.d[k] * a;
-                ck * (alpha + beta * ck)
-            });
+            let (orthogonal, diagonal) = (weight(0), weight(1));
             return [orthogonal, diagonal, orthogonal, diagonal, orthogonal, diagonal, orthogonal, diagonal];
         }
         let mut out = [0.0; 8];
-        for k in 0..8 {
-            let a = c[0][k] + tx * (c[1][k] + c[3][k] * tx + c[4][k] * ty) + ty * (c[2][k] + c[5][k] * ty);
-            let ck = self.d[k] * a;
-            out[k] = ck * (alpha + beta * ck);
+        for (k, o) in out.iter_mut().enumerate() {
+            *o = weight(k);
         }
         out
     }
