@@ -298,6 +298,189 @@ impl PartialOrd for LatticeEntry {
     }
 }
 
+/// The terrain lattice's graph for one probe: the block corners, 8-connected, with the
+/// edge weights of [`TerrainBlocks`] (a side `B min(kappa)` of the blocks beside it, a
+/// diagonal `sqrt 2 B kappa` of the block it crosses; no edge beside or across blocks of
+/// infinite density only).
+struct Lattice<'a> {
+    density: &'a [f64],
+    bx: usize,
+    by: usize,
+    side: f64,
+    diagonal: f64,
+}
+
+impl Lattice<'_> {
+    /// Calls `f(q, w)` for each finite edge from corner `p` to `q`, in a fixed order.
+    #[inline(always)]
+    fn for_each_edge(&self, p: usize, mut f: impl FnMut(usize, f64)) {
+        let (bx, by, density) = (self.bx, self.by, self.density);
+        let cx = bx + 1;
+        // Out of range (including "x - 1" of corner 0, made huge by wrapping_sub) reads as
+        // no block: infinite density, so no edge is taken there and no range test is needed.
+        let block = |x: usize, y: usize| -> f64 {
+            if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
+        };
+        let (x, y) = (p % cx, p / cx);
+        // The blocks around corner (x, y): south-west (x - 1, y - 1), south-east
+        // (x, y - 1), north-west (x - 1, y), north-east (x, y).
+        let (xm, ym) = (x.wrapping_sub(1), y.wrapping_sub(1));
+        let (sw, se, nw, ne) = (block(xm, ym), block(x, ym), block(xm, y), block(x, y));
+        let (side, diagonal) = (self.side, self.diagonal);
+        let moves = [
+            // Along a block side, between the two blocks beside it ...
+            (p + 1, side * se.min(ne)),
+            (p.wrapping_sub(1), side * sw.min(nw)),
+            (p + cx, side * nw.min(ne)),
+            (p.wrapping_sub(cx), side * sw.min(se)),
+            // ... and across a block, corner to corner.
+            (p + cx + 1, diagonal * ne),
+            (p.wrapping_sub(cx + 1), diagonal * sw),
+            (p.wrapping_sub(cx).wrapping_add(1), diagonal * se),
+            (p + cx - 1, diagonal * nw),
+        ];
+        for (q, w) in moves {
+            if w < f64::INFINITY {
+                f(q, w);
+            }
+        }
+    }
+}
+
+/// The lattice search with `std`'s binary heap: Dijkstra from the `sources` (distance 0),
+/// writing each corner's distance into `potential` (infinite where unreached). The
+/// fallback of [`LatticeBuckets`] for densities it cannot bucket, and its reference in the
+/// tests.
+fn lattice_dijkstra_heap(
+    heap: &mut std::collections::BinaryHeap<LatticeEntry>,
+    lattice: &Lattice<'_>,
+    sources: [usize; 4],
+    potential: &mut [f64],
+) {
+    heap.clear();
+    // An entry whose distance is not the corner's current one is stale.
+    let entry = |d: f64, p: usize| LatticeEntry { key: d.to_bits(), corner: p as u32 };
+    for p in sources {
+        potential[p] = 0.0;
+        heap.push(entry(0.0, p));
+    }
+    while let Some(e) = heap.pop() {
+        let (p, d) = (e.corner as usize, f64::from_bits(e.key));
+        if d != potential[p] {
+            continue;
+        }
+        lattice.for_each_edge(p, |q, w| {
+            let nd = d + w;
+            if nd < potential[q] {
+                potential[q] = nd;
+                heap.push(entry(nd, q));
+            }
+        });
+    }
+}
+
+/// Buckets of the lattice search's ring: a power of two, so the slot is a mask. It spans
+/// the largest edge weight when the densities differ by less than a factor of ~720
+/// (`2 sqrt 2 kappa_max / kappa_min + 3` buckets); the bench's map needs ~12.
+const LATTICE_RING: usize = 2048;
+
+/// A node of a bucket's list: a corner and the next node.
+#[derive(Debug, Clone, Copy)]
+struct BucketNode {
+    corner: u32,
+    next: u32,
+}
+
+/// The lattice search with buckets of width `delta = kappa_min B / 2`, half the least edge
+/// weight (Dial's algorithm): a corner whose distance falls in bucket `floor(D / delta)`
+/// joins that bucket's list, and the buckets are emptied in order, each list in any order.
+///
+/// **Exact, the same distances as the heap.** When bucket `k` is reached, every corner
+/// `p` of it has its final distance: any path still to improve it leaves a corner of
+/// bucket `>= k` by an edge of weight `>= 2 delta`, so it arrives at `>= (k + 2) delta`,
+/// above `p`'s distance `< (k + 1) delta`; so `p` is settled with the least of `D(r) + w`
+/// over its neighbours `r` settled before it, and the neighbours settled after it offer
+/// more. Each corner's distance is then the same `min` of the same sums as in Dijkstra,
+/// bit for bit (tested against [`lattice_dijkstra_heap`]; the factor 2 leaves rounding of
+/// the bucket index no room to move a sum into its own bucket). A settled corner's
+/// distance is stored negated (`-0.0` for the sources), so no `nd < D` test passes for it
+/// and a stale node is recognised by its sign.
+///
+/// **Constant time per operation** (against `std`'s heap, which spent about 10M of the
+/// lattice's 27M instructions per 800 x 800 probe in its sift loops): a push is a list
+/// insertion, a pop a list removal, plus one step per empty bucket passed, at most
+/// `D_max / delta` in all. Tentative distances lie within the largest edge weight of the
+/// current bucket, so the ring of [`LATTICE_RING`] buckets suffices when that weight is at
+/// most `LATTICE_RING - 3` widths, which the caller checks.
+#[derive(Debug, Clone)]
+struct LatticeBuckets {
+    heads: Vec<u32>,
+    /// The nodes, appended per push (stale ones stay until their bucket is emptied).
+    /// Capacity: at most eight pushes per settled corner and the four sources, as for the heap.
+    nodes: Vec<BucketNode>,
+}
+
+impl LatticeBuckets {
+    fn new(corners: usize) -> Self {
+        Self { heads: vec![NIL_NODE; LATTICE_RING], nodes: Vec::with_capacity(8 * corners + 4) }
+    }
+
+    #[inline(always)]
+    fn push(&mut self, bucket: usize, corner: usize) {
+        let slot = bucket & (LATTICE_RING - 1);
+        let next = std::mem::replace(&mut self.heads[slot], self.nodes.len() as u32);
+        self.nodes.push(BucketNode { corner: corner as u32, next });
+    }
+
+    /// Dijkstra from `sources` with buckets of width `delta` (the caller has checked that
+    /// `delta` is at most half the least edge weight and the ring spans the largest):
+    /// writes each corner's distance into `potential`, which holds infinity on entry.
+    fn run(&mut self, lattice: &Lattice<'_>, delta: f64, sources: [usize; 4], potential: &mut [f64]) {
+        self.heads.fill(NIL_NODE);
+        self.nodes.clear();
+        let inv = 1.0 / delta;
+        // Bucket index of a distance; `d >= 0` and `d / delta` < 2^52 here.
+        let bucket = |d: f64| (d * inv) as u64 as usize;
+        for p in sources {
+            potential[p] = 0.0;
+            self.push(0, p);
+        }
+        let mut pending = sources.len();
+        let mut cur = 0usize;
+        while pending > 0 {
+            let slot = cur & (LATTICE_RING - 1);
+            let e = self.heads[slot];
+            if e == NIL_NODE {
+                cur += 1;
+                continue;
+            }
+            let node = self.nodes[e as usize];
+            self.heads[slot] = node.next;
+            pending -= 1;
+            let p = node.corner as usize;
+            let d = potential[p];
+            if d.is_sign_negative() {
+                continue;
+            }
+            potential[p] = -d;
+            lattice.for_each_edge(p, |q, w| {
+                let nd = d + w;
+                if nd < potential[q] {
+                    potential[q] = nd;
+                    self.push(bucket(nd), q);
+                    pending += 1;
+                }
+            });
+        }
+        for p in potential.iter_mut() {
+            *p = p.abs();
+        }
+    }
+}
+
+/// End of a bucket list.
+const NIL_NODE: u32 = u32::MAX;
+
 /// The lesser of two values by a select (no NaN branch, so loops stay branch-free; a NaN
 /// only ever comes from a belief the validation refuses).
 #[inline(always)]
@@ -504,6 +687,12 @@ pub(crate) struct TerrainBlocks {
     /// each corner is expanded once (an entry is live only while its distance is the
     /// corner's), so at most eight pushes per corner, plus the four sources.
     heap: std::collections::BinaryHeap<LatticeEntry>,
+    /// The lattice search's buckets ([`LatticeBuckets`]), used instead of the heap when the
+    /// densities allow (always on the bench's and the default scenario's maps).
+    buckets: LatticeBuckets,
+    /// Lattice searches that fell back to the heap since construction (tests check which
+    /// search ran).
+    pub(crate) heap_searches: u64,
     /// Per plan: the block of the start cell.
     start_block: (usize, usize),
 }
@@ -526,6 +715,8 @@ impl TerrainBlocks {
             own: vec![[f32::INFINITY; 2]; bx],
             density: vec![0.0; n],
             heap: std::collections::BinaryHeap::with_capacity(8 * (bx + 1) * (by + 1) + 4),
+            buckets: LatticeBuckets::new((bx + 1) * (by + 1)),
+            heap_searches: 0,
             start_block: (0, 0),
         }
     }
@@ -665,64 +856,36 @@ impl TerrainBlocks {
         potential: &mut [f64],
         centre: &mut [f64],
     ) {
+        // The densities, and the least and largest finite ones (they decide the search).
+        let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
         for ((d, &l), &a) in self.density.iter_mut().zip(&self.least).zip(&self.least_a) {
             *d = if l.mean.is_finite() {
                 let (alpha, beta) = coefficients(l);
-                res * a * (alpha + res * a * beta)
+                let k = res * a * (alpha + res * a * beta);
+                lo = lo.min(k);
+                hi = hi.max(k);
+                k
             } else {
                 f64::INFINITY
             };
         }
         let (bx, by) = (self.blocks_x, self.blocks_y);
         let cx = bx + 1;
-        potential.fill(f64::INFINITY);
-        self.heap.clear();
-        let density = &self.density;
-        // Out of range (including "x - 1" of corner 0, made huge by wrapping_sub) reads as
-        // no block: infinite density, so no edge is taken there and no range test is needed.
-        let block = |x: usize, y: usize| -> f64 {
-            if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
-        };
         let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
-        // An entry whose distance is not the corner's current one is stale.
-        let entry = |d: f64, p: usize| LatticeEntry { key: d.to_bits(), corner: p as u32 };
+        potential.fill(f64::INFINITY);
         let (sx, sy) = self.start_block;
-        for (x, y) in [(sx, sy), (sx + 1, sy), (sx, sy + 1), (sx + 1, sy + 1)] {
-            potential[y * cx + x] = 0.0;
-            self.heap.push(entry(0.0, y * cx + x));
+        let sources = [sy * cx + sx, sy * cx + sx + 1, (sy + 1) * cx + sx, (sy + 1) * cx + sx + 1];
+        let lattice = Lattice { density: &self.density, bx, by, side, diagonal };
+        // Buckets of half the least edge weight (see `LatticeBuckets`) when the ring spans
+        // the largest edge weight; else (a zero or a very wide range of densities) the heap.
+        let width = 0.5 * side * lo;
+        if width > 0.0 && width.is_finite() && diagonal * hi / width + 3.0 < LATTICE_RING as f64 {
+            self.buckets.run(&lattice, width, sources, potential);
+        } else {
+            lattice_dijkstra_heap(&mut self.heap, &lattice, sources, potential);
+            self.heap_searches += 1;
         }
-        while let Some(e) = self.heap.pop() {
-            let (p, d) = (e.corner as usize, f64::from_bits(e.key));
-            if d != potential[p] {
-                continue;
-            }
-            let (x, y) = (p % cx, p / cx);
-            // The blocks around corner (x, y): south-west (x - 1, y - 1), south-east
-            // (x, y - 1), north-west (x - 1, y), north-east (x, y).
-            let (xm, ym) = (x.wrapping_sub(1), y.wrapping_sub(1));
-            let (sw, se, nw, ne) = (block(xm, ym), block(x, ym), block(xm, y), block(x, y));
-            let moves = [
-                // Along a block side, between the two blocks beside it ...
-                (p + 1, side * se.min(ne)),
-                (p.wrapping_sub(1), side * sw.min(nw)),
-                (p + cx, side * nw.min(ne)),
-                (p.wrapping_sub(cx), side * sw.min(se)),
-                // ... and across a block, corner to corner.
-                (p + cx + 1, diagonal * ne),
-                (p.wrapping_sub(cx + 1), diagonal * sw),
-                (p.wrapping_sub(cx).wrapping_add(1), diagonal * se),
-                (p + cx - 1, diagonal * nw),
-            ];
-            for (q, k) in moves {
-                if k < f64::INFINITY {
-                    let nd = d + k;
-                    if nd < potential[q] {
-                        potential[q] = nd;
-                        self.heap.push(entry(nd, q));
-                    }
-                }
-            }
-        }
+        let density = &self.density;
         // Scaled by `SCALE` (an unreached corner stays infinite until the end).
         for p in potential.iter_mut() {
             *p *= SCALE;
@@ -923,5 +1086,63 @@ mod scan_tests {
             }
             assert!(scan.result().2, "{w} x {h}: an infinite variance at cell {i} went unseen");
         }
+    }
+}
+
+#[cfg(test)]
+mod lattice_search_tests {
+    use rand::{Rng, SeedableRng};
+    use rand_chacha::ChaCha8Rng;
+
+    use super::{BLOCK, LATTICE_RING, Lattice, LatticeBuckets, lattice_dijkstra_heap};
+
+    /// The bucket search finds the heap's distances bit for bit, on random densities with
+    /// blocks of infinite density (walls that cut some corners off), over ranges of
+    /// densities up to the ring's limit, and never grows its node buffer.
+    #[test]
+    fn lattice_buckets_match_the_heap() {
+        let mut rng = ChaCha8Rng::seed_from_u64(0x1a77_1ce5);
+        let side = BLOCK as f64;
+        let diagonal = std::f64::consts::SQRT_2 * side;
+        let mut unreached = 0usize;
+        for (bx, by, spread) in [(1usize, 1usize, 1.0f64), (7, 5, 3.0), (40, 33, 50.0), (64, 64, 700.0)] {
+            for _ in 0..4 {
+                let density: Vec<f64> = (0..bx * by)
+                    .map(|_| {
+                        if rng.random::<f64>() < 0.2 {
+                            f64::INFINITY
+                        } else {
+                            0.01 * (1.0 + rng.random::<f64>() * (spread - 1.0))
+                        }
+                    })
+                    .collect();
+                let finite = density.iter().copied().filter(|d| d.is_finite());
+                let lo = finite.clone().fold(f64::INFINITY, f64::min);
+                let hi = finite.fold(0.0, f64::max);
+                let (sx, sy) = (rng.random_range(0..bx), rng.random_range(0..by));
+                let cx = bx + 1;
+                let sources = [sy * cx + sx, sy * cx + sx + 1, (sy + 1) * cx + sx, (sy + 1) * cx + sx + 1];
+                let lattice = Lattice { density: &density, bx, by, side, diagonal };
+                let corners = cx * (by + 1);
+                let mut heap = std::collections::BinaryHeap::with_capacity(8 * corners + 4);
+                let mut want = vec![f64::INFINITY; corners];
+                lattice_dijkstra_heap(&mut heap, &lattice, sources, &mut want);
+                let delta = 0.5 * side * lo;
+                if !delta.is_finite() {
+                    continue;
+                }
+                assert!(diagonal * hi / delta + 3.0 < LATTICE_RING as f64, "the case fits the ring");
+                let mut buckets = LatticeBuckets::new(corners);
+                let capacity = buckets.nodes.capacity();
+                let mut got = vec![f64::INFINITY; corners];
+                buckets.run(&lattice, delta, sources, &mut got);
+                for (p, (a, b)) in want.iter().zip(&got).enumerate() {
+                    assert_eq!(a.to_bits(), b.to_bits(), "corner {p} of {bx} x {by}: heap {a}, buckets {b}");
+                }
+                assert_eq!(buckets.nodes.capacity(), capacity, "the node buffer grew");
+                unreached += want.iter().filter(|d| d.is_infinite()).count();
+            }
+        }
+        assert!(unreached > 0, "some case should wall corners off");
     }
 }

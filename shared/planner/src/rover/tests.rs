@@ -317,7 +317,10 @@ fn segment_bound_is_valid_and_tighter_than_the_corner() {
 fn start_bound_is_consistent_and_sees_the_terrain() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x51ed_270b_2767_4c3f);
     let m = model(0.95);
-    for (w, h) in [(37u32, 23u32), (64, 64), (9, 50)] {
+    // The last map has a few almost free, exactly known cells: its densities span more than
+    // the lattice's bucket ring (and for the variance alone include 0), so its lattice is
+    // searched with the heap; the others' with the buckets.
+    for (w, h, free) in [(37u32, 23u32, false), (64, 64, false), (9, 50, false), (40, 31, true)] {
         let grid = Grid::new(w, h, 0.3).expect("grid");
         // Smooth classes with jitter: cheap bedrock bands, expensive sand elsewhere.
         let cells: Vec<BeliefCell> = (0..grid.cells())
@@ -325,7 +328,9 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                 let (x, y) = grid.coords(i as u32);
                 let sand = ((x as f32 * 0.31).sin() + (y as f32 * 0.17).cos()) > 0.3;
                 let j = 0.9 + 0.2 * rng.random::<f32>();
-                if sand {
+                if free && (x * 7 + y * 3) % 61 == 0 {
+                    BeliefCell { mean: 1e-5, var: 0.0 }
+                } else if sand {
                     BeliefCell { mean: 2.2 * j, var: 1.2 * j }
                 } else {
                     BeliefCell { mean: 0.4 * j, var: 0.01 * j }
@@ -366,10 +371,15 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
             bound.prepare_plan(&grid, &m, start);
             let mut blocks = TerrainBlocks::new(&grid);
             blocks.prepare_plan(&grid, &cells, &passable, &bound);
-            let least = LeastBelief { mean: 0.36, var: 0.009, surrogate: 0.36 + m.z_p() * 0.009f64.sqrt() };
+            let least = if free {
+                LeastBelief { mean: 1e-5, var: 0.0, surrogate: 1e-5 }
+            } else {
+                LeastBelief { mean: 0.36, var: 0.009, surrogate: 0.36 + m.z_p() * 0.009f64.sqrt() }
+            };
             let mut rings_only = StartBound::new(&grid);
             rings_only.prepare_plan(&grid, &m, start);
             let mut tighter = 0usize;
+            let heap_before = blocks.heap_searches;
             for weighting in [
                 Weighting::Surrogate { z: m.z_p() },
                 Weighting::Lambda(0.0),
@@ -414,6 +424,8 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                 }
             }
             assert!(tighter > grid.cells() / 10, "the lattice tightened only {tighter} cells' bounds");
+            let heap = blocks.heap_searches - heap_before;
+            assert_eq!(heap, if free { 4 } else { 0 }, "{w} x {h}: lattice searches with the heap");
         }
     }
 }
