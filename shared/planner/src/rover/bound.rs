@@ -298,14 +298,19 @@ impl PartialOrd for LatticeEntry {
     }
 }
 
-/// The terrain lattice's graph for one probe: the block corners, 8-connected, with the
-/// edge weights of [`TerrainBlocks`] (a side `B min(kappa)` of the blocks beside it, a
-/// diagonal `sqrt 2 B kappa` of the block it crosses; no edge beside or across blocks of
-/// infinite density only).
+/// The terrain lattice's graph for one probe, on padded arrays (`W = blocks_x + 2` wide):
+/// block `(x, y)`'s density at `(y + 1) W + x + 1` of `density`, inside a border of
+/// infinite density, and corner `(x, y)` at `y W + x` of an array of distances of the same
+/// size. The four blocks around corner `p` are then `p`, `p + 1`, `p + W` and `p + W + 1`
+/// (south-west, south-east, north-west, north-east) and its neighbours `p +- 1`, `p +- W`
+/// and `p +- W +- 1`: no coordinates, no division and no range tests. Edges are those of
+/// [`TerrainBlocks`] (a side `B min(kappa)` of the blocks beside it, a diagonal
+/// `sqrt 2 B kappa` of the block it crosses); one beside or across the border alone is
+/// infinite and never taken, so only the real corners are reached (and an index outside
+/// the array, made by wrapping arithmetic at the first row, is never read).
 struct Lattice<'a> {
     density: &'a [f64],
-    bx: usize,
-    by: usize,
+    width: usize,
     side: f64,
     diagonal: f64,
 }
@@ -314,30 +319,20 @@ impl Lattice<'_> {
     /// Calls `f(q, w)` for each finite edge from corner `p` to `q`, in a fixed order.
     #[inline(always)]
     fn for_each_edge(&self, p: usize, mut f: impl FnMut(usize, f64)) {
-        let (bx, by, density) = (self.bx, self.by, self.density);
-        let cx = bx + 1;
-        // Out of range (including "x - 1" of corner 0, made huge by wrapping_sub) reads as
-        // no block: infinite density, so no edge is taken there and no range test is needed.
-        let block = |x: usize, y: usize| -> f64 {
-            if x < bx && y < by { density[y * bx + x] } else { f64::INFINITY }
-        };
-        let (x, y) = (p % cx, p / cx);
-        // The blocks around corner (x, y): south-west (x - 1, y - 1), south-east
-        // (x, y - 1), north-west (x - 1, y), north-east (x, y).
-        let (xm, ym) = (x.wrapping_sub(1), y.wrapping_sub(1));
-        let (sw, se, nw, ne) = (block(xm, ym), block(x, ym), block(xm, y), block(x, y));
+        let (d, w) = (self.density, self.width);
+        let (sw, se, nw, ne) = (d[p], d[p + 1], d[p + w], d[p + w + 1]);
         let (side, diagonal) = (self.side, self.diagonal);
         let moves = [
             // Along a block side, between the two blocks beside it ...
             (p + 1, side * se.min(ne)),
             (p.wrapping_sub(1), side * sw.min(nw)),
-            (p + cx, side * nw.min(ne)),
-            (p.wrapping_sub(cx), side * sw.min(se)),
+            (p + w, side * nw.min(ne)),
+            (p.wrapping_sub(w), side * sw.min(se)),
             // ... and across a block, corner to corner.
-            (p + cx + 1, diagonal * ne),
-            (p.wrapping_sub(cx + 1), diagonal * sw),
-            (p.wrapping_sub(cx).wrapping_add(1), diagonal * se),
-            (p + cx - 1, diagonal * nw),
+            (p + w + 1, diagonal * ne),
+            (p.wrapping_sub(w + 1), diagonal * sw),
+            (p.wrapping_sub(w).wrapping_add(1), diagonal * se),
+            (p + w - 1, diagonal * nw),
         ];
         for (q, w) in moves {
             if w < f64::INFINITY {
@@ -434,7 +429,8 @@ impl LatticeBuckets {
 
     /// Dijkstra from `sources` with buckets of width `delta` (the caller has checked that
     /// `delta` is at most half the least edge weight and the ring spans the largest):
-    /// writes each corner's distance into `potential`, which holds infinity on entry.
+    /// writes each corner's distance into `potential`, which holds infinity on entry,
+    /// **negated** for the corners reached (`-0.0` for the sources; see the type's docs).
     fn run(&mut self, lattice: &Lattice<'_>, delta: f64, sources: [usize; 4], potential: &mut [f64]) {
         self.heads.fill(NIL_NODE);
         self.nodes.clear();
@@ -471,9 +467,6 @@ impl LatticeBuckets {
                     pending += 1;
                 }
             });
-        }
-        for p in potential.iter_mut() {
-            *p = p.abs();
         }
     }
 }
@@ -681,8 +674,11 @@ pub(crate) struct TerrainBlocks {
     least_a: Vec<f64>,
     /// Per plan scratch: one cell row's least `[mean, var]` per block.
     own: Vec<[f32; 2]>,
-    /// Per probe: each block's density `kappa`.
+    /// Per probe: each block's density `kappa`, padded with a border of infinite density
+    /// (see [`Lattice`]).
     density: Vec<f64>,
+    /// Per probe: the corners' lattice distances, on the padded layout (see [`Lattice`]).
+    distance: Vec<f64>,
     /// The lattice search's heap ([`LatticeEntry`]). Capacity for every push it can make:
     /// each corner is expanded once (an entry is live only while its distance is the
     /// corner's), so at most eight pushes per corner, plus the four sources.
@@ -713,7 +709,8 @@ impl TerrainBlocks {
             least: vec![inf; n],
             least_a: vec![0.0; n],
             own: vec![[f32::INFINITY; 2]; bx],
-            density: vec![0.0; n],
+            density: vec![f64::INFINITY; (bx + 2) * (by + 2)],
+            distance: vec![f64::INFINITY; (bx + 2) * (by + 2)],
             heap: std::collections::BinaryHeap::with_capacity(8 * (bx + 1) * (by + 1) + 4),
             buckets: LatticeBuckets::new((bx + 1) * (by + 1)),
             heap_searches: 0,
@@ -856,39 +853,46 @@ impl TerrainBlocks {
         potential: &mut [f64],
         centre: &mut [f64],
     ) {
-        // The densities, and the least and largest finite ones (they decide the search).
+        let bx = self.blocks_x;
+        let (cx, wp) = (bx + 1, bx + 2);
+        // The densities (inside the padded array's border), and the least and largest
+        // finite ones (they decide the search).
         let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
-        for ((d, &l), &a) in self.density.iter_mut().zip(&self.least).zip(&self.least_a) {
-            *d = if l.mean.is_finite() {
-                let (alpha, beta) = coefficients(l);
-                let k = res * a * (alpha + res * a * beta);
-                lo = lo.min(k);
-                hi = hi.max(k);
-                k
-            } else {
-                f64::INFINITY
-            };
+        let rows = self.least.chunks_exact(bx).zip(self.least_a.chunks_exact(bx));
+        for ((least, least_a), padded) in rows.zip(self.density.chunks_exact_mut(wp).skip(1)) {
+            for ((d, &l), &a) in padded[1..=bx].iter_mut().zip(least).zip(least_a) {
+                *d = if l.mean.is_finite() {
+                    let (alpha, beta) = coefficients(l);
+                    let k = res * a * (alpha + res * a * beta);
+                    lo = lo.min(k);
+                    hi = hi.max(k);
+                    k
+                } else {
+                    f64::INFINITY
+                };
+            }
         }
-        let (bx, by) = (self.blocks_x, self.blocks_y);
-        let cx = bx + 1;
         let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
-        potential.fill(f64::INFINITY);
+        let distance = &mut self.distance;
+        distance.fill(f64::INFINITY);
         let (sx, sy) = self.start_block;
-        let sources = [sy * cx + sx, sy * cx + sx + 1, (sy + 1) * cx + sx, (sy + 1) * cx + sx + 1];
-        let lattice = Lattice { density: &self.density, bx, by, side, diagonal };
+        let sources = [sy * wp + sx, sy * wp + sx + 1, (sy + 1) * wp + sx, (sy + 1) * wp + sx + 1];
+        let lattice = Lattice { density: &self.density, width: wp, side, diagonal };
         // Buckets of half the least edge weight (see `LatticeBuckets`) when the ring spans
         // the largest edge weight; else (a zero or a very wide range of densities) the heap.
         let width = 0.5 * side * lo;
         if width > 0.0 && width.is_finite() && diagonal * hi / width + 3.0 < LATTICE_RING as f64 {
-            self.buckets.run(&lattice, width, sources, potential);
+            self.buckets.run(&lattice, width, sources, distance);
         } else {
-            lattice_dijkstra_heap(&mut self.heap, &lattice, sources, potential);
+            lattice_dijkstra_heap(&mut self.heap, &lattice, sources, distance);
             self.heap_searches += 1;
         }
-        let density = &self.density;
-        // Scaled by `SCALE` (an unreached corner stays infinite until the end).
-        for p in potential.iter_mut() {
-            *p *= SCALE;
+        // Into the bound's (unpadded) corner table, scaled by `SCALE` (an unreached corner
+        // stays infinite until the end; `abs` undoes the buckets' negation of settled ones).
+        for (row, padded) in potential.chunks_exact_mut(cx).zip(distance.chunks_exact(wp)) {
+            for (p, d) in row.iter_mut().zip(padded) {
+                *p = SCALE * d.abs();
+            }
         }
         // Each block's centre: the largest value in the four intervals that keep its fan
         // triangles within its density (never empty, see the type's docs), from the
@@ -900,9 +904,10 @@ impl TerrainBlocks {
         // (its corners are the sources), so the bound is 0 on it, and at the start.
         let start = sy * bx + sx;
         for (i, c) in centre.iter_mut().enumerate() {
-            let p = (i / bx) * cx + i % bx;
+            let (x, y) = (i % bx, i / bx);
+            let p = y * cx + x;
             let corners = [potential[p], potential[p + 1], potential[p + cx], potential[p + cx + 1]];
-            let k = SCALE * density[i];
+            let k = SCALE * self.density[(y + 1) * wp + x + 1];
             *c = if k < f64::INFINITY && corners[0] < f64::INFINITY && i != start {
                 fan_centre_interval(corners, side * k).1
             } else {
@@ -1119,11 +1124,16 @@ mod lattice_search_tests {
                 let finite = density.iter().copied().filter(|d| d.is_finite());
                 let lo = finite.clone().fold(f64::INFINITY, f64::min);
                 let hi = finite.fold(0.0, f64::max);
+                // The padded layout of `Lattice`: a border of infinite density.
+                let wp = bx + 2;
+                let mut padded = vec![f64::INFINITY; wp * (by + 2)];
+                for (y, row) in density.chunks_exact(bx).enumerate() {
+                    padded[(y + 1) * wp + 1..(y + 1) * wp + 1 + bx].copy_from_slice(row);
+                }
                 let (sx, sy) = (rng.random_range(0..bx), rng.random_range(0..by));
-                let cx = bx + 1;
-                let sources = [sy * cx + sx, sy * cx + sx + 1, (sy + 1) * cx + sx, (sy + 1) * cx + sx + 1];
-                let lattice = Lattice { density: &density, bx, by, side, diagonal };
-                let corners = cx * (by + 1);
+                let sources = [sy * wp + sx, sy * wp + sx + 1, (sy + 1) * wp + sx, (sy + 1) * wp + sx + 1];
+                let lattice = Lattice { density: &padded, width: wp, side, diagonal };
+                let corners = padded.len();
                 let mut heap = std::collections::BinaryHeap::with_capacity(8 * corners + 4);
                 let mut want = vec![f64::INFINITY; corners];
                 lattice_dijkstra_heap(&mut heap, &lattice, sources, &mut want);
@@ -1137,7 +1147,13 @@ mod lattice_search_tests {
                 let mut got = vec![f64::INFINITY; corners];
                 buckets.run(&lattice, delta, sources, &mut got);
                 for (p, (a, b)) in want.iter().zip(&got).enumerate() {
+                    // The buckets leave the reached corners negated.
+                    let b = b.abs();
                     assert_eq!(a.to_bits(), b.to_bits(), "corner {p} of {bx} x {by}: heap {a}, buckets {b}");
+                    // Only the real corners (x <= bx, y <= by) are ever reached.
+                    if (p % wp > bx || p / wp > by) && a.is_finite() {
+                        panic!("padding corner {p} of {bx} x {by} reached");
+                    }
                 }
                 assert_eq!(buckets.nodes.capacity(), capacity, "the node buffer grew");
                 unreached += want.iter().filter(|d| d.is_infinite()).count();
