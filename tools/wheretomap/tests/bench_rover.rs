@@ -16,6 +16,9 @@ fn quick_rover_bench_is_well_formed() {
     assert!(report.same_cost, "ours {} vs pathfinding {}", report.ours_cost, report.pathfinding_cost);
     assert!(report.ours_ms > 0.0 && report.pathfinding_ms > 0.0 && report.hull_ms > 0.0);
     assert!(report.ratio.is_finite() && report.hull_over_solve.is_finite());
+    assert!(report.ours_best_ms > 0.0 && report.ours_best_ms <= report.ours_ms);
+    assert!(report.pathfinding_best_ms > 0.0 && report.pathfinding_best_ms <= report.pathfinding_ms);
+    assert!(report.ratio_best.is_finite());
     assert!(report.j_quantile <= report.j_surrogate);
     assert_eq!(report.sweep.len(), 3);
     for r in &report.sweep {
@@ -29,6 +32,7 @@ fn quick_rover_bench_is_well_formed() {
         "ours_ms",
         "pathfinding_ms",
         "ratio",
+        "ratio_best",
         "same_cost",
         "hull/solve",
         "ns/cell",
@@ -39,7 +43,7 @@ fn quick_rover_bench_is_well_formed() {
     }
     let parsed: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json written")).expect("json");
-    for key in ["ours_ms", "pathfinding_ms", "ratio", "same_cost", "hull_over_solve", "sweep"] {
+    for key in ["ours_ms", "pathfinding_ms", "ratio", "ratio_best", "same_cost", "hull_over_solve", "sweep"] {
         assert!(parsed.get(key).is_some(), "json lacks {key}");
     }
     let _ = std::fs::remove_file(&json);

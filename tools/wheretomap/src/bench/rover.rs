@@ -16,7 +16,11 @@
 //! - **Timing:** the median of `reps` runs each, in the same process and run, after one
 //!   warm-up. `ours` is a whole `RoverPlanner::plan` (surrogate objective: validation, per
 //!   plan tables, one search, path read-back and exact cost), `pathfinding` one
-//!   `dijkstra` call stopping at the goal.
+//!   `dijkstra` call stopping at the goal. The fastest run of each side is printed too
+//!   (`ours_best_ms`, `pathfinding_best_ms`, `ratio_best`): outside load on a shared
+//!   machine only adds time, and it comes in bursts that can cover one side's runs and
+//!   not the other's, so the fastest runs are the least disturbed view of both. The
+//!   headline `ratio` stays the medians'.
 //! - **Instructions:** counted with `perf_event_open` (user-mode instructions of the solve
 //!   alone) where the kernel allows it; otherwise, with `--instructions callgrind`, each
 //!   sweep size is re-run in a child `valgrind --tool=callgrind` of this same binary with
@@ -107,6 +111,13 @@ pub struct RoverBenchReport {
     pub pathfinding_ms: f64,
     /// `pathfinding_ms / ours_ms`.
     pub ratio: f64,
+    /// Our surrogate solve, ms: the fastest of the runs. Outside load on a shared machine
+    /// only ever adds time, so the fastest run is the least disturbed view of each side.
+    pub ours_best_ms: f64,
+    /// `pathfinding::dijkstra`, ms: the fastest of the runs.
+    pub pathfinding_best_ms: f64,
+    /// `pathfinding_best_ms / ours_best_ms`.
+    pub ratio_best: f64,
     /// Both found the same least weight within [`COST_TOLERANCE`].
     pub same_cost: bool,
     /// Our path's weight.
@@ -320,23 +331,25 @@ impl<'a> Edges<'a> {
     }
 }
 
-fn median(mut xs: Vec<f64>) -> f64 {
-    xs.sort_by(f64::total_cmp);
-    xs[xs.len() / 2]
+/// The median and the fastest of some run times, ms.
+#[derive(Debug, Clone, Copy)]
+struct Timing {
+    median: f64,
+    best: f64,
 }
 
-/// Times `f` `reps` times after one warm-up; the median in ms.
-fn time_ms(reps: usize, mut f: impl FnMut()) -> f64 {
+/// Times `f` `reps` times (at least once) after one warm-up.
+fn time_ms(reps: usize, mut f: impl FnMut()) -> Timing {
     f();
-    median(
-        (0..reps)
-            .map(|_| {
-                let t = Instant::now();
-                f();
-                t.elapsed().as_secs_f64() * 1e3
-            })
-            .collect(),
-    )
+    let mut xs: Vec<f64> = (0..reps.max(1))
+        .map(|_| {
+            let t = Instant::now();
+            f();
+            t.elapsed().as_secs_f64() * 1e3
+        })
+        .collect();
+    xs.sort_by(f64::total_cmp);
+    Timing { median: xs[xs.len() / 2], best: xs[0] }
 }
 
 /// One surrogate solve, alone, for callgrind's `--toggle-collect`.
@@ -438,7 +451,7 @@ fn sweep_row(side: u32, reps: usize, perf: Option<&PerfCounter>) -> Result<Sweep
     let site = synthetic_site(2024, side)?;
     let mut planner = RoverPlanner::new(site.grid, 8 * side as usize);
     let mut settled = 0;
-    let ms = time_ms(reps, || settled = callgrind_solve(&mut planner, &model, &site));
+    let ms = time_ms(reps, || settled = callgrind_solve(&mut planner, &model, &site)).median;
     let instructions = perf.and_then(|p| {
         p.count(|| {
             callgrind_solve(&mut planner, &model, &site);
@@ -555,17 +568,20 @@ pub fn run_rover_bench(opts: &RoverBenchOptions) -> Result<RoverBenchReport, Ben
         belief: format!("synthetic (seed 2024, {side} x {side} at 0.2 m, start/goal at 1/8 and 7/8)"),
         side,
         reps,
-        ours_ms,
-        pathfinding_ms,
-        ratio: pathfinding_ms / ours_ms,
+        ours_ms: ours_ms.median,
+        pathfinding_ms: pathfinding_ms.median,
+        ratio: pathfinding_ms.median / ours_ms.median,
+        ours_best_ms: ours_ms.best,
+        pathfinding_best_ms: pathfinding_ms.best,
+        ratio_best: pathfinding_ms.best / ours_ms.best,
         same_cost,
         ours_cost,
         pathfinding_cost: ref_cost.0,
         cost_tolerance: COST_TOLERANCE,
         ours_settled,
-        hull_ms,
+        hull_ms: hull_ms.median,
         hull_probes,
-        hull_over_solve: hull_ms / ours_ms,
+        hull_over_solve: hull_ms.median / ours_ms.median,
         j_surrogate,
         j_quantile,
         sweep,
@@ -586,6 +602,9 @@ fn empty_report(opts: &RoverBenchOptions, row: SweepRow) -> RoverBenchReport {
         ours_ms: 0.0,
         pathfinding_ms: 0.0,
         ratio: 0.0,
+        ours_best_ms: 0.0,
+        pathfinding_best_ms: 0.0,
+        ratio_best: 0.0,
         same_cost: true,
         ours_cost: 0.0,
         pathfinding_cost: 0.0,
@@ -617,10 +636,13 @@ impl fmt::Display for RoverBenchReport {
         )?;
         writeln!(
             f,
-            "  ours settled {} of {} cells; median of {} runs",
+            "  ours settled {} of {} cells; median of {} runs (fastest: ours_best_ms {:.2}  pathfinding_best_ms {:.2}  ratio_best {:.1}x)",
             self.ours_settled,
             self.side as u64 * self.side as u64,
-            self.reps
+            self.reps,
+            self.ours_best_ms,
+            self.pathfinding_best_ms,
+            self.ratio_best
         )?;
         writeln!(
             f,
