@@ -404,7 +404,11 @@ struct BucketNode {
 /// **Constant time per operation** (against `std`'s heap, which spent about 10M of the
 /// lattice's 27M instructions per 800 x 800 probe in its sift loops): a push is a list
 /// insertion, a pop a list removal, plus one step per empty bucket passed, at most
-/// `D_max / delta` in all. Tentative distances lie within the largest edge weight of the
+/// `D_max / delta` in all. On the bench's map: 61,327 nodes for 40,401 corners, 21,213
+/// buckets; 101.4M -> 92.6M instructions per solve, ~1 ms faster in alternating runs.
+/// Tried without a gain: a branch-free relaxation (the node written ahead, the head and
+/// count moved by selects; +7M instructions, the same time) and keeping a corner's node
+/// when it is lowered within its bucket (few are; +0.7M). Tentative distances lie within the largest edge weight of the
 /// current bucket, so the ring of [`LATTICE_RING`] buckets suffices when that weight is at
 /// most `LATTICE_RING - 3` widths, which the caller checks.
 #[derive(Debug, Clone)]
@@ -657,8 +661,8 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 /// centres (a constant is consistent among cells that no move joins to the rest).
 ///
 /// **Cost.** Per plan, one pass over the belief; per probe, one Dijkstra over `(w / B +
-/// 1) (h / B + 1)` corners (40 401 on 800 x 800) and one pass over the blocks for their
-/// centres. `B = 4` was measured best on the bench with the 4-connected lattice: with
+/// 1) (h / B + 1)` corners (40 401 on 800 x 800; with [`LatticeBuckets`], ~1.8 ms on the
+/// bench's VM) and one pass over the blocks for their centres. `B = 4` was measured best on the bench with the 4-connected lattice: with
 /// `B = 2` the probe settled 131 232 cells but the lattice cost more than it saved; with
 /// `B = 8` it settled 198 057. For the fan lattice a scratch evaluation on the same map
 /// gave 76 475 settled cells with `B = 2` (for four times the corners) and 143 499 with
