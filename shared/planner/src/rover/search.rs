@@ -109,7 +109,7 @@ const NIL: u32 = u32::MAX;
 /// `prev` flag: the node is the first of its list; the low bits name the list (a ring slot,
 /// or [`OVERFLOW_LIST`] for the overflow list).
 const HEAD: u32 = 1 << 31;
-/// `prev` flag: the node is in the overflow list.
+/// `prev` flag of the overflow list's first node (with [`HEAD`]).
 const OVERFLOW_LIST: u32 = 1 << 30;
 /// `prev`'s cell-index bits.
 const LINK: u32 = OVERFLOW_LIST - 1;
@@ -138,9 +138,7 @@ const HULL_BUCKETS_PER_CELL: f64 = 2.0;
 ///   the keys grow by at least `1e-9` of each step's weight, about 1e-12 here, against
 ///   rounding of about 1e-15), so the pop order, and the search's exactness, are unchanged;
 /// - **the bucket slot**, which unlinking a list's first node needs: that node's `prev`
-///   holds [`HEAD`] and the slot (or [`OVERFLOW_LIST`]), and every node of the overflow
-///   list carries [`OVERFLOW_LIST`], so a decrease-key knows whether the node is in the
-///   ring, where its bucket is the one its key maps to now (see [`BucketQueue::decrease`]);
+///   holds [`HEAD`] and the slot (or [`OVERFLOW_LIST`]);
 /// - **whether the probe reached the cell**: `stamp` is the probe's stamp from the first
 ///   time a settled neighbour touched the cell on, so no per-probe reset of the grid is
 ///   needed.
@@ -167,8 +165,8 @@ struct CellRecord {
     open: u8,
     /// The next node of the list, or [`NIL`].
     next: u32,
-    /// The previous node (with [`OVERFLOW_LIST`] in the overflow list), or [`HEAD`] and the
-    /// list's name for its first node.
+    /// The previous node, or [`HEAD`] and the list's name (its ring slot, or
+    /// [`OVERFLOW_LIST`]) for its first node.
     prev: u32,
 }
 
@@ -373,6 +371,12 @@ impl BucketQueue {
     #[inline(always)]
     fn push(&mut self, records: &mut [CellRecord], v: u32, key: f64) {
         let a = self.abs_bucket(key);
+        self.push_at(records, v, key, a);
+    }
+
+    /// [`push`](Self::push) with the key's bucket `a = abs_bucket(key)` already computed.
+    #[inline(always)]
+    fn push_at(&mut self, records: &mut [CellRecord], v: u32, key: f64, a: u64) {
         let ring = self.heads.len() as u64;
         let (first, head) = if a - self.cur < ring {
             let slot = (a & (ring - 1)) as usize;
@@ -387,13 +391,19 @@ impl BucketQueue {
         n.next = head;
         n.prev = first;
         if head != NIL {
-            records[head as usize].prev = v | (first & OVERFLOW_LIST);
+            records[head as usize].prev = v;
         }
     }
 
     #[inline(always)]
     fn unlink(&mut self, records: &mut [CellRecord], v: u32) {
         let n = records[v as usize];
+        self.unlink_node(records, n);
+    }
+
+    /// [`unlink`](Self::unlink) with the node's record `n` already read.
+    #[inline(always)]
+    fn unlink_node(&mut self, records: &mut [CellRecord], n: CellRecord) {
         if n.prev & HEAD == 0 {
             records[(n.prev & LINK) as usize].next = n.next;
         } else if n.prev & OVERFLOW_LIST != 0 {
@@ -412,21 +422,20 @@ impl BucketQueue {
         }
     }
 
-    /// Lowers an open cell's key.
+    /// Lowers an open cell's key: moves it to the new key's bucket.
     ///
-    /// A node in the ring sits in bucket `abs_bucket(old key)` as computed *now*: it was
-    /// pushed into `max(b, cur)` with `b` its key's bucket, and `cur` has not moved since
-    /// if it was the larger (`cur` never passes a non-empty bucket). So when the new key
-    /// maps to the same bucket, only the key changes.
+    /// An earlier version kept the node in place when the new key mapped to the same
+    /// bucket, at the price of a second bucket computation per call; with buckets this
+    /// narrow that almost never happens (43 of 88,757 decrease-keys in the bench's 800 x 800
+    /// probe), and moving always took 1.9M fewer instructions per solve and 107M fewer in
+    /// the hull search of `wheretomap bench flight` (1.984e9 -> 1.877e9, with
+    /// [`push_at`](Self::push_at) reusing the bucket computed here).
     #[inline(always)]
     fn decrease(&mut self, records: &mut [CellRecord], v: u32, key: f64) {
         let n = records[v as usize];
-        if n.prev & OVERFLOW_LIST == 0 && self.abs_bucket(key) == self.abs_bucket(n.key) {
-            records[v as usize].key = key;
-        } else {
-            self.unlink(records, v);
-            self.push(records, v, key);
-        }
+        let a = self.abs_bucket(key);
+        self.unlink_node(records, n);
+        self.push_at(records, v, key, a);
     }
 
     /// The absolute index of the first non-empty ring bucket at or after `cur`.
