@@ -376,7 +376,7 @@ fn lattice_dijkstra_heap(
 
 /// Buckets of the lattice search's ring: a power of two, so the slot is a mask. It spans
 /// the largest edge weight when the densities differ by less than a factor of ~720
-/// (`2 sqrt 2 kappa_max / kappa_min + 3` buckets); the bench's map needs ~12.
+/// (`2 sqrt 2 kappa_max / kappa_min + 3` buckets); the bench's map fits.
 const LATTICE_RING: usize = 2048;
 
 /// A node of a bucket's list: a corner and the next node.
@@ -404,13 +404,15 @@ struct BucketNode {
 /// **Constant time per operation** (against `std`'s heap, which spent about 10M of the
 /// lattice's 27M instructions per 800 x 800 probe in its sift loops): a push is a list
 /// insertion, a pop a list removal, plus one step per empty bucket passed, at most
-/// `D_max / delta` in all. On the bench's map: 61,327 nodes for 40,401 corners, 21,213
-/// buckets; 101.4M -> 92.6M instructions per solve, ~1 ms faster in alternating runs.
-/// Tried without a gain: a branch-free relaxation (the node written ahead, the head and
-/// count moved by selects; +7M instructions, the same time) and keeping a corner's node
-/// when it is lowered within its bucket (few are; +0.7M). Tentative distances lie within the largest edge weight of the
+/// `D_max / delta` in all. Tentative distances lie within the largest edge weight of the
 /// current bucket, so the ring of [`LATTICE_RING`] buckets suffices when that weight is at
 /// most `LATTICE_RING - 3` widths, which the caller checks.
+///
+/// On the bench's map: 61,327 nodes for 40,401 corners, 21,213 buckets; 101.4M -> 92.6M
+/// instructions per solve, ~1 ms faster in alternating runs. Tried without a gain: a
+/// branch-free relaxation (the node written ahead, the head and count moved by selects;
+/// +7M instructions, the same time) and keeping a corner's node when it is lowered within
+/// its bucket (few are; +0.7M).
 #[derive(Debug, Clone)]
 struct LatticeBuckets {
     heads: Vec<u32>,
@@ -662,7 +664,8 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 ///
 /// **Cost.** Per plan, one pass over the belief; per probe, one Dijkstra over `(w / B +
 /// 1) (h / B + 1)` corners (40 401 on 800 x 800; with [`LatticeBuckets`], ~1.8 ms on the
-/// bench's VM) and one pass over the blocks for their centres. `B = 4` was measured best on the bench with the 4-connected lattice: with
+/// bench's VM) and one pass over the blocks for their centres. `B = 4` was measured best
+/// on the bench with the 4-connected lattice: with
 /// `B = 2` the probe settled 131 232 cells but the lattice cost more than it saved; with
 /// `B = 8` it settled 198 057. For the fan lattice a scratch evaluation on the same map
 /// gave 76 475 settled cells with `B = 2` (for four times the corners) and 143 499 with
@@ -688,7 +691,7 @@ pub(crate) struct TerrainBlocks {
     /// corner's), so at most eight pushes per corner, plus the four sources.
     heap: std::collections::BinaryHeap<LatticeEntry>,
     /// The lattice search's buckets ([`LatticeBuckets`]), used instead of the heap when the
-    /// densities allow (always on the bench's and the default scenario's maps).
+    /// densities allow (on the bench's map, for one).
     buckets: LatticeBuckets,
     /// Lattice searches that fell back to the heap since construction (tests check which
     /// search ran).
