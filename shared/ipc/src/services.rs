@@ -84,6 +84,9 @@ pub const EVENT_QOS: EventQos = EventQos { max_notifiers: 8, max_listeners: 8, m
 
 const MAX_NODES: usize = 16;
 
+/// Rover paths each subscriber of [`ROVER_PATH`] buffers (see there why 16).
+pub const ROVER_PATH_BUFFER: usize = 16;
+
 /// Fused belief: map-fusion -> rover-nav, copter-sched, tools. Payload `[IpcCell]`, header
 /// [`BeliefHeader`]. History 1 so a (re)started reader gets the current belief at once.
 /// 10 samples per publisher (5.12 MB each for 800x800).
@@ -151,12 +154,22 @@ pub const MEASUREMENT_ACK: ServiceSpec = ServiceSpec {
     },
 };
 
-/// Rover path: rover-nav -> copter-sched, tools. 14 samples per publisher (32 KiB each).
+/// Rover path: rover-nav -> copter-sched, tools. 70 samples per publisher (32 KiB each,
+/// 2.3 MB).
+///
+/// Each subscriber buffers 16 paths. A reader that records every path (the launcher, which
+/// needs the one on the prior and the converged one) may fall behind while the machine is
+/// loaded, and with safe overflow a full buffer drops the oldest path: with the 2 of an
+/// earlier version, a launcher stalled for one 30 ms iteration on a loaded 2-core machine lost
+/// the path on the prior. rover-nav publishes at most one path per iteration (each needs a
+/// copter plan and a predicted belief first), so 16 covers a stall of 14 iterations; the
+/// launcher names a lost path (rover paths are numbered without gaps) rather than
+/// mistaking it for an unreachable goal.
 pub const ROVER_PATH: ServiceSpec = ServiceSpec {
     name: "wheretomap/rover_path",
     qos: PubSubQos {
         history_size: 1,
-        subscriber_max_buffer_size: 2,
+        subscriber_max_buffer_size: ROVER_PATH_BUFFER,
         subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,

@@ -3,7 +3,6 @@
 //! copter's images (synthetic measurements from the hidden ground truth) at the planned
 //! points, wait for rover-nav's path on the fused belief, report, draw, shut down.
 
-use std::collections::BTreeMap;
 use std::path::{Path, PathBuf};
 use std::time::{Duration, Instant};
 
@@ -79,6 +78,28 @@ pub enum LaunchError {
     /// The rover found no path.
     #[error("rover-nav found no rover path on belief {0} (unreachable goal?)")]
     NoRoverPath(u64),
+    /// rover-nav's paths are numbered without gaps, and some never reached the launcher: its
+    /// buffer overflowed while it was not scheduled, or rover-nav could not publish them.
+    #[error(
+        "rover paths {first}..={last} never reached the launcher (its buffer of {buffer} paths \
+         overflowed, or rover-nav could not publish them; see rover-nav's log)"
+    )]
+    MissedRoverPaths {
+        /// First missing path sequence.
+        first: u64,
+        /// Last missing path sequence.
+        last: u64,
+        /// Paths the launcher's subscriber buffers.
+        buffer: usize,
+    },
+    /// A rover path the day needs was not among those received.
+    #[error("rover-nav's {what} (belief {belief_seq}) never reached the launcher")]
+    PathNotReceived {
+        /// Which path.
+        what: &'static str,
+        /// The belief it was planned on.
+        belief_seq: u64,
+    },
     /// The picture could not be drawn.
     #[error("{0}")]
     Render(#[from] RenderError),
@@ -141,39 +162,88 @@ pub struct DayTiming {
 /// A rover path received from rover-nav.
 #[derive(Debug, Clone)]
 struct ReceivedPath {
+    seq: u64,
     predicted: bool,
     belief_seq: u64,
     cost: CostJson,
     cells: Vec<u32>,
 }
 
-/// Reads rover paths as they are published.
+/// Records every rover path rover-nav publishes, in order, and notices a lost one.
+///
+/// Connected before any process starts ([`Supervisor::start_with`]), so the first path is
+/// received too. rover-nav numbers its paths 1, 2, ... without gaps; a sequence that does not
+/// follow the previous one is a lost path, unless it is lower (a restarted rover-nav counts
+/// from 1 again). Paths are kept in arrival order, so a restarted rover-nav's numbers do
+/// not overwrite earlier paths.
 struct PathWatch {
     sub: TypedSubscriber<RoverPath>,
-    paths: BTreeMap<u64, ReceivedPath>,
+    paths: Vec<ReceivedPath>,
+    last_seq: u64,
 }
 
 impl PathWatch {
+    fn connect(node: &wtm_ipc::IpcNode) -> Result<(wtm_ipc::TypedService<RoverPath>, Self), LaunchError> {
+        let service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
+        let sub = wtm_ipc::create_subscriber(&service, &ROVER_PATH)?;
+        Ok((service, Self { sub, paths: Vec::new(), last_seq: 0 }))
+    }
+
+    /// Records the paths received since the last poll. A lost path is reported once, after
+    /// the paths that followed it are recorded (the watch carries on from them).
     fn poll(&mut self) -> Result<(), LaunchError> {
+        let mut missed = None;
         while let Ok(Some(s)) = self.sub.receive() {
             let p: &RoverPath = s.payload();
             if !p.is_current_version() {
                 continue;
             }
+            let expected = if p.seq <= self.last_seq { 1 } else { self.last_seq + 1 };
+            if p.seq != expected && missed.is_none() {
+                missed = Some(LaunchError::MissedRoverPaths {
+                    first: expected,
+                    last: p.seq.saturating_sub(1),
+                    buffer: ROVER_PATH.qos.subscriber_max_buffer_size,
+                });
+            }
+            self.last_seq = p.seq;
             if p.status != plan_status::OK {
                 return Err(LaunchError::NoRoverPath(p.belief_seq));
             }
-            self.paths.insert(
-                p.seq,
-                ReceivedPath {
-                    predicted: p.predicted == 1,
-                    belief_seq: p.belief_seq,
-                    cost: CostJson { mean: p.mean_m, var: p.var, j: p.j },
-                    cells: p.path().to_vec(),
-                },
-            );
+            self.paths.push(ReceivedPath {
+                seq: p.seq,
+                predicted: p.predicted == 1,
+                belief_seq: p.belief_seq,
+                cost: CostJson { mean: p.mean_m, var: p.var, j: p.j },
+                cells: p.path().to_vec(),
+            });
         }
-        Ok(())
+        missed.map_or(Ok(()), Err)
+    }
+
+    /// The newest path with this sequence (a restarted rover-nav reuses numbers).
+    fn by_seq(&self, seq: u64) -> Option<&ReceivedPath> {
+        self.paths.iter().rev().find(|p| p.seq == seq)
+    }
+
+    /// The first path planned on this fused belief.
+    fn on_fused(&self, belief_seq: u64) -> Option<&ReceivedPath> {
+        self.paths.iter().find(|p| !p.predicted && p.belief_seq == belief_seq)
+    }
+}
+
+/// The launcher's own ports, connected before the processes start.
+struct Observers {
+    injector: Injector,
+    path_service: wtm_ipc::TypedService<RoverPath>,
+    watch: PathWatch,
+}
+
+impl Observers {
+    fn connect(domain: &str) -> Result<Self, LaunchError> {
+        let injector = Injector::connect(domain)?;
+        let (path_service, watch) = PathWatch::connect(injector.node())?;
+        Ok(Self { injector, path_service, watch })
     }
 }
 
@@ -238,9 +308,9 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
     let started = Instant::now();
     let setup = MissionSetup::load_or_default(opts.scenario.as_deref(), &opts.overrides)?;
     let grid = *setup.grid();
-    let mut sup = Supervisor::start(supervisor_options(opts)?)?;
+    let (mut sup, observers) = Supervisor::start_with(supervisor_options(opts)?, Observers::connect)?;
     let domain = sup.domain().to_string();
-    let result = day(&mut sup, &setup, opts, started);
+    let result = day(&mut sup, observers, &setup, opts, started);
     // Every node of ours is dropped inside `day`, so the domain can be cleaned completely.
     let shutdown = if opts.serve && result.is_ok() {
         eprintln!("wheretomap: serving in domain {domain}; stop with Ctrl-C");
@@ -305,16 +375,14 @@ type DayResult = (MissionDaySummary, Vec<u32>, Vec<u32>, Vec<Observation>, Vec<[
 
 fn day(
     sup: &mut Supervisor,
+    observers: Observers,
     setup: &MissionSetup,
     opts: &LaunchOptions,
     started: Instant,
 ) -> Result<DayResult, LaunchError> {
     let grid = *setup.grid();
     let timeout = opts.phase_timeout;
-    let mut injector = Injector::connect(sup.domain())?;
-    let path_service = wtm_ipc::open_service::<RoverPath>(injector.node(), &ROVER_PATH)?;
-    let mut watch =
-        PathWatch { sub: wtm_ipc::create_subscriber(&path_service, &ROVER_PATH)?, paths: BTreeMap::new() };
+    let Observers { mut injector, path_service, mut watch } = observers;
 
     // 1. The iteration across the processes, on the belief map-fusion starts from.
     let (base, fused_before) =
@@ -328,13 +396,14 @@ fn day(
     let converge_ms = started.elapsed().as_secs_f64() * 1e3;
     watch.poll()?;
     let initial = watch
-        .paths
-        .values()
-        .find(|p| !p.predicted && p.belief_seq == base)
+        .on_fused(base)
         .cloned()
-        .ok_or(LaunchError::NoRoverPath(base))?;
+        .ok_or(LaunchError::PathNotReceived { what: "path on the prior", belief_seq: base })?;
     let final_path =
-        watch.paths.get(&final_plan.rover_path_seq).cloned().ok_or(LaunchError::NoRoverPath(base))?;
+        watch.by_seq(final_plan.rover_path_seq).cloned().ok_or(LaunchError::PathNotReceived {
+            what: "path the converged copter plan was made for",
+            belief_seq: final_plan.belief_seq,
+        })?;
     let observations: Vec<Observation> = final_plan
         .planned()
         .iter()
@@ -419,7 +488,7 @@ fn day(
     })?;
     let replanned = wait_for(sup, "replanning on the fused belief", timeout, || {
         watch.poll()?;
-        Ok(watch.paths.values().find(|p| !p.predicted && p.belief_seq == fused_seq).cloned())
+        Ok(watch.on_fused(fused_seq).cloned())
     })?;
     let replan_ms = t_replan.elapsed().as_secs_f64() * 1e3;
     let status = sup.status();
@@ -486,5 +555,75 @@ impl MissionDaySummary {
             self.timing_ms.converge, self.timing_ms.inject, self.timing_ms.replan, self.timing_ms.total
         ));
         s
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use wtm_ipc::{ROVER_PATH_BUFFER, TypedPublisher};
+
+    fn publish(publisher: &TypedPublisher<RoverPath>, seq: u64, belief_seq: u64, status: u32) {
+        let mut sample = wtm_ipc::loan_zeroed(publisher).expect("loan");
+        let p: &mut RoverPath = sample.payload_mut();
+        p.version = RoverPath::VERSION;
+        p.seq = seq;
+        p.belief_seq = belief_seq;
+        p.status = status;
+        p.len = 1;
+        p.cells[0] = seq as u32;
+        sample.send().expect("send");
+    }
+
+    /// A launcher that is not scheduled while rover-nav publishes (a loaded machine) still
+    /// records every path up to its buffer, tells a restarted rover-nav's numbers from a lost
+    /// path, and names a lost path instead of reporting an unreachable goal.
+    #[test]
+    fn path_watch_keeps_a_full_buffer_and_names_a_lost_path() {
+        let nanos = std::time::SystemTime::now()
+            .duration_since(std::time::UNIX_EPOCH)
+            .map_or(0, |d| d.subsec_nanos());
+        let domain = format!("wtmu_watch_{}_{nanos}", std::process::id());
+        let config = wtm_ipc::config_for_domain(&domain).expect("domain");
+        {
+            let node =
+                wtm_ipc::create_node(&config, "watch", iceoryx2::prelude::SignalHandlingMode::Disabled)
+                    .expect("node");
+            let (service, mut watch) = PathWatch::connect(&node).expect("watch");
+            let publisher = wtm_ipc::create_publisher(&service, &ROVER_PATH).expect("publisher");
+
+            // A whole buffer of paths before the first poll: every one is recorded.
+            for seq in 1..=ROVER_PATH_BUFFER as u64 {
+                publish(&publisher, seq, 10 + seq, plan_status::OK);
+            }
+            watch.poll().expect("no path lost");
+            assert_eq!(watch.paths.len(), ROVER_PATH_BUFFER);
+            assert_eq!(watch.on_fused(11).map(|p| p.seq), Some(1), "the first path is kept");
+
+            // A restarted rover-nav counts from 1 again: not a loss, and its path 1 is the one
+            // found by number; the first instance's path 1 is still there by belief.
+            publish(&publisher, 1, 99, plan_status::OK);
+            watch.poll().expect("a restart is not a loss");
+            assert_eq!(watch.by_seq(1).map(|p| p.belief_seq), Some(99));
+            assert_eq!(watch.on_fused(11).map(|p| p.cells.clone()), Some(vec![1]));
+
+            // One path more than the buffer between two polls: the oldest is dropped, and named.
+            for seq in 2..=ROVER_PATH_BUFFER as u64 + 2 {
+                publish(&publisher, seq, 200 + seq, plan_status::OK);
+            }
+            match watch.poll() {
+                Err(LaunchError::MissedRoverPaths { first: 2, last: 2, buffer }) => {
+                    assert_eq!(buffer, ROVER_PATH_BUFFER);
+                }
+                other => panic!("expected path 2 reported lost, got {other:?}"),
+            }
+
+            assert_eq!(watch.by_seq(ROVER_PATH_BUFFER as u64 + 2).map(|p| p.belief_seq), Some(218));
+
+            // A path rover-nav could not plan is an unreachable goal, not a lost path.
+            publish(&publisher, ROVER_PATH_BUFFER as u64 + 3, 300, plan_status::INFEASIBLE);
+            assert!(matches!(watch.poll(), Err(LaunchError::NoRoverPath(300))));
+        }
+        let _ = wtm_ipc::remove_domain_resources(&config);
     }
 }

@@ -379,6 +379,32 @@ fn exit_info(status: ExitStatus) -> ExitInfo {
 impl Supervisor {
     /// Cleans stale state of the domain, creates the services and spawns every process.
     pub fn start(opts: SupervisorOptions) -> Result<Self, SupervisorError> {
+        Self::start_with(opts, |_| Ok::<(), SupervisorError>(())).map(|(sup, ())| sup)
+    }
+
+    /// [`Supervisor::start`], calling `before_spawn` with the domain once its services exist
+    /// and before any process runs, and returning what it made with the supervisor.
+    ///
+    /// A reader that must see every sample of a service with little history (the launcher's
+    /// rover-path record) connects there: a reader that connects after the processes start
+    /// can miss what they publish first. If `before_spawn` fails, no process was started and
+    /// the domain is cleaned when the supervisor is dropped.
+    pub fn start_with<T, E: From<SupervisorError>>(
+        opts: SupervisorOptions,
+        before_spawn: impl FnOnce(&str) -> Result<T, E>,
+    ) -> Result<(Self, T), E> {
+        let mut sup = Self::prepare(opts)?;
+        let made = before_spawn(&sup.domain)?;
+        let mut events = Vec::new();
+        for i in 0..sup.procs.len() {
+            sup.spawn(i, &mut events)?;
+        }
+        sup.publish_status();
+        Ok((sup, made))
+    }
+
+    /// Everything of [`Supervisor::start`] but spawning the processes.
+    fn prepare(opts: SupervisorOptions) -> Result<Self, SupervisorError> {
         opts.validate()?;
         if opts.handle_signals {
             wtm_runtime::signals::install_termination_handler()?;
@@ -433,7 +459,7 @@ impl Supervisor {
             );
         }
         let ports = Ports::create(&config)?;
-        let mut sup = Self {
+        Ok(Self {
             ports: Some(ports),
             config,
             domain,
@@ -446,13 +472,7 @@ impl Supervisor {
             stale,
             stopping: false,
             finished: false,
-        };
-        let mut events = Vec::new();
-        for i in 0..sup.procs.len() {
-            sup.spawn(i, &mut events)?;
-        }
-        sup.publish_status();
-        Ok(sup)
+        })
     }
 
     /// The domain.
