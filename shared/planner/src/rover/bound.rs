@@ -103,13 +103,15 @@ pub(crate) struct StartBound {
     sums: Vec<(f64, f64)>,
     start: (u32, u32),
     /// Per probe: the terrain lattice's potentials (see [`TerrainBlocks`]), scaled by
-    /// `SCALE`, `(blocks_x + 1) x (blocks_y + 1)` block corners, row-major.
+    /// `SCALE`, on the lattice search's padded layout (see [`Lattice`]): corner `(x, y)` at
+    /// `y stride + x`, `stride = blocks_x + 2`, so the search writes its distances here
+    /// directly. The padding (the last column and row) holds 0 and is never read.
     potential: Vec<f64>,
     /// Per probe: the value at each block's centre, the apex of its four fan triangles
     /// (see [`TerrainBlocks`]), `blocks_x x blocks_y`, row-major.
     centre: Vec<f64>,
-    /// Corners per lattice row, `blocks_x + 1`.
-    corners_x: usize,
+    /// Row stride of `potential`, `blocks_x + 2`.
+    stride: usize,
     /// Whether this probe's bound includes the lattice ([`StartBound::prepare`]) or is the
     /// rings alone ([`StartBound::prepare_rings`]).
     lattice_on: bool,
@@ -128,9 +130,9 @@ impl StartBound {
             res: grid.resolution_m,
             sums: vec![(0.0, 0.0); levels],
             start: (0, 0),
-            potential: vec![0.0; (bx + 1) * (by + 1)],
+            potential: vec![0.0; (bx + 2) * (by + 2)],
             centre: vec![0.0; bx * by],
-            corners_x: bx + 1,
+            stride: bx + 2,
             lattice_on: false,
         }
     }
@@ -217,7 +219,7 @@ impl StartBound {
             self.potential.copy_from_slice(&other.potential);
             self.centre.copy_from_slice(&other.centre);
         }
-        self.corners_x = other.corners_x;
+        self.stride = other.stride;
         self.lattice_on = other.lattice_on;
     }
 
@@ -249,11 +251,12 @@ impl StartBound {
     fn lattice(&self, x: u32, y: u32) -> f64 {
         let (bx, by) = ((x / BLOCK) as usize, (y / BLOCK) as usize);
         let t = &FAN[((y % BLOCK) * BLOCK + x % BLOCK) as usize];
-        let p = by * self.corners_x + bx;
+        let w = self.stride;
+        let p = by * w + bx;
         let pot = &self.potential;
         let (p00, p10) = (pot[p], pot[p + 1]);
-        let (p01, p11) = (pot[p + self.corners_x], pot[p + self.corners_x + 1]);
-        let m = self.centre[by * (self.corners_x - 1) + bx];
+        let (p01, p11) = (pot[p + w], pot[p + w + 1]);
+        let m = self.centre[by * (w - 2) + bx];
         t[0] * p00 + t[1] * p10 + t[2] * p01 + t[3] * p11 + t[4] * m
     }
 
@@ -684,8 +687,6 @@ pub(crate) struct TerrainBlocks {
     /// Per probe: each block's density `kappa`, padded with a border of infinite density
     /// (see [`Lattice`]).
     density: Vec<f64>,
-    /// Per probe: the corners' lattice distances, on the padded layout (see [`Lattice`]).
-    distance: Vec<f64>,
     /// The lattice search's heap ([`LatticeEntry`]). Capacity for every push it can make:
     /// each corner is expanded once (an entry is live only while its distance is the
     /// corner's), so at most eight pushes per corner, plus the four sources.
@@ -717,7 +718,6 @@ impl TerrainBlocks {
             least_a: vec![0.0; n],
             own: vec![[f32::INFINITY; 2]; bx],
             density: vec![f64::INFINITY; (bx + 2) * (by + 2)],
-            distance: vec![f64::INFINITY; (bx + 2) * (by + 2)],
             heap: std::collections::BinaryHeap::with_capacity(8 * (bx + 1) * (by + 1) + 4),
             buckets: LatticeBuckets::new((bx + 1) * (by + 1)),
             heap_searches: 0,
@@ -851,8 +851,8 @@ impl TerrainBlocks {
     }
 
     /// Per probe: the blocks' densities, the lattice search and the blocks' centre values;
-    /// writes the corner potentials (scaled by `SCALE`) into `potential` and the centre
-    /// values into `centre`.
+    /// writes the corner potentials (scaled by `SCALE`) into `potential`, on the padded
+    /// layout (`blocks_x + 2` wide, see [`Lattice`]), and the centre values into `centre`.
     fn solve_lattice(
         &mut self,
         res: f64,
@@ -861,7 +861,7 @@ impl TerrainBlocks {
         centre: &mut [f64],
     ) {
         let bx = self.blocks_x;
-        let (cx, wp) = (bx + 1, bx + 2);
+        let wp = bx + 2;
         // The densities (inside the padded array's border), and the least and largest
         // finite ones (they decide the search).
         let (mut lo, mut hi) = (f64::INFINITY, 0.0f64);
@@ -880,7 +880,8 @@ impl TerrainBlocks {
             }
         }
         let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
-        let distance = &mut self.distance;
+        // The search writes the distances into the bound's corner table itself.
+        let distance = potential;
         distance.fill(f64::INFINITY);
         let (sx, sy) = self.start_block;
         let sources = [sy * wp + sx, sy * wp + sx + 1, (sy + 1) * wp + sx, (sy + 1) * wp + sx + 1];
@@ -894,13 +895,12 @@ impl TerrainBlocks {
             lattice_dijkstra_heap(&mut self.heap, &lattice, sources, distance);
             self.heap_searches += 1;
         }
-        // Into the bound's (unpadded) corner table, scaled by `SCALE` (an unreached corner
-        // stays infinite until the end; `abs` undoes the buckets' negation of settled ones).
-        for (row, padded) in potential.chunks_exact_mut(cx).zip(distance.chunks_exact(wp)) {
-            for (p, d) in row.iter_mut().zip(padded) {
-                *p = SCALE * d.abs();
-            }
+        // Scaled by `SCALE` (an unreached corner stays infinite until the end; `abs` undoes
+        // the buckets' negation of settled ones).
+        for d in distance.iter_mut() {
+            *d = SCALE * d.abs();
         }
+        let potential = distance;
         // Each block's centre: the largest value in the four intervals that keep its fan
         // triangles within its density (never empty, see the type's docs), from the
         // potentials and densities both scaled by `SCALE`, so the slack that absorbs
@@ -912,8 +912,8 @@ impl TerrainBlocks {
         let start = sy * bx + sx;
         for (i, c) in centre.iter_mut().enumerate() {
             let (x, y) = (i % bx, i / bx);
-            let p = y * cx + x;
-            let corners = [potential[p], potential[p + 1], potential[p + cx], potential[p + cx + 1]];
+            let p = y * wp + x;
+            let corners = [potential[p], potential[p + 1], potential[p + wp], potential[p + wp + 1]];
             let k = SCALE * self.density[(y + 1) * wp + x + 1];
             *c = if k < f64::INFINITY && corners[0] < f64::INFINITY && i != start {
                 fan_centre_interval(corners, side * k).1

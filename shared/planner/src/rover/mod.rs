@@ -280,10 +280,11 @@ fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {
 ///
 /// Memory: 58 bytes per grid cell (the 32-byte search record with the weight, queue links
 /// and moves, a 24-byte record of the end probes' weights to the goal, and two bytes for
-/// the map the legal moves were built from and its padded copy), about 17 bytes per cell
+/// the map the legal moves were built from and its padded copy), about 16.5 bytes per cell
 /// for the terrain lattice bound (per 4 x 4 block its least belief values, step
-/// coefficient, density and three centre values; per block corner a distance, three
-/// potentials, eight bucket nodes of 8 bytes and eight fallback heap entries of 16), a
+/// coefficient, density and three centre values; per block corner three potentials, the
+/// search writing its distances into one, eight bucket nodes of 8 bytes and eight fallback
+/// heap entries of 16), a
 /// bucket ring of up to 2^16 entries, octile-level tables of `sqrt(2) max(width, height)`
 /// entries, two path buffers of `max_path_cells` and the hull bookkeeping.
 ///
