@@ -445,20 +445,22 @@ fn day(
     let report = if requests.is_empty() {
         crate::inject::InjectReport::default()
     } else {
-        let mut step_err = None;
+        // Each fused measurement starts another iteration across the set, whose paths keep
+        // coming while the injector waits: the watch records them meanwhile.
+        let mut step_err: Option<LaunchError> = None;
         let r = injector.send_all(
             setup,
             &requests,
             opts.inject_seed,
             Pacing { interval: Duration::ZERO, resend_after: Duration::from_secs(3), timeout },
             || {
-                if let Err(e) = sup.step(Duration::ZERO) {
-                    step_err = Some(e);
+                if step_err.is_none() {
+                    step_err = sup.step(Duration::ZERO).err().map(LaunchError::from).or(watch.poll().err());
                 }
             },
         )?;
         if let Some(e) = step_err {
-            return Err(e.into());
+            return Err(e);
         }
         r
     };
@@ -476,6 +478,7 @@ fn day(
     let belief_service = wtm_ipc::open_belief_service(&reader, &wtm_ipc::BELIEF)?;
     let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &wtm_ipc::BELIEF)?;
     let (fused_seq, fingerprint) = wait_for(sup, "fusing the measurements", timeout, || {
+        watch.poll()?;
         let mut found = None;
         while let Ok(Some(s)) = belief_sub.receive() {
             let h = *s.user_header();

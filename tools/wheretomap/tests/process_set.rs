@@ -1,10 +1,12 @@
 //! The onboard process set end to end, each test in its own iceoryx2 domain: the result
 //! across processes equals the single-process `wheretomap plan`; two launches with the same
 //! seeds give the same belief and paths; a killed process is restarted and the set carries
-//! on; shutdown leaves no shared memory behind.
+//! on; a launcher stalled while the set runs its iteration misses nothing; shutdown leaves
+//! no shared memory behind.
 
 mod common;
 
+use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -73,6 +75,75 @@ fn process_set_equals_single_process_and_is_repeatable() {
     let other = launch_json("seed2", &["--inject-seed", "2"]);
     let first = launch_json("seed1", &["--inject-seed", "1"]);
     assert_ne!(other["belief_sha256"], first["belief_sha256"]);
+}
+
+/// A launcher that is not scheduled while the set runs the whole iteration (a loaded
+/// machine): stopped (SIGSTOP) from map-fusion's first belief, before rover-nav's first path,
+/// until well after the small scenario's iteration is over, it still records every path and
+/// finishes the same day as the single-process plan. Its rover-path subscriber exists before
+/// any process starts and buffers more paths than the iteration publishes; with the 2 of an
+/// earlier version the path on the prior was dropped here every time.
+#[test]
+fn a_stalled_launcher_misses_no_rover_path() {
+    ensure_process_binaries();
+    let d = domain("stall");
+    let json = std::env::temp_dir().join(format!("wtm-day-stall-{}.json", std::process::id()));
+    let j = json.display().to_string();
+    let scenario = small();
+    let mut child = Command::new(wheretomap())
+        .args(["launch", "--scenario", &scenario, "--domain", &d, "--json", &j, "--images", "3"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("launch starts");
+    let (tx, lines) = std::sync::mpsc::channel();
+    let stderr = child.stderr.take().expect("stderr piped");
+    std::thread::spawn(move || {
+        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
+            if tx.send(line).is_err() {
+                break;
+            }
+        }
+    });
+    let pid = child.id() as libc::pid_t;
+    let mut launcher = Launcher::new(child, &d);
+    let mut log = Vec::new();
+    let until = Instant::now() + Duration::from_secs(60);
+    // The processes inherit the launcher's stderr, so map-fusion's own line comes through.
+    while !log.last().is_some_and(|l: &String| l.contains("map-fusion") && l.contains("published belief")) {
+        assert!(Instant::now() < until, "no first belief within 60 s:\n{}", log.join("\n"));
+        if let Ok(line) = lines.recv_timeout(Duration::from_millis(200)) {
+            log.push(line);
+        }
+    }
+    // SAFETY: kill(2) on our own child's pid.
+    unsafe { libc::kill(pid, libc::SIGSTOP) };
+    // The iteration takes ~50 ms here; the heartbeat deadlines are 2 s.
+    std::thread::sleep(Duration::from_millis(800));
+    // SAFETY: as above.
+    unsafe { libc::kill(pid, libc::SIGCONT) };
+    let until = Instant::now() + Duration::from_secs(120);
+    let succeeded = loop {
+        if let Some(ok) = launcher.exited() {
+            break ok;
+        }
+        assert!(Instant::now() < until, "the day did not finish within 120 s:\n{}", log.join("\n"));
+        log.extend(lines.try_iter());
+        std::thread::sleep(Duration::from_millis(50));
+    };
+    // The rest of the log, until every writer of the pipe has exited.
+    while let Ok(line) = lines.recv_timeout(Duration::from_secs(5)) {
+        log.push(line);
+    }
+    assert!(succeeded, "the stalled launch failed:\n{}", log.join("\n"));
+    let day: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
+    let _ = std::fs::remove_file(&json);
+    let single = plan_json(&["--images", "3"]);
+    assert_eq!(day["initial"]["rover_path"], single["initial"]["rover_path"], "path on the prior");
+    assert_eq!(day["plan"]["rover_path"], single["final"]["rover_path"], "converged rover path");
+    assert_eq!(day["plan"]["cost"], single["final"]["cost"]);
+    assert!(domain_shm_files(&d).is_empty(), "shared memory left: {:?}", domain_shm_files(&d));
 }
 
 struct Served {

@@ -77,6 +77,13 @@ impl Launcher {
         self.child.as_ref().map_or(0, Child::id)
     }
 
+    /// Whether it has exited (then whether with 0), without waiting.
+    pub fn exited(&mut self) -> Option<bool> {
+        let status = self.child.as_mut()?.try_wait().ok()??;
+        self.child = None;
+        Some(status.success())
+    }
+
     /// SIGTERM, then waits up to 15 s (SIGKILL after); returns whether it exited 0.
     pub fn stop(&mut self) -> bool {
         let Some(mut child) = self.child.take() else { return false };
