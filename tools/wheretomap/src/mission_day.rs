@@ -588,6 +588,14 @@ mod tests {
             .map_or(0, |d| d.subsec_nanos());
         let domain = format!("wtmu_watch_{}_{nanos}", std::process::id());
         let config = wtm_ipc::config_for_domain(&domain).expect("domain");
+        // Removes the domain's shared memory when the test ends, failed assertions included.
+        struct Cleanup(wtm_ipc::Config);
+        impl Drop for Cleanup {
+            fn drop(&mut self) {
+                let _ = wtm_ipc::remove_domain_resources(&self.0);
+            }
+        }
+        let _cleanup = Cleanup(config.clone());
         {
             let node =
                 wtm_ipc::create_node(&config, "watch", iceoryx2::prelude::SignalHandlingMode::Disabled)
@@ -627,6 +635,5 @@ mod tests {
             publish(&publisher, ROVER_PATH_BUFFER as u64 + 3, 300, plan_status::INFEASIBLE);
             assert!(matches!(watch.poll(), Err(LaunchError::NoRoverPath(300))));
         }
-        let _ = wtm_ipc::remove_domain_resources(&config);
     }
 }
