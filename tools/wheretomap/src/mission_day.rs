@@ -178,15 +178,17 @@ struct ReceivedPath {
 /// not overwrite earlier paths.
 struct PathWatch {
     sub: TypedSubscriber<RoverPath>,
+    /// Kept open for `sub` (dropped after it: fields drop in order).
+    _service: wtm_ipc::TypedService<RoverPath>,
     paths: Vec<ReceivedPath>,
     last_seq: u64,
 }
 
 impl PathWatch {
-    fn connect(node: &wtm_ipc::IpcNode) -> Result<(wtm_ipc::TypedService<RoverPath>, Self), LaunchError> {
+    fn connect(node: &wtm_ipc::IpcNode) -> Result<Self, LaunchError> {
         let service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
         let sub = wtm_ipc::create_subscriber(&service, &ROVER_PATH)?;
-        Ok((service, Self { sub, paths: Vec::new(), last_seq: 0 }))
+        Ok(Self { sub, _service: service, paths: Vec::new(), last_seq: 0 })
     }
 
     /// Records the paths received since the last poll. A lost path is reported once, after
@@ -233,17 +235,16 @@ impl PathWatch {
 }
 
 /// The launcher's own ports, connected before the processes start.
+/// (The watch's ports drop before the injector's node: fields drop in order.)
 struct Observers {
-    injector: Injector,
-    path_service: wtm_ipc::TypedService<RoverPath>,
     watch: PathWatch,
+    injector: Injector,
 }
 
 impl Observers {
     fn connect(domain: &str) -> Result<Self, LaunchError> {
         let injector = Injector::connect(domain)?;
-        let (path_service, watch) = PathWatch::connect(injector.node())?;
-        Ok(Self { injector, path_service, watch })
+        Ok(Self { watch: PathWatch::connect(injector.node())?, injector })
     }
 }
 
@@ -382,7 +383,7 @@ fn day(
 ) -> Result<DayResult, LaunchError> {
     let grid = *setup.grid();
     let timeout = opts.phase_timeout;
-    let Observers { mut injector, path_service, mut watch } = observers;
+    let Observers { mut watch, mut injector } = observers;
 
     // 1. The iteration across the processes, on the belief map-fusion starts from.
     let (base, fused_before) =
@@ -455,7 +456,8 @@ fn day(
             Pacing { interval: Duration::ZERO, resend_after: Duration::from_secs(3), timeout },
             || {
                 if step_err.is_none() {
-                    step_err = sup.step(Duration::ZERO).err().map(LaunchError::from).or(watch.poll().err());
+                    step_err =
+                        sup.step(Duration::ZERO).err().map(LaunchError::from).or_else(|| watch.poll().err());
                 }
             },
         )?;
@@ -499,7 +501,6 @@ fn day(
     drop(belief_service);
     drop(reader);
     drop(watch);
-    drop(path_service);
     let resends = injector.resends;
     drop(injector);
 
@@ -600,7 +601,8 @@ mod tests {
             let node =
                 wtm_ipc::create_node(&config, "watch", iceoryx2::prelude::SignalHandlingMode::Disabled)
                     .expect("node");
-            let (service, mut watch) = PathWatch::connect(&node).expect("watch");
+            let mut watch = PathWatch::connect(&node).expect("watch");
+            let service = wtm_ipc::open_service::<RoverPath>(&node, &ROVER_PATH).expect("service");
             let publisher = wtm_ipc::create_publisher(&service, &ROVER_PATH).expect("publisher");
 
             // A whole buffer of paths before the first poll: every one is recorded.

@@ -6,7 +6,6 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
@@ -88,23 +87,16 @@ fn a_stalled_launcher_misses_no_rover_path() {
     ensure_process_binaries();
     let d = domain("stall");
     let json = std::env::temp_dir().join(format!("wtm-day-stall-{}.json", std::process::id()));
-    let j = json.display().to_string();
+    let png = std::env::temp_dir().join(format!("wtm-day-stall-{}.png", std::process::id()));
+    let (j, p) = (json.display().to_string(), png.display().to_string());
     let scenario = small();
     let mut child = Command::new(wheretomap())
-        .args(["launch", "--scenario", &scenario, "--domain", &d, "--json", &j, "--images", "3"])
+        .args(["launch", "--scenario", &scenario, "--domain", &d, "--json", &j, "--png", &p, "--images", "3"])
         .stdout(Stdio::null())
         .stderr(Stdio::piped())
         .spawn()
         .expect("launch starts");
-    let (tx, lines) = std::sync::mpsc::channel();
-    let stderr = child.stderr.take().expect("stderr piped");
-    std::thread::spawn(move || {
-        for line in BufReader::new(stderr).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
+    let lines = lines_of(child.stderr.take().expect("stderr piped"));
     let pid = child.id() as libc::pid_t;
     let mut launcher = Launcher::new(child, &d);
     let mut log = Vec::new();
@@ -139,6 +131,7 @@ fn a_stalled_launcher_misses_no_rover_path() {
     let day: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(&json).expect("json")).expect("valid");
     let _ = std::fs::remove_file(&json);
+    let _ = std::fs::remove_file(&png);
     let single = plan_json(&["--images", "3"]);
     assert_eq!(day["initial"]["rover_path"], single["initial"]["rover_path"], "path on the prior");
     assert_eq!(day["plan"]["rover_path"], single["final"]["rover_path"], "converged rover path");

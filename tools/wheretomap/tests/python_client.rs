@@ -16,10 +16,9 @@
 
 mod common;
 
-use std::io::{BufRead, BufReader};
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::mpsc::{Receiver, channel};
+use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -90,19 +89,6 @@ fn venv_python() -> Result<PathBuf, String> {
     } else {
         Err(format!("{PYPI_PACKAGE} installed but `import iceoryx2` fails in {}", python.display()))
     }
-}
-
-/// Lines of a child's pipe, read on a thread.
-fn lines_of(pipe: impl std::io::Read + Send + 'static) -> Receiver<String> {
-    let (tx, rx) = channel();
-    std::thread::spawn(move || {
-        for line in BufReader::new(pipe).lines().map_while(Result::ok) {
-            if tx.send(line).is_err() {
-                break;
-            }
-        }
-    });
-    rx
 }
 
 /// Waits for a line containing `needle`; every line seen is kept in `log`.

@@ -880,9 +880,8 @@ impl TerrainBlocks {
             }
         }
         let (side, diagonal) = (BLOCK as f64, std::f64::consts::SQRT_2 * BLOCK as f64);
-        // The search writes the distances into the bound's corner table itself.
-        let distance = potential;
-        distance.fill(f64::INFINITY);
+        // The search writes its distances into the bound's corner table itself.
+        potential.fill(f64::INFINITY);
         let (sx, sy) = self.start_block;
         let sources = [sy * wp + sx, sy * wp + sx + 1, (sy + 1) * wp + sx, (sy + 1) * wp + sx + 1];
         let lattice = Lattice { density: &self.density, width: wp, side, diagonal };
@@ -890,17 +889,16 @@ impl TerrainBlocks {
         // the largest edge weight; else (a zero or a very wide range of densities) the heap.
         let width = 0.5 * side * lo;
         if width > 0.0 && width.is_finite() && diagonal * hi / width + 3.0 < LATTICE_RING as f64 {
-            self.buckets.run(&lattice, width, sources, distance);
+            self.buckets.run(&lattice, width, sources, potential);
         } else {
-            lattice_dijkstra_heap(&mut self.heap, &lattice, sources, distance);
+            lattice_dijkstra_heap(&mut self.heap, &lattice, sources, potential);
             self.heap_searches += 1;
         }
         // Scaled by `SCALE` (an unreached corner stays infinite until the end; `abs` undoes
         // the buckets' negation of settled ones).
-        for d in distance.iter_mut() {
+        for d in potential.iter_mut() {
             *d = SCALE * d.abs();
         }
-        let potential = distance;
         // Each block's centre: the largest value in the four intervals that keep its fan
         // triangles within its density (never empty, see the type's docs), from the
         // potentials and densities both scaled by `SCALE`, so the slack that absorbs
