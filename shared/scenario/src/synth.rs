@@ -204,6 +204,12 @@ pub(crate) fn correlated_gaussian(w: usize, h: usize, radius: usize, seed: u64) 
     g
 }
 
+/// The largest factor the generator multiplies a class's texture by (the ripples'
+/// `1 + 0.25 sin`; dunes reach 1.15, the other classes `1 + 0.2 fbm` <= 1.2, small rocks only
+/// lower it). [`crate::Scenario::validate`] bounds a class's texture by `f32::MAX` over this,
+/// so the generated texture stays finite.
+pub(crate) const MAX_TEXTURE_MODULATION: f32 = 1.25;
+
 /// What the generator makes: per cell, the class index and the texture factor.
 pub(crate) struct SynthLayers {
     /// Index into `scenario.terrain.classes`.

@@ -206,6 +206,21 @@ impl Scenario {
                     c.name
                 )));
             }
+            // The synthetic generator scales the texture by up to MAX_TEXTURE_MODULATION; a
+            // class texture near f32::MAX became infinite there (found by
+            // tests/prop_scenario.rs with texture = 3.14e38).
+            let max_texture = f64::from(f32::MAX / crate::synth::MAX_TEXTURE_MODULATION);
+            if c.texture > max_texture {
+                return Err(ScenarioError::range(
+                    key("texture"),
+                    format!("{:e}", c.texture),
+                    &format!(
+                        "must be <= {max_texture:e} (the synthetic generator scales it by up to {}, \
+                         and the product must fit in f32)",
+                        crate::synth::MAX_TEXTURE_MODULATION
+                    ),
+                ));
+            }
             // The prior mean and the texture are stored as f32 and must stay > 0 there: a
             // positive f64 below f32's normal range (e.g. 1e-50) rounds to 0 (or to a
             // subnormal that a texture modulation rounds to 0), a prior mean of 0 breaks

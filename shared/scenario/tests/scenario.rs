@@ -111,6 +111,11 @@ fn every_validation_error_names_key_and_problem() {
             "terrain.classes[3].prior_mean = inf is not a finite number",
         ),
         ("texture = 1.8 ", "texture = 0.0 ", "terrain.classes[3].texture = 0 must be > 0"),
+        (
+            "texture = 1.8 ",
+            "texture = 3.1423454320572174e38 ",
+            "terrain.classes[3].texture = 3.1423454320572174e38 must be <= 2.722258773108231e38 (the synthetic",
+        ),
         ("id = 5", "id = 4", "terrain.classes[4].id: id 4 is used twice"),
         ("name = \"dunes\"", "name = \"sand_ripples\"", "name 'sand_ripples' is used twice"),
         ("colour = [244, 216, 164]", "colour = [226, 190, 138]", "colour [226, 190, 138] is used twice"),
