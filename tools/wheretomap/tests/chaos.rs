@@ -97,16 +97,22 @@ fn settled(domain: &str) -> Option<(u64, u64, String, u64)> {
 fn run(tag: &str, kills: bool) -> Outcome {
     ensure_process_binaries();
     let domain = domain(tag);
-    let mut set = Launcher::new(
-        Command::new(wheretomap())
-            .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
-            .stdout(Stdio::null())
-            .stderr(Stdio::null())
-            .spawn()
-            .expect("launch --serve"),
-        &domain,
-    );
-    // `launch --serve` runs the mission day first (its images are fused), then serves.
+    let mut child = Command::new(wheretomap())
+        .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
+        .stdout(Stdio::null())
+        .stderr(Stdio::piped())
+        .spawn()
+        .expect("launch --serve");
+    let lines = lines_of(child.stderr.take().expect("stderr piped"));
+    let mut set = Launcher::new(child, &domain);
+    // `launch --serve` runs the mission day first (its images are fused), then serves. The
+    // stream starts only once the day is over: the day waits for rover-nav's path on the
+    // belief its own images made, and a process killed before planning on it comes back
+    // planning on a newer one (of the stream), so a day still running when the stream started
+    // waited until the final SIGTERM and failed there.
+    let mut log = Vec::new();
+    let served = wait_line(&lines, "serving in domain", Duration::from_secs(60), &mut log, || {});
+    assert!(served, "the mission day did not finish:\n{}", log.join("\n"));
     let until = Instant::now() + Duration::from_secs(60);
     let already = loop {
         if let Some((_, fused, _, _)) = settled(&domain).filter(|s| s.1 > 0) {

@@ -18,7 +18,6 @@ mod common;
 
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
-use std::sync::mpsc::Receiver;
 use std::time::{Duration, Instant};
 
 use common::*;
@@ -89,31 +88,6 @@ fn venv_python() -> Result<PathBuf, String> {
     } else {
         Err(format!("{PYPI_PACKAGE} installed but `import iceoryx2` fails in {}", python.display()))
     }
-}
-
-/// Waits for a line containing `needle`; every line seen is kept in `log`.
-fn wait_line(
-    rx: &Receiver<String>,
-    needle: &str,
-    timeout: Duration,
-    log: &mut Vec<String>,
-    mut tick: impl FnMut(),
-) -> bool {
-    let until = Instant::now() + timeout;
-    while Instant::now() < until {
-        match rx.recv_timeout(Duration::from_millis(200)) {
-            Ok(line) => {
-                let hit = line.contains(needle);
-                log.push(line);
-                if hit {
-                    return true;
-                }
-            }
-            Err(std::sync::mpsc::RecvTimeoutError::Timeout) => tick(),
-            Err(std::sync::mpsc::RecvTimeoutError::Disconnected) => return false,
-        }
-    }
-    false
 }
 
 /// The newest rover path of `sub` (by sequence) among what it has buffered.
