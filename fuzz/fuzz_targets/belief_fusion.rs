@@ -19,7 +19,7 @@ fuzz_target!(|data: &[u8]| {
         })
         .collect();
     let before: Vec<BeliefCell> = (0..CELLS)
-        .map(|i| BeliefCell { mean: 0.5 + i as f32 * 0.05, var: 0.2 + (i % 3) as f32 * 0.3 })
+        .map(|i| BeliefCell::prior(0.5 + i as f32 * 0.05, 0.2 + (i % 3) as f32 * 0.3))
         .collect();
     let mut cells = before.clone();
     match fuse_readings(&mut cells, &readings) {

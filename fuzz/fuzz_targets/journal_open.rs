@@ -16,7 +16,7 @@ use wtm_journal::{Journal, JournalMeasurement, JournalOptions};
 const CELLS: usize = 64;
 
 fn prior() -> Vec<BeliefCell> {
-    (0..CELLS).map(|i| BeliefCell { mean: 0.5 + i as f32 * 0.01, var: 0.3 }).collect()
+    (0..CELLS).map(|i| BeliefCell::prior(0.5 + i as f32 * 0.01, 0.3)).collect()
 }
 
 fn fresh_dir(name: &str) -> PathBuf {

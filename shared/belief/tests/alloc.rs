@@ -10,7 +10,7 @@ use wtm_runtime::alloc::{AllocationProbe, counting_installed};
 fn fusing_a_measurement_allocates_nothing() {
     assert!(counting_installed(), "the counting allocator is not the global allocator");
     let grid = Grid::new(800, 800, 0.2).expect("grid");
-    let mut cells = vec![BeliefCell { mean: 1.0, var: 1.0 }; grid.cells()];
+    let mut cells = vec![BeliefCell::prior(1.0, 1.0); grid.cells()];
     // The largest measurement the measurement payload holds: 16384 cells (a 128 x 128 block).
     let readings: Vec<CellReading> = (0..16_384u32)
         .map(|k| CellReading {

@@ -49,7 +49,7 @@ fn log_uniform(lo: f64, hi: f64) -> impl Strategy<Value = f32> {
 /// A valid prior cell: finite mean (negative and large included), var in [1e-6, 1e3].
 fn prior_cell() -> impl Strategy<Value = BeliefCell> {
     (prop_oneof![-1e6f32..1e6f32, 0.01f32..10.0], log_uniform(-6.0, 3.0))
-        .prop_map(|(mean, var)| BeliefCell { mean, var })
+        .prop_map(|(mean, var)| BeliefCell::prior(mean, var))
 }
 
 /// A valid reading value: finite, typical, negative or huge.
@@ -416,13 +416,13 @@ proptest! {
 fn subnormal_noise_is_refused() {
     let tiny = f32::from_bits(1);
     // What accepting it would do: the variance rounds to exactly 0 in two steps.
-    let c = gaussian_update(gaussian_update(BeliefCell { mean: 1.0, var: 1.0 }, 1.0, tiny), 1.0, tiny);
+    let c = gaussian_update(gaussian_update(BeliefCell::prior(1.0, 1.0), 1.0, tiny), 1.0, tiny);
     assert_eq!(c.var, 0.0);
-    let mut cells = [BeliefCell { mean: 1.0, var: 1.0 }];
+    let mut cells = [BeliefCell::prior(1.0, 1.0)];
     for w in [tiny, f32::MIN_POSITIVE / 2.0, f32::from_bits(0x007f_ffff)] {
         let r = CellReading { index: 0, value: 1.0, noise_var: w };
         assert!(matches!(fuse_readings(&mut cells, &[r, r]), Err(BeliefError::BadNoiseVariance { .. })));
-        assert_eq!(cells[0], BeliefCell { mean: 1.0, var: 1.0 });
+        assert_eq!(cells[0], BeliefCell::prior(1.0, 1.0));
     }
     // The smallest normal f32 is still accepted.
     let r = CellReading { index: 0, value: 1.0, noise_var: f32::MIN_POSITIVE };

@@ -30,7 +30,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ..Default::default()
         };
         send_belief_with(&publisher, &header, |d| {
-            fill_cells(d, |i| wtm_belief::BeliefCell { mean: i as f32, var: 0.5 });
+            fill_cells(d, |i| wtm_belief::BeliefCell::prior(i as f32, 0.5));
             true
         })?;
         notifier.notify().map_err(|e| IpcError::Notify { source: e })?;

@@ -91,22 +91,23 @@ macro_rules! versioned {
 // ---------------------------------------------------------------------------------------------
 
 /// One belief grid cell as it travels in shared memory: `#[repr(transparent)]` over
-/// [`wtm_belief::BeliefCell`] (`{ mean: f32, var: f32 }`, 8 bytes, align 4), so a received
+/// [`wtm_belief::BeliefCell`] (`{ mean: f32, var: f32, corr_sd: f32 }`, 12 bytes, align 4),
+/// interleaved per cell, so a received
 /// `&[IpcCell]` can be viewed as `&[BeliefCell]` without copying ([`cells_as_belief`]).
 #[repr(transparent)]
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct IpcCell(pub BeliefCell);
 
-// SAFETY: `IpcCell` is `#[repr(transparent)]` over `BeliefCell`, which is `#[repr(C)]` with two
-// `f32` fields: no pointers, no padding, valid for any bit pattern that is two f32s. The derive
+// SAFETY: `IpcCell` is `#[repr(transparent)]` over `BeliefCell`, which is `#[repr(C)]` with three
+// `f32` fields: no pointers, no padding, valid for any bit pattern that is three f32s. The derive
 // macro cannot be used because it insists on `#[repr(C)]` and on `BeliefCell: ZeroCopySend`
 // (wtm-belief does not depend on iceoryx2).
 unsafe impl ZeroCopySend for IpcCell {
     unsafe fn type_name() -> &'static str {
-        "wheretomap::belief::Cell::v1"
+        "wheretomap::belief::Cell::v2"
     }
 }
-// SAFETY: two f32 fields; all-zero is (0.0, 0.0).
+// SAFETY: three f32 fields; all-zero is (0.0, 0.0, 0.0).
 unsafe impl ZeroInit for IpcCell {}
 
 /// Views received cells as the belief crate's cell type (zero-copy).
@@ -588,7 +589,7 @@ versioned!(SupervisorStatus, 3);
 // layout checks
 // ---------------------------------------------------------------------------------------------
 
-const _: () = assert!(size_of::<IpcCell>() == 8 && align_of::<IpcCell>() == 4);
+const _: () = assert!(size_of::<IpcCell>() == 12 && align_of::<IpcCell>() == 4);
 const _: () = assert!(size_of::<BeliefCell>() == size_of::<IpcCell>());
 const _: () = assert!(size_of::<BeliefHeader>() == 56 && align_of::<BeliefHeader>() == 8);
 const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell>() == 4);

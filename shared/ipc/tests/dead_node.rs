@@ -22,7 +22,7 @@ fn child_creates_services_then_aborts() {
     let header =
         BeliefHeader { version: BeliefHeader::VERSION, seq: 1, width: 32, height: 32, ..Default::default() };
     send_belief_with(&publisher, &header, |d| {
-        fill_cells(d, |_| wtm_belief::BeliefCell { mean: 1.0, var: 1.0 });
+        fill_cells(d, |_| wtm_belief::BeliefCell::prior(1.0, 1.0));
         true
     })
     .expect("send");

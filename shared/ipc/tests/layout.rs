@@ -78,8 +78,7 @@ fn type_names_are_explicit_and_versioned() {
 
 #[test]
 fn cell_views_are_zero_copy() {
-    let cells =
-        [wtm_belief::BeliefCell { mean: 1.0, var: 2.0 }, wtm_belief::BeliefCell { mean: 3.0, var: 4.0 }];
+    let cells = [wtm_belief::BeliefCell::prior(1.0, 2.0), wtm_belief::BeliefCell::prior(3.0, 4.0)];
     let ipc = belief_as_cells(&cells);
     assert_eq!(ipc.as_ptr() as usize, cells.as_ptr() as usize);
     assert_eq!(cells_as_belief(ipc), &cells);

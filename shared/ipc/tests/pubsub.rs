@@ -13,7 +13,7 @@ const W: u32 = 800;
 const H: u32 = 800;
 
 fn cell(i: usize) -> BeliefCell {
-    BeliefCell { mean: 1.0 + (i % 977) as f32 * 0.5, var: 0.25 + (i % 13) as f32 }
+    BeliefCell::prior(1.0 + (i % 977) as f32 * 0.5, 0.25 + (i % 13) as f32)
 }
 
 #[test]

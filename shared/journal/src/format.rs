@@ -12,8 +12,9 @@ use wtm_belief::{BeliefCell, CellReading};
 pub const RECORD_MAGIC: [u8; 4] = *b"WTMJ";
 /// Magic of a snapshot file: the ASCII bytes `WTMS`.
 pub const SNAPSHOT_MAGIC: [u8; 4] = *b"WTMS";
-/// Format version written into every record and snapshot header.
-pub const FORMAT_VERSION: u16 = 1;
+/// Format version written into every record and snapshot header (2: snapshot cells carry
+/// `corr_sd`).
+pub const FORMAT_VERSION: u16 = 2;
 /// Record kind of a copter measurement.
 pub const KIND_MEASUREMENT: u16 = 1;
 /// Record kind of a snapshot header.
@@ -28,8 +29,8 @@ pub const READING_LEN: usize = 12;
 pub const RECORD_TRAILER_LEN: usize = 4;
 /// Bytes of a snapshot header; the cells follow at this offset.
 pub const SNAPSHOT_HEADER_LEN: usize = 64;
-/// Bytes of one snapshot cell (mean f32, var f32).
-pub const SNAPSHOT_CELL_LEN: usize = 8;
+/// Bytes of one snapshot cell (mean, var, corr_sd: f32 each, the fingerprint's layout).
+pub const SNAPSHOT_CELL_LEN: usize = wtm_belief::CELL_BYTES;
 /// The format's hard limit on readings per record, whatever the options say: a header that
 /// claims more is treated as damaged before anything is allocated for it.
 pub const MAX_READINGS_PER_RECORD: usize = 1 << 20;
@@ -443,20 +444,21 @@ pub(crate) fn decode_snapshot_header(
     Ok(SnapshotHeader { cells: get_u32(b, 8), last_seq: get_u64(b, 16), fingerprint })
 }
 
-/// Encodes cells as LE `(mean, var)` pairs into `out` (`out.len() == 8 * cells.len()`).
+/// Encodes cells as LE `(mean, var, corr_sd)` triples into `out`
+/// (`out.len() == SNAPSHOT_CELL_LEN * cells.len()`).
 #[inline]
 pub(crate) fn encode_cells(cells: &[BeliefCell], out: &mut [u8]) {
     for (dst, c) in out.chunks_exact_mut(SNAPSHOT_CELL_LEN).zip(cells) {
-        dst[..4].copy_from_slice(&c.mean.to_le_bytes());
-        dst[4..].copy_from_slice(&c.var.to_le_bytes());
+        wtm_belief::encode_cell(c, dst);
     }
 }
 
-/// Decodes LE `(mean, var)` pairs into `cells` (`bytes.len() == 8 * cells.len()`).
+/// Decodes LE `(mean, var, corr_sd)` triples into `cells`
+/// (`bytes.len() == SNAPSHOT_CELL_LEN * cells.len()`).
 #[inline]
 pub(crate) fn decode_cells(bytes: &[u8], cells: &mut [BeliefCell]) {
     for (src, c) in bytes.chunks_exact(SNAPSHOT_CELL_LEN).zip(cells) {
-        *c = BeliefCell { mean: get_f32(src, 0), var: get_f32(src, 4) };
+        *c = BeliefCell { mean: get_f32(src, 0), var: get_f32(src, 4), corr_sd: get_f32(src, 8) };
     }
 }
 

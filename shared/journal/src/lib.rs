@@ -8,7 +8,7 @@
 //! # use wtm_belief::{BeliefCell, CellReading};
 //! # use wtm_journal::{Journal, JournalMeasurement, JournalOptions};
 //! # fn main() -> Result<(), Box<dyn std::error::Error>> {
-//! # let prior = vec![BeliefCell { mean: 1.0, var: 0.5 }; 640_000];
+//! # let prior = vec![BeliefCell::prior(1.0, 0.5); 640_000];
 //! # let readings = [CellReading { index: 0, value: 1.1, noise_var: 0.1 }];
 //! let (mut journal, recovery) = Journal::open("/var/lib/wheretomap/journal", &prior, JournalOptions::default())?;
 //! eprintln!("{recovery}");                       // what was replayed, dropped, warned

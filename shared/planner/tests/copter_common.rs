@@ -60,7 +60,7 @@ pub fn belief(grid: &Grid, seed: u64) -> Vec<BeliefCell> {
             let mean = 1.0 + 0.5 * (fx * x + ph).sin() * (fy * y).cos();
             let patch = ((x / 7.0).floor() + (y / 5.0).floor()) as i64 % 3;
             let var = [0.05, 0.2, 0.5][patch as usize] * (1.0 + 0.3 * (0.37 * x + 0.11 * y).sin());
-            BeliefCell { mean: mean as f32, var: var as f32 }
+            BeliefCell::prior(mean as f32, var as f32)
         })
         .collect()
 }

@@ -73,7 +73,7 @@ fn predict_refuses_bad_inputs_and_leaves_output() {
     let grid = Grid::new(10, 10, 0.5).expect("grid");
     let prior = belief(&grid, 1);
     let cam = camera(70.0, 1000);
-    let mut out = vec![BeliefCell { mean: 9.0, var: 9.0 }; grid.cells()];
+    let mut out = vec![BeliefCell::prior(9.0, 9.0); grid.cells()];
     let before = out.clone();
     let im = [obs(2.0, 2.0, 2.0)];
     assert!(matches!(

@@ -181,11 +181,24 @@ fn all_simple_paths(
 type Layout = (u32, u32, f64, &'static [(u32, u32)], (u32, u32), (u32, u32));
 
 /// (2) The quantile path's J equals the least J over every simple path, on tiny maps with a
-/// few obstacles and many random beliefs, high-variance ones included.
+/// few obstacles and many random beliefs, high-variance ones included; for independent
+/// cells (where `J_plan` is `J`).
 #[test]
 fn quantile_matches_enumeration_of_every_simple_path() {
-    let m = model(0.95);
-    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    quantile_matches_enumeration(0.0, 5);
+}
+
+/// (2') The same with errors correlated over 1.7 cells: the quantile path's `J_plan` (the
+/// additive `V_plan = sum c^2 (var + s^2 (kappa(d) - 1))`, `kappa` from its definition
+/// here) equals the least over every simple path, with correlated shares of the sd drawn
+/// from none to all of it.
+#[test]
+fn plan_quantile_matches_enumeration_with_correlated_cells() {
+    quantile_matches_enumeration(1.7, 6);
+}
+
+fn quantile_matches_enumeration(length_cells: f64, seed: u64) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
     let layouts: [Layout; 5] = [
         (4, 4, 0.5, &[], (0, 0), (3, 2)),
         (4, 4, 1.0, &[(1, 2)], (0, 0), (3, 3)),
@@ -196,6 +209,17 @@ fn quantile_matches_enumeration_of_every_simple_path() {
     let (mut differ, mut total) = (0, 0);
     for (w, h, res, blocked, s, g) in layouts {
         let grid = Grid::new(w, h, res).expect("grid");
+        let l = length_cells * res;
+        let m = model(0.95).with_correlation(l, res).expect("valid");
+        // kappa(d) - 1 = 2 sum_{k = 1..reach} exp(-(k d)^2 / (2 l^2)), reach = ceil(5 l / res).
+        let extra = |d: f64| {
+            if l == 0.0 {
+                return 0.0;
+            }
+            let reach = (5.0 * l / res).ceil() as usize;
+            2.0 * (1..=reach).map(|k| (-(k as f64 * d).powi(2) / (2.0 * l * l)).exp()).sum::<f64>()
+        };
+        let (orthogonal, diagonal) = (extra(res), extra(res * std::f64::consts::SQRT_2));
         let mut passable = vec![1u8; grid.cells()];
         for &(x, y) in blocked {
             passable[grid.index(x, y) as usize] = 0;
@@ -209,14 +233,22 @@ fn quantile_matches_enumeration_of_every_simple_path() {
             // Half the beliefs with large variances, where V matters and the quantile path
             // leaves the surrogate's.
             let var_max = if trial % 2 == 0 { 0.3 } else { 30.0 };
-            let cells = random_cells(&mut rng, grid.cells(), var_max);
+            let mut cells = random_cells(&mut rng, grid.cells(), var_max);
+            for c in &mut cells {
+                c.corr_sd *= rng.random_range(0.0f32..1.0);
+            }
             let trace = (m.weight() * m.p0()).trace();
             let best = paths
                 .iter()
                 .map(|p| {
+                    let mut prev = start;
                     let (mean, var) = p.iter().fold((trace, 0.0), |(mm, vv), &(v, c)| {
                         let cell = cells[v as usize];
-                        (mm + c * cell.mean as f64, vv + c * c * cell.var as f64)
+                        let (a, b) = (grid.coords(prev), grid.coords(v));
+                        prev = v;
+                        let e = if a.0 != b.0 && a.1 != b.1 { diagonal } else { orthogonal };
+                        let s2 = cell.corr_sd as f64 * cell.corr_sd as f64;
+                        (mm + c * cell.mean as f64, vv + c * c * (cell.var as f64 + s2 * e))
                     });
                     mean + m.z_p() * var.sqrt()
                 })
@@ -227,14 +259,17 @@ fn quantile_matches_enumeration_of_every_simple_path() {
             assert_valid_path(&grid, &passable, sol.path, start, goal);
             assert!(sol.proven_optimal);
             assert!(
-                (sol.cost.j - best).abs() <= 1e-9 * best,
+                (sol.cost.j_plan - best).abs() <= 1e-9 * best,
                 "{w}x{h} trial {trial}: {} vs enumeration {best}",
-                sol.cost.j
+                sol.cost.j_plan
             );
-            let surrogate = sol.surrogate_cost.expect("quantile reports the surrogate").j;
-            assert!(sol.cost.j <= surrogate);
+            if l == 0.0 {
+                assert_eq!(sol.cost.j, sol.cost.j_plan, "independent cells: J is J_plan");
+            }
+            let surrogate = sol.surrogate_cost.expect("quantile reports the surrogate").j_plan;
+            assert!(sol.cost.j_plan <= surrogate);
             total += 1;
-            if sol.cost.j < surrogate * (1.0 - 1e-9) {
+            if sol.cost.j_plan < surrogate * (1.0 - 1e-9) {
                 differ += 1;
             }
         }

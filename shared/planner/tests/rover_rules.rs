@@ -22,7 +22,7 @@ fn diagonals_never_cut_corners() {
     for x in 1..=8 {
         passable[grid.index(x, 8 - x) as usize] = 0;
     }
-    let cells = vec![BeliefCell { mean: 1.0, var: 0.01 }; grid.cells()];
+    let cells = vec![BeliefCell::prior(1.0, 0.01); grid.cells()];
     let m = model(0.95);
     let (start, goal) = (grid.index(3, 3), grid.index(5, 5));
     let mut planner = RoverPlanner::new(grid, grid.cells());
@@ -63,7 +63,7 @@ fn every_error_is_reported() {
     let grid = Grid::new(6, 5, 0.5).expect("grid");
     let n = grid.cells();
     let m = model(0.95);
-    let cells = vec![BeliefCell { mean: 1.0, var: 0.1 }; n];
+    let cells = vec![BeliefCell::prior(1.0, 0.1); n];
     let mut passable = vec![1u8; n];
     passable[grid.index(2, 2) as usize] = 0;
     let mut planner = RoverPlanner::new(grid, n);
@@ -116,7 +116,7 @@ fn every_error_is_reported() {
     for (ix, iy) in [(4, 1), (1, 4), (5, 4)] {
         for (mean, var) in invalid {
             let mut bad = cells.clone();
-            bad[grid.index(ix, iy) as usize] = BeliefCell { mean, var };
+            bad[grid.index(ix, iy) as usize] = BeliefCell::prior(mean, var);
             let e = plan(&mut planner, &bad, &passable, start, goal).expect_err("invalid belief");
             assert!(
                 matches!(e, RoverError::InvalidBelief { ix: x, iy: y, .. } if (x, y) == (ix, iy)),
@@ -127,12 +127,12 @@ fn every_error_is_reported() {
     }
     // Zero, of either sign, and the largest finite value are valid.
     let mut edge = cells.clone();
-    edge[grid.index(4, 1) as usize] = BeliefCell { mean: -0.0, var: 0.0 };
-    edge[grid.index(1, 4) as usize] = BeliefCell { mean: f32::MAX, var: -0.0 };
+    edge[grid.index(4, 1) as usize] = BeliefCell::prior(-0.0, 0.0);
+    edge[grid.index(1, 4) as usize] = BeliefCell::prior(f32::MAX, -0.0);
     assert!(plan(&mut planner, &edge, &passable, start, goal).is_ok());
     // An invalid belief on a keep-out cell is never driven on, so it is accepted.
     let mut bad = cells.clone();
-    bad[grid.index(2, 2) as usize] = BeliefCell { mean: f32::NAN, var: -1.0 };
+    bad[grid.index(2, 2) as usize] = BeliefCell::prior(f32::NAN, -1.0);
     assert!(plan(&mut planner, &bad, &passable, start, goal).is_ok());
 
     let low = model(0.3);

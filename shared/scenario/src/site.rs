@@ -89,7 +89,7 @@ impl Site {
                         None
                     }
                 })?;
-                let cells = mean.iter().zip(&var).map(|(&mean, &var)| BeliefCell { mean, var }).collect();
+                let cells = mean.iter().zip(&var).map(|(&mean, &var)| BeliefCell::prior(mean, var)).collect();
                 (vec![NO_CLASS; n], vec![1.0; n], cells)
             }
         };
@@ -159,11 +159,8 @@ fn missing(key: &str) -> ScenarioError {
 
 fn class_cells(classes: &[TerrainClass], class_map: &[u8]) -> Vec<BeliefCell> {
     let table: Vec<BeliefCell> =
-        classes.iter().map(|c| BeliefCell { mean: c.prior_mean as f32, var: c.prior_var as f32 }).collect();
-    class_map
-        .iter()
-        .map(|&c| table.get(c as usize).copied().unwrap_or(BeliefCell { mean: 1.0, var: 1.0 }))
-        .collect()
+        classes.iter().map(|c| BeliefCell::prior(c.prior_mean as f32, c.prior_var as f32)).collect();
+    class_map.iter().map(|&c| table.get(c as usize).copied().unwrap_or(BeliefCell::prior(1.0, 1.0))).collect()
 }
 
 /// `truth_i = max(mean_i + sqrt(var_i) g_i, TRUTH_FLOOR)` (see [`Site::build`]).

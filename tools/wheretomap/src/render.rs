@@ -330,7 +330,7 @@ mod tests {
     fn draws_a_picture_with_the_paths_on_it() {
         let grid = Grid::new(50, 40, 0.5).expect("valid");
         let prior: Vec<BeliefCell> =
-            (0..grid.cells()).map(|i| BeliefCell { mean: 0.5 + (i % 50) as f32 / 25.0, var: 0.1 }).collect();
+            (0..grid.cells()).map(|i| BeliefCell::prior(0.5 + (i % 50) as f32 / 25.0, 0.1)).collect();
         let mut passable = vec![1u8; grid.cells()];
         passable[grid.index(25, 20) as usize] = 0;
         let path: Vec<u32> = (2..30).map(|k| grid.index(k, k.min(35))).collect();

@@ -115,9 +115,7 @@ pub fn measurement(seed: u64, seq: u64, cells: usize, max_readings: usize) -> Me
 
 /// A prior with varied cells.
 pub fn prior(cells: usize) -> Vec<BeliefCell> {
-    (0..cells)
-        .map(|i| BeliefCell { mean: 0.5 + (i % 7) as f32 * 0.25, var: 0.1 + (i % 5) as f32 * 0.2 })
-        .collect()
+    (0..cells).map(|i| BeliefCell::prior(0.5 + (i % 7) as f32 * 0.25, 0.1 + (i % 5) as f32 * 0.2)).collect()
 }
 
 /// The reference: the prior with `ms` fused in order.

@@ -151,13 +151,18 @@ pub enum CopterError {
         /// Cells given.
         got: usize,
     },
-    /// A belief cell on the rover path is not a valid Gaussian.
-    #[error("belief cell {index} on the rover path: var {var} must be finite and > 0")]
+    /// A belief cell on the rover path is not a valid Gaussian with a valid split.
+    #[error(
+        "belief cell {index} on the rover path: var {var} must be finite and > 0, corr_sd {corr_sd} \
+         finite with 0 <= corr_sd <= sqrt(var)"
+    )]
     BadBeliefCell {
         /// Cell index.
         index: u32,
         /// Its variance.
         var: f32,
+        /// Its correlated share of the sd.
+        corr_sd: f32,
     },
     /// A texture factor is not positive and finite.
     #[error("texture factor of cell {index} is {value}, must be positive and finite")]

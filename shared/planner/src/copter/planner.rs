@@ -1,9 +1,10 @@
 //! The copter planner: candidate generation and the four solvers.
 //!
-//! The value of a set `S` of images is a monotone function of its total variance reduction
-//! on the rover path, `R(S) = sum_i max_{k in S} r_ik` with
-//! `r_ik = (d_i a_i)^2 (var_i - predicted_variance(var_i, w_ik))`: `V' = V - R(S)` and the
-//! value is `z_p (sqrt V - sqrt V')`. So every solver maximises `R`, which is a weighted
+//! The value of a set `S` of images is a monotone function of its total reduction of the
+//! planning variance on the rover path, `R(S) = sum_i max_{k in S} r_ik`, where `r_ik` is
+//! the drop of cell `i`'s term `c_i^2 (var_i + s_i^2 (kappa_i - 1))` of `V_plan` (see
+//! [`crate::cost`]) when image `k` sees it: `V_plan' = V_plan - R(S)` and the value is
+//! `z_p (sqrt V_plan - sqrt V_plan')`. So every solver maximises `R`, which is a weighted
 //! coverage function (monotone and submodular); all of them share one candidate table.
 
 use super::tour::{KeepOut, TourMethod, TourSolver, distance};
@@ -11,10 +12,10 @@ use super::{
     CopterCapacities, CopterError, CopterPlan, CopterProblem, CopterSolverKind, MAX_IMAGES, Observation,
     PlanStatus,
 };
-use crate::cost::PathCost;
+use crate::cost::{CostModel, PathCost, PathTerm};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use wtm_belief::{Footprint, Grid, predicted_variance};
+use wtm_belief::{BeliefCell, Footprint, Grid, predicted_corr_sd, predicted_variance};
 
 /// Side of a path-index bucket, cells. 16 cells (3.2 m at 0.2 m) keeps a 20 m footprint to
 /// about 8 x 8 buckets while a bucket rarely holds more than a few dozen path cells.
@@ -27,9 +28,16 @@ struct PathCell {
     iy: u32,
     /// `(d_i a_i)^2`.
     coef: f64,
-    var: f32,
+    /// `d_i a_i`.
+    c: f64,
+    /// `kappa(d_i) - 1` of the move that enters the position.
+    extra: f64,
+    /// The belief the plan starts from.
+    cell: BeliefCell,
     /// Texture factor (1 without texture).
     tex: f32,
+    /// The cell under the chosen images' predictive update (written by `finish`).
+    predicted: BeliefCell,
 }
 
 /// The rover path bucketed on a coarse grid, so an image's covered path cells are found by
@@ -110,12 +118,26 @@ impl PathIndex {
     }
 }
 
-/// The variance reduction of one path cell by an image of noise variance `noise` (before
-/// texture): the same `f32` rounding as `predict_belief`, so the two agree.
+/// The reduction of one path cell's `V_plan` term by an image of noise variance `noise`
+/// (before texture): the same `f32` rounding as `predict_belief`, so the two agree. Written
+/// as the variance's drop plus the correlated excess's, so independent cells (`extra` = 0)
+/// give the variance's drop exactly.
 #[inline]
 fn reduction(c: &PathCell, noise: f64) -> f64 {
     let w = (noise * c.tex as f64) as f32;
-    c.coef * (c.var as f64 - predicted_variance(c.var, w) as f64)
+    let p = predicted_cell(c, w);
+    let (s, sp) = (c.cell.corr_sd as f64, p.corr_sd as f64);
+    c.coef * ((c.cell.var as f64 - p.var as f64) + c.extra * (s * s - sp * sp))
+}
+
+/// The path cell's belief after a reading of noise variance `w` (texture included).
+#[inline]
+fn predicted_cell(c: &PathCell, w: f32) -> BeliefCell {
+    BeliefCell {
+        mean: c.cell.mean,
+        var: predicted_variance(c.cell.var, w),
+        corr_sd: predicted_corr_sd(c.cell, w),
+    }
 }
 
 /// One image position: a candidate or a point of the `Random` baseline.
@@ -277,7 +299,7 @@ impl CopterPlanner {
             .map_err(|position| CopterError::RoverPathNotConnected { position })?;
         self.plan.prior_cost = prior;
         self.plan.predicted_cost = prior;
-        self.ctx.tol = 1e-12 * prior.var.max(f64::MIN_POSITIVE);
+        self.ctx.tol = 1e-12 * prior.var_plan.max(f64::MIN_POSITIVE);
         self.ctx.z_p = problem.cost.z_p();
         self.rng = ChaCha8Rng::seed_from_u64(seed);
         self.cands.clear();
@@ -317,7 +339,7 @@ impl CopterPlanner {
             CopterSolverKind::Random => self.random(problem),
         };
         self.plan.nodes_explored = self.ctx.nodes;
-        self.finish(k);
+        self.finish(k, problem.cost);
         Ok(&self.plan)
     }
 
@@ -405,21 +427,26 @@ impl CopterPlanner {
         // Coefficients: position 0 (the start) has d = 0.
         self.path.cells.clear();
         let (sx, sy) = self.grid.coords(path[0]);
-        self.path.cells.push(PathCell { ix: sx, iy: sy, coef: 0.0, var: 1.0, tex: 1.0 });
+        let unit = BeliefCell::prior(1.0, 1.0);
+        let start = PathCell { ix: sx, iy: sy, cell: unit, predicted: unit, tex: 1.0, ..PathCell::default() };
+        self.path.cells.push(start);
         let grid = self.grid;
         let cells_buf = &mut self.path.cells;
+        let corr = p.cost.correlation();
         p.cost
-            .for_each_step(&grid, path, |i, da| {
+            .for_each_move(&grid, path, |i, k, c| {
                 let (ix, iy) = grid.coords(i);
-                cells_buf.push(PathCell { ix, iy, coef: da * da, var: 0.0, tex: 1.0 });
+                let extra = corr.kappa_extra(k);
+                cells_buf.push(PathCell { ix, iy, coef: c * c, c, extra, tex: 1.0, ..PathCell::default() });
             })
             .map_err(|position| CopterError::RoverPathNotConnected { position })?;
         for (c, &i) in self.path.cells.iter_mut().zip(path) {
-            let var = p.belief[i as usize].var;
-            if !(var.is_finite() && var > 0.0) {
-                return Err(CopterError::BadBeliefCell { index: i, var });
+            let cell = p.belief[i as usize];
+            if !cell.is_valid() {
+                return Err(CopterError::BadBeliefCell { index: i, var: cell.var, corr_sd: cell.corr_sd });
             }
-            c.var = var;
+            c.cell = cell;
+            c.predicted = cell;
             if let Some(t) = p.texture {
                 let value = t[i as usize];
                 if !(value.is_finite() && value > 0.0) {
@@ -932,7 +959,7 @@ impl CopterPlanner {
     }
 
     /// Orders the `k` chosen points by their shortest safe tour and writes the plan.
-    fn finish(&mut self, k: usize) {
+    fn finish(&mut self, k: usize, cost: &CostModel) {
         let plan = &mut self.plan;
         if k == 0 {
             plan.status = PlanStatus::NoFeasiblePlan;
@@ -967,12 +994,59 @@ impl CopterPlanner {
         plan.max_flight_length_m = self.ctx.l_max[k];
         plan.variance_reduction = self.best_r;
         let prior = plan.prior_cost;
-        let var = (prior.var - self.best_r).max(0.0);
-        // z_p (sqrt V - sqrt V') written without the cancellation of the difference.
-        let (sv, svp) = (prior.var.sqrt(), var.sqrt());
-        let value = if sv + svp > 0.0 { self.ctx.z_p * (prior.var - var) / (sv + svp) } else { 0.0 };
-        plan.predicted_cost = PathCost { mean: prior.mean, var, j: prior.mean + self.ctx.z_p * svp };
+        let var_plan = (prior.var_plan - self.best_r).max(0.0);
+        // z_p (sqrt V_plan - sqrt V_plan') written without the cancellation of the difference.
+        let (sv, svp) = (prior.var_plan.sqrt(), var_plan.sqrt());
+        let value =
+            if sv + svp > 0.0 { self.ctx.z_p * (prior.var_plan - var_plan) / (sv + svp) } else { 0.0 };
         plan.value = value;
+        let (exact, paper_j) = self.predicted_measures(k, cost);
+        // Independent cells: V is V_plan, as the planning measure computes it.
+        let var = if cost.correlation().is_independent() { var_plan } else { exact };
+        let z = self.ctx.z_p;
+        self.plan.predicted_cost = PathCost {
+            mean: prior.mean,
+            var,
+            var_plan,
+            j: prior.mean + z * var.max(0.0).sqrt(),
+            j_plan: prior.mean + z * svp,
+            paper_j,
+        };
+    }
+
+    /// The exact `V` and `J_paper` of the rover path on the predicted belief of the `k`
+    /// chosen images: each path cell takes the image with the least noise that sees it, as
+    /// `predict_belief` does. Writes each position's predicted cell.
+    fn predicted_measures(&mut self, k: usize, cost: &CostModel) -> (f64, f64) {
+        let mut boxes = [None; MAX_IMAGES];
+        for (slot, b) in boxes.iter_mut().enumerate().take(k) {
+            let pt = self.chosen[slot];
+            *b = Footprint::new(pt.pos[0], pt.pos[1], pt.side_m, 0.0).cell_box(&self.grid);
+        }
+        let chosen = &self.chosen;
+        let z = self.ctx.z_p;
+        let mut paper = cost.trace_wp0();
+        for c in self.path.cells.iter_mut() {
+            let mut noise = f64::INFINITY;
+            for (slot, b) in boxes.iter().enumerate().take(k) {
+                let inside =
+                    b.is_some_and(|(x0, y0, x1, y1)| c.ix >= x0 && c.ix <= x1 && c.iy >= y0 && c.iy <= y1);
+                if inside && chosen[slot].noise_var < noise {
+                    noise = chosen[slot].noise_var;
+                }
+            }
+            c.predicted =
+                if noise.is_finite() { predicted_cell(c, (noise * c.tex as f64) as f32) } else { c.cell };
+            paper += c.c * (c.predicted.mean as f64 + z * (c.predicted.var as f64).sqrt());
+        }
+        let cells = &self.path.cells;
+        let var = cost.correlated_variance(
+            self.grid.resolution_m,
+            cells.len(),
+            |p| (cells[p].ix, cells[p].iy),
+            |p| PathTerm { ix: cells[p].ix, iy: cells[p].iy, coef: cells[p].c, cell: cells[p].predicted },
+        );
+        (var, paper)
     }
 }
 
@@ -988,7 +1062,7 @@ mod tests {
         for p in 0..400u32 {
             let (ix, iy) = ((p * 7 + p * p / 13) % 100, (p * 3 + p / 7) % 70);
             let coef = if p % 11 == 0 { 0.0 } else { 1.0 };
-            idx.cells.push(PathCell { ix, iy, coef, var: 1.0, tex: 1.0 });
+            idx.cells.push(PathCell { ix, iy, coef, tex: 1.0, ..PathCell::default() });
         }
         idx.rebuild();
         for b in [(0, 0, 99, 69), (10, 5, 30, 40), (95, 60, 99, 69), (50, 50, 50, 50), (33, 0, 17, 69)] {

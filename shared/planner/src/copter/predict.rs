@@ -1,7 +1,7 @@
 //! The predicted belief after a copter plan, and the cells an image sees.
 
 use super::{CopterError, Observation};
-use wtm_belief::{BeliefCell, CameraModel, Footprint, Grid, predicted_variance};
+use wtm_belief::{BeliefCell, CameraModel, Footprint, Grid, predicted_cell};
 
 /// The footprint of an observation, recomputed from the camera and the altitude (the
 /// camera is the source of truth; the observation's `footprint_side_m` is informative).
@@ -28,10 +28,11 @@ fn in_box(b: Option<(u32, u32, u32, u32)>, ix: u32, iy: u32) -> bool {
     b.is_some_and(|(x0, y0, x1, y1)| ix >= x0 && ix <= x1 && iy >= y0 && iy <= y1)
 }
 
-/// The predicted belief (MODEL.md, predictive update): `out` = `prior`, except that every
-/// cell seen by at least one observation gets `var' = predicted_variance(var, w)` with `w`
-/// the smallest noise variance among the observations that see it (`noise_var(z_k)` times
-/// the cell's texture factor, rounded to `f32` as in a reading). Means are kept.
+/// The predicted belief (docs/model.md, predictive update): `out` = `prior`, except that
+/// every cell seen by at least one observation gets [`predicted_cell`]`(cell, w)` (the
+/// variance and its correlated share shrink) with `w` the smallest noise variance among the
+/// observations that see it (`noise_var(z_k)` times the cell's texture factor, rounded to
+/// `f32` as in a reading). Means are kept.
 ///
 /// Validates everything before writing, so on error `out` is untouched. Allocation-free:
 /// for each image's cells it asks the other images (at most
@@ -92,7 +93,7 @@ pub fn predict_belief(
                 let i = grid.index(ix, iy) as usize;
                 let tex = texture.map_or(1.0, |t| t[i] as f64);
                 let w = (noise[k] * tex) as f32;
-                out[i].var = predicted_variance(prior[i].var, w);
+                out[i] = predicted_cell(prior[i], w);
             }
         }
     }

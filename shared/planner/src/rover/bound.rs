@@ -509,6 +509,10 @@ pub(crate) struct BeliefScan {
     fill: f32x4,
     least: f32x4,
     nonfinite: f32x4,
+    /// Four cells' `corr_sd`, with the fill's in impassable lanes: its least value and
+    /// finiteness.
+    fill_s: f32x4,
+    least_s: f32x4,
 }
 
 impl BeliefScan {
@@ -517,6 +521,8 @@ impl BeliefScan {
             fill: f32x4::new([fill.mean, fill.var, fill.mean, fill.var]),
             least: f32x4::splat(f32::INFINITY),
             nonfinite: f32x4::splat(0.0),
+            fill_s: f32x4::splat(fill.corr_sd),
+            least_s: f32x4::splat(f32::INFINITY),
         }
     }
 
@@ -529,10 +535,20 @@ impl BeliefScan {
         self.nonfinite += v - v;
     }
 
-    /// `(least mean, least variance, whether a passable value is not finite)`.
-    pub(crate) fn result(&self) -> (f32, f32, bool) {
-        let (l, n) = (self.least.to_array(), self.nonfinite.to_array());
-        (lo2(l[0], l[2]), lo2(l[1], l[3]), n.iter().any(|&x| x != 0.0))
+    /// Four cells' `corr_sd`.
+    #[inline(always)]
+    #[allow(clippy::eq_op)]
+    fn fold_s(&mut self, v: f32x4) {
+        self.least_s = self.least_s.fast_min(v);
+        self.nonfinite += v - v;
+    }
+
+    /// `(least mean, least variance, least corr_sd, whether a passable value is not
+    /// finite)`.
+    pub(crate) fn result(&self) -> (f32, f32, f32, bool) {
+        let (l, n, ls) = (self.least.to_array(), self.nonfinite.to_array(), self.least_s.to_array());
+        let s = lo2(lo2(ls[0], ls[1]), lo2(ls[2], ls[3]));
+        (lo2(l[0], l[2]), lo2(l[1], l[3]), s, n.iter().any(|&x| x != 0.0))
     }
 }
 
@@ -710,7 +726,7 @@ impl TerrainBlocks {
     pub(crate) fn new(grid: &Grid) -> Self {
         let (bx, by) = Self::blocks(grid);
         let n = bx * by;
-        let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY };
+        let inf = BeliefCell { mean: f32::INFINITY, var: f32::INFINITY, corr_sd: 0.0 };
         Self {
             blocks_x: bx,
             blocks_y: by,
@@ -730,7 +746,7 @@ impl TerrainBlocks {
     /// planner's validation pass, so the belief is read from memory once per plan, not twice
     /// (on 800 x 800 a separate pass cost about as much as the validation itself, ~1 ms).
     pub(crate) fn begin_plan(&mut self) {
-        self.least.fill(BeliefCell { mean: f32::INFINITY, var: f32::INFINITY });
+        self.least.fill(BeliefCell { mean: f32::INFINITY, var: f32::INFINITY, corr_sd: 0.0 });
     }
 
     /// Per plan: cell row `y` of the belief and the passability mask (`width` entries each),
@@ -765,8 +781,11 @@ impl TerrainBlocks {
             // All ones in the lanes of impassable cells.
             let off_a: f32x4 = cast(i32x4::new([p0, p0, p1, p1]).simd_eq(i32x4::ZERO));
             let off_d: f32x4 = cast(i32x4::new([p2, p2, p3, p3]).simd_eq(i32x4::ZERO));
+            let off_s: f32x4 = cast(i32x4::new([p0, p1, p2, p3]).simd_eq(i32x4::ZERO));
+            let s = f32x4::new([c[0].corr_sd, c[1].corr_sd, c[2].corr_sd, c[3].corr_sd]);
             scan.fold(off_a.bitselect(scan.fill, a));
             scan.fold(off_d.bitselect(scan.fill, d));
+            scan.fold_s(off_s.bitselect(scan.fill_s, s));
             let (a, d) = (off_a.bitselect(inf, a).to_array(), off_d.bitselect(inf, d).to_array());
             let m = [lo2(a[0], d[0]), lo2(a[1], d[1]), lo2(a[2], d[2]), lo2(a[3], d[3])];
             if i > 0 {
@@ -781,6 +800,7 @@ impl TerrainBlocks {
         let mut tail_first = inf2;
         for (j, (c, &p)) in tail_cells.iter().zip(tail_mask).enumerate() {
             scan.fold(if p != 0 { f32x4::new([c.mean, c.var, c.mean, c.var]) } else { scan.fill });
+            scan.fold_s(if p != 0 { f32x4::splat(c.corr_sd) } else { scan.fill_s });
             let v = if p != 0 { [c.mean, c.var] } else { inf2 };
             tail_min = lo_pair(tail_min, v);
             if j == 0 {
@@ -802,7 +822,7 @@ impl TerrainBlocks {
         ];
         for r in others.into_iter().flatten() {
             for (l, e) in self.least[r * bx..(r + 1) * bx].iter_mut().zip(row_ext.iter()) {
-                *l = BeliefCell { mean: lo2(l.mean, e[0]), var: lo2(l.var, e[1]) };
+                *l = BeliefCell { mean: lo2(l.mean, e[0]), var: lo2(l.var, e[1]), corr_sd: 0.0 };
             }
         }
     }
@@ -1048,9 +1068,14 @@ mod scan_tests {
             let cells: Vec<BeliefCell> = (0..n)
                 .map(|i| {
                     if passable[i] == 0 && rng.random_range(0..3) == 0 {
-                        BeliefCell { mean: f32::NAN, var: -1.0 }
+                        BeliefCell { mean: f32::NAN, var: -1.0, corr_sd: f32::NEG_INFINITY }
                     } else {
-                        BeliefCell { mean: rng.random_range(0.0..3.0), var: rng.random_range(0.0..2.0) }
+                        let var: f32 = rng.random_range(0.0..2.0);
+                        BeliefCell {
+                            mean: rng.random_range(0.0..3.0),
+                            var,
+                            corr_sd: var.sqrt() * rng.random_range(0.0..1.0f32),
+                        }
                     }
                 })
                 .collect();
@@ -1065,7 +1090,8 @@ mod scan_tests {
             let on = |i: usize| passable[i] != 0;
             let lm = (0..n).filter(|&i| on(i)).map(|i| cells[i].mean).fold(f32::INFINITY, f32::min);
             let lv = (0..n).filter(|&i| on(i)).map(|i| cells[i].var).fold(f32::INFINITY, f32::min);
-            assert_eq!(scan.result(), (lm, lv, false), "{w} x {h}: the validation's least values");
+            let ls = (0..n).filter(|&i| on(i)).map(|i| cells[i].corr_sd).fold(f32::INFINITY, f32::min);
+            assert_eq!(scan.result(), (lm, lv, ls, false), "{w} x {h}: the validation's least values");
             let b = BLOCK as i64;
             for by in 0..blocks.blocks_y {
                 for bx in 0..blocks.blocks_x {
@@ -1083,18 +1109,24 @@ mod scan_tests {
                     assert_eq!((got.mean, got.var), (m, v), "{w} x {h}: block ({bx}, {by})");
                 }
             }
-            // A passable non-finite value is flagged.
-            let mut bad = cells.clone();
+            // A passable non-finite value is flagged, in the variance and in corr_sd.
             let i = (0..n).rev().find(|&i| on(i)).expect("a passable cell");
-            bad[i].var = f32::INFINITY;
-            let mut scan = BeliefScan::new(bad[0]);
-            blocks.begin_plan();
-            for (y, (row, mask)) in
-                bad.chunks_exact(w as usize).zip(passable.chunks_exact(w as usize)).enumerate()
-            {
-                blocks.scan_row(y, row, mask, &mut scan);
+            for field in 0..2 {
+                let mut bad = cells.clone();
+                if field == 0 {
+                    bad[i].var = f32::INFINITY;
+                } else {
+                    bad[i].corr_sd = f32::NAN;
+                }
+                let mut scan = BeliefScan::new(bad[0]);
+                blocks.begin_plan();
+                for (y, (row, mask)) in
+                    bad.chunks_exact(w as usize).zip(passable.chunks_exact(w as usize)).enumerate()
+                {
+                    blocks.scan_row(y, row, mask, &mut scan);
+                }
+                assert!(scan.result().3, "{w} x {h}: a non-finite field {field} at cell {i} went unseen");
             }
-            assert!(scan.result().2, "{w} x {h}: an infinite variance at cell {i} went unseen");
         }
     }
 }

@@ -7,11 +7,14 @@
 //! of two objectives ([`RoverObjective`]):
 //!
 //! - [`RoverObjective::Surrogate`], the paper's method: Dijkstra on the additive weight
-//!   `c (mu_v + z_p sqrt(var_v))`, an upper bound of `J - tr(W P0)`.
-//! - [`RoverObjective::Quantile`], the exact p-quantile path. `J = M + z_p sqrt(V)` is
-//!   concave in `(M, V)`, so the optimum is a vertex of the lower-left convex hull of the
-//!   achievable `(M, V)` pairs, and each vertex minimises `M + lambda V` for some
-//!   `lambda >= 0`, an additive weight `c mu_v + lambda c^2 var_v`. The hull is searched
+//!   `c (mu_v + z_p sqrt(var_v))`, whose sum is the paper's measure `J_paper - tr(W P0)`.
+//! - [`RoverObjective::Quantile`], the p-quantile path under the additive planning variance
+//!   `V_plan` (see [`crate::cost`]): `J_plan = M + z_p sqrt(V_plan)` is concave in
+//!   `(M, V_plan)`, so the optimum is a vertex of the lower-left convex hull of the
+//!   achievable `(M, V_plan)` pairs, and each vertex minimises `M + lambda V_plan` for some
+//!   `lambda >= 0`, an additive weight `c mu_v + lambda c^2 var_plan(v, k)` (the planning
+//!   variance of cell `v` entered by move `k`). It is exact for `V_plan`, and for `V`
+//!   itself when the cells are independent. The hull is searched
 //!   dichotomically: probes at `lambda = 0` (least `M`) and `lambda = infinity` (least `V`)
 //!   give its two ends; between hull points `a` and `b` the probe
 //!   `lambda = (M_b - M_a) / (V_a - V_b)` either finds a point strictly below the segment
@@ -30,8 +33,9 @@
 //! every hull probe then runs forward guided by `h_M + lambda h_V` from them (admissible
 //! and consistent: proofs in `search::HullBound`, `bound::StartBound` and
 //! `bound::TerrainBlocks`). The queue is an exact circular bucket queue with intrusive
-//! lists and an overflow list for far keys. The reported cost is always recomputed from
-//! the path with [`CostModel::evaluate_path`].
+//! lists and an overflow list for far keys. Probes are compared by their additive cost
+//! ([`CostModel::evaluate_additive`]); the reported costs carry the exact `V` and `J` of the
+//! chosen path and of the surrogate path ([`CostModel::path_variance`], computed once each).
 //!
 //! Allocation: [`RoverPlanner::new`] allocates every buffer; [`RoverPlanner::plan`]
 //! allocates nothing.
@@ -41,7 +45,7 @@ mod search;
 
 use wtm_belief::{BeliefCell, Grid};
 
-use crate::cost::{CostModel, MOVES, PathCost};
+use crate::cost::{AdditiveCost, CostModel, MOVES, PathCost};
 use bound::{BeliefScan, StartBound, TerrainBlocks};
 use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 
@@ -71,7 +75,8 @@ pub enum RoverObjective {
 pub struct RoverSolution<'a> {
     /// Cell indices (`iy * width + ix`), start first, goal last, 8-connected.
     pub path: &'a [u32],
-    /// `M`, `V`, `J` of `path`, recomputed exactly with [`CostModel::evaluate_path`].
+    /// `M`, `V`, `V_plan` and the three quantiles of `path`, recomputed from the path (the
+    /// same values as [`CostModel::evaluate_path`]).
     pub cost: PathCost,
     /// Number of graph searches (Dijkstra / A* probes) the plan took.
     pub probes: u32,
@@ -188,8 +193,8 @@ pub enum RoverError {
     },
     /// A passable cell's belief cannot give a valid, non-negative step weight.
     #[error(
-        "belief cell ({ix}, {iy}): mean {mean}, var {var} is invalid for planning \
-         (need finite mean >= 0 and finite var >= 0)"
+        "belief cell ({ix}, {iy}): mean {mean}, var {var}, corr_sd {corr_sd} is invalid for planning \
+         (need finite mean >= 0, finite var >= 0 and finite corr_sd >= 0)"
     )]
     InvalidBelief {
         /// Column.
@@ -200,6 +205,8 @@ pub enum RoverError {
         mean: f32,
         /// Variance.
         var: f32,
+        /// Correlated share of the standard deviation.
+        corr_sd: f32,
     },
     /// `p < 0.5` gives `z_p < 0`: the surrogate weights can be negative and `J` is no longer
     /// concave in `(M, V)`, so neither method applies.
@@ -400,6 +407,7 @@ impl RoverPlanner {
         probes += 1;
         settled += self.search.settled;
         std::mem::swap(&mut self.scratch, &mut self.best);
+        let surrogate = self.exact_cost(&q, surrogate)?;
         if objective == RoverObjective::Surrogate {
             return Ok(RoverSolution {
                 path: &self.best,
@@ -414,14 +422,26 @@ impl RoverPlanner {
         let (best, proven, hull_searches, hull_settled) = self.hull_search(&q, &least, surrogate)?;
         probes += hull_searches;
         settled += hull_settled;
+        // The surrogate path kept (no probe beat it) already has its exact cost.
+        let cost = if best == additive(&surrogate) { surrogate } else { self.exact_cost(&q, best)? };
         Ok(RoverSolution {
             path: &self.best,
-            cost: best,
+            cost,
             probes,
             surrogate_cost: Some(surrogate),
             proven_optimal: proven,
             settled_cells: settled,
         })
+    }
+
+    /// The full cost of the path in `best`: its additive part with the exact `V`.
+    fn exact_cost(&self, q: &Query<'_>, a: AdditiveCost) -> Result<PathCost, RoverError> {
+        let var = if q.model.correlation().is_independent() {
+            a.var_plan
+        } else {
+            q.model.path_variance(&self.grid, q.cells, &self.best).map_err(|_| self.unreachable(q))?
+        };
+        Ok(q.model.with_exact_variance(a, var))
     }
 
     /// The exact-quantile part of [`plan`](Self::plan): the two hull end probes and the
@@ -435,8 +455,8 @@ impl RoverPlanner {
         q: &Query<'_>,
         least: &LeastBelief,
         surrogate: PathCost,
-    ) -> Result<(PathCost, bool, u32, u64), RoverError> {
-        let mut best = surrogate;
+    ) -> Result<(AdditiveCost, bool, u32, u64), RoverError> {
+        let mut best = additive(&surrogate);
         let z = q.model.z_p();
         let (mut probes, mut settled) = (0u32, 0u64);
         let (a, start_mean) = self.probe_backward(q, Weighting::Lambda(0.0), least, Record::Mean)?;
@@ -451,7 +471,8 @@ impl RoverPlanner {
         self.keep_if_better(b, &mut best);
 
         self.segments.clear();
-        let (pa, pb) = (HullPoint { mean: a.mean, var: a.var }, HullPoint { mean: b.mean, var: b.var });
+        let (pa, pb) =
+            (HullPoint { mean: a.mean, var: a.var_plan }, HullPoint { mean: b.mean, var: b.var_plan });
         // If the least-M path also has the least V (up to rounding), it is optimal.
         if pa.var > pb.var && pb.mean > pa.mean {
             self.segments.push(Segment::new(pa, 0.0, pb, f64::INFINITY, z));
@@ -469,7 +490,7 @@ impl RoverPlanner {
         {
             // Stop when no open segment can beat the best J (a relative tolerance, so
             // rounding noise of the bound cannot keep the search going).
-            if seg.bound >= best.j - 1e-12 * best.j.abs() {
+            if seg.bound >= best.j_plan - 1e-12 * best.j_plan.abs() {
                 break;
             }
             if hull_probes >= self.max_hull_probes {
@@ -487,7 +508,7 @@ impl RoverPlanner {
             // its ends); otherwise the segment is a hull edge and is done.
             let line = seg.a.mean + lambda * seg.a.var;
             let tol = 1e-12 * line.abs().max(seg.b.mean + lambda * seg.b.var);
-            let pc = HullPoint { mean: c.mean, var: c.var };
+            let pc = HullPoint { mean: c.mean, var: c.var_plan };
             let below = pc.mean + lambda * pc.var < line - tol;
             let between =
                 pc.mean > seg.a.mean && pc.mean < seg.b.mean && pc.var < seg.a.var && pc.var > seg.b.var;
@@ -497,9 +518,9 @@ impl RoverPlanner {
                 for s in
                     [Segment::new(seg.a, seg.la, pc, lambda, z), Segment::new(pc, lambda, seg.b, seg.lb, z)]
                 {
-                    if s.bound < best.j && self.segments.len() <= self.max_hull_probes {
+                    if s.bound < best.j_plan && self.segments.len() <= self.max_hull_probes {
                         self.segments.push(s);
-                    } else if s.bound < best.j {
+                    } else if s.bound < best.j_plan {
                         proven = false;
                     }
                 }
@@ -508,10 +529,10 @@ impl RoverPlanner {
         Ok((best, proven, probes, settled))
     }
 
-    /// Keeps the last probe's path if its `J` is strictly the least so far (the first found
-    /// wins ties, which is deterministic). Swapping the buffers copies nothing.
-    fn keep_if_better(&mut self, cost: PathCost, best: &mut PathCost) {
-        if cost.j < best.j {
+    /// Keeps the last probe's path if its `J_plan` is strictly the least so far (the first
+    /// found wins ties, which is deterministic). Swapping the buffers copies nothing.
+    fn keep_if_better(&mut self, cost: AdditiveCost, best: &mut AdditiveCost) {
+        if cost.j_plan < best.j_plan {
             *best = cost;
             std::mem::swap(&mut self.scratch, &mut self.best);
         }
@@ -567,16 +588,24 @@ impl RoverPlanner {
         for (y, (row, mrow)) in cells.chunks_exact(w).zip(passable.chunks_exact(w)).enumerate() {
             self.blocks.scan_row(y, row, mrow, &mut scan);
         }
-        let (mean_lo, var_lo, nonfinite) = scan.result();
-        let bad = nonfinite || mean_lo < 0.0 || var_lo < 0.0;
+        let (mean_lo, var_lo, s_lo, nonfinite) = scan.result();
+        let bad = nonfinite || mean_lo < 0.0 || var_lo < 0.0 || s_lo < 0.0;
         if bad {
-            let found = cells.iter().zip(passable).position(|(c, &p)| {
-                p != 0 && !(c.mean >= 0.0 && c.var >= 0.0 && c.mean <= f32::MAX && c.var <= f32::MAX)
-            });
+            let ok = |v: f32| (0.0..=f32::MAX).contains(&v);
+            let found = cells
+                .iter()
+                .zip(passable)
+                .position(|(c, &p)| p != 0 && !(ok(c.mean) && ok(c.var) && ok(c.corr_sd)));
             if let Some(i) = found {
                 let (ix, iy) = g.coords(i as u32);
                 let c = cells[i];
-                return Err(RoverError::InvalidBelief { ix, iy, mean: c.mean, var: c.var });
+                return Err(RoverError::InvalidBelief {
+                    ix,
+                    iy,
+                    mean: c.mean,
+                    var: c.var,
+                    corr_sd: c.corr_sd,
+                });
             }
         }
         let (mean, var) = (mean_lo as f64, var_lo as f64);
@@ -597,11 +626,11 @@ impl RoverPlanner {
         weighting: Weighting,
         least: &LeastBelief,
         record: Record,
-    ) -> Result<(PathCost, f64), RoverError> {
+    ) -> Result<(AdditiveCost, f64), RoverError> {
         // The terrain lattice guides the surrogate probe; the hull's end probes keep the
         // ring bound alone (see `StartBound::prepare_rings`).
         if record == Record::Nothing {
-            self.sums.prepare(&mut self.blocks, |c| weighting.coefficients(c));
+            self.sums.prepare(&mut self.blocks, |c| weighting.lower_cell_coefficients(c));
         } else {
             self.sums.prepare_rings(weighting.lower_coefficients(least));
         }
@@ -636,7 +665,7 @@ impl RoverPlanner {
         lambda: f64,
         start_mean: f64,
         start_var: f64,
-    ) -> Result<PathCost, RoverError> {
+    ) -> Result<AdditiveCost, RoverError> {
         let hb = HullBound { sums_mean: &self.sums_mean, sums_var: &self.sums_var, start_mean, start_var };
         if !self.search.forward_hull(q, lambda, &hb) {
             return Err(self.unreachable(q));
@@ -676,11 +705,16 @@ impl RoverPlanner {
         Ok(())
     }
 
-    /// The path is 8-connected by construction, so evaluate_path cannot fail; map the
+    /// The path is 8-connected by construction, so the evaluation cannot fail; map the
     /// impossible case to a clear error rather than panicking.
-    fn evaluate_scratch(&self, q: &Query<'_>) -> Result<PathCost, RoverError> {
-        q.model.evaluate_path(&self.grid, q.cells, &self.scratch).map_err(|_| self.unreachable(q))
+    fn evaluate_scratch(&self, q: &Query<'_>) -> Result<AdditiveCost, RoverError> {
+        q.model.evaluate_additive(&self.grid, q.cells, &self.scratch).map_err(|_| self.unreachable(q))
     }
+}
+
+/// The additive part of a full cost.
+fn additive(c: &PathCost) -> AdditiveCost {
+    AdditiveCost { mean: c.mean, var_plan: c.var_plan, j_plan: c.j_plan, paper_j: c.paper_j }
 }
 
 #[cfg(test)]

@@ -45,8 +45,12 @@ use super::bound::StartBound;
 use crate::cost::{CostModel, MOVES};
 
 /// The additive weight of one probe. `c` is the step coefficient `d_i a_i` (>= 0) and every
-/// belief on a passable cell was checked finite with mean >= 0 and var >= 0, so every
+/// belief on a passable cell was checked finite with mean, var and corr_sd >= 0, so every
 /// weight is finite and >= 0, which Dijkstra needs.
+///
+/// The variance part is the planning variance of the cell entered by move `k`,
+/// `var + s^2 (kappa(d_k) - 1)` ([`CostModel::plan_var`]): it depends on whether the move is
+/// diagonal, so a cell has one `beta` per kind of move.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) enum Weighting {
     /// The paper's surrogate: `c (mu + z_p sqrt(var))`.
@@ -54,28 +58,42 @@ pub(crate) enum Weighting {
         /// `z_p >= 0`.
         z: f64,
     },
-    /// `c mu + lambda c^2 var`: the supporting line of slope `lambda` of the (M, V) hull.
+    /// `c mu + lambda c^2 var_plan`: the supporting line of slope `lambda` of the
+    /// `(M, V_plan)` hull.
     Lambda(f64),
-    /// `c^2 var`: the variance alone (the `lambda = infinity` end of the hull).
+    /// `c^2 var_plan`: the variance alone (the `lambda = infinity` end of the hull).
     VarianceOnly,
 }
 
 impl Weighting {
-    /// `(alpha, beta)` of a cell: the weight of entering it is `c (alpha + beta c)`.
-    /// The surrogate's `mu + z_p sqrt(var)` is computed here, once per settled cell, rather
-    /// than tabulated for the whole grid per plan (a probe settles a fraction of it).
+    /// `(alpha, [beta_orthogonal, beta_diagonal])` of a cell: the weight of entering it by
+    /// move `k` is `c (alpha + beta[k % 2] c)`. `extra` is `kappa - 1` for the two kinds of
+    /// move ([`crate::cost::Correlation::kappa_extras`]). The surrogate's `mu + z_p
+    /// sqrt(var)` is computed here, once per settled cell, rather than tabulated for the
+    /// whole grid per plan (a probe settles a fraction of it).
     #[inline(always)]
-    pub(crate) fn coefficients(self, cell: BeliefCell) -> (f64, f64) {
+    pub(crate) fn coefficients(self, cell: BeliefCell, extra: [f64; 2]) -> (f64, [f64; 2]) {
         let (mu, var) = (cell.mean as f64, cell.var as f64);
+        let s2 = cell.corr_sd as f64 * cell.corr_sd as f64;
+        let plan = [var + s2 * extra[0], var + s2 * extra[1]];
         match self {
-            Weighting::Surrogate { z } => (mu + z * var.sqrt(), 0.0),
-            Weighting::Lambda(lambda) => (mu, lambda * var),
-            Weighting::VarianceOnly => (0.0, var),
+            Weighting::Surrogate { z } => (mu + z * var.sqrt(), [0.0; 2]),
+            Weighting::Lambda(lambda) => (mu, [lambda * plan[0], lambda * plan[1]]),
+            Weighting::VarianceOnly => (0.0, plan),
         }
     }
 
+    /// `(alpha, beta)` of a cell, lower bounds of [`coefficients`](Self::coefficients) for
+    /// every move: the terrain lattice's density (`kappa - 1 >= 0`, so leaving the
+    /// correlated excess out only lowers `beta`).
+    #[inline(always)]
+    pub(crate) fn lower_cell_coefficients(self, cell: BeliefCell) -> (f64, f64) {
+        let (alpha, beta) = self.coefficients(cell, [0.0; 2]);
+        (alpha, beta[0])
+    }
+
     /// `(A, B)` such that every weight is at least `A c + B c^2`, from the least belief
-    /// values over the passable cells.
+    /// values over the passable cells (`var_plan >= var`).
     pub(crate) fn lower_coefficients(self, least: &LeastBelief) -> (f64, f64) {
         match self {
             Weighting::Surrogate { .. } => (least.surrogate, 0.0),
@@ -265,12 +283,12 @@ impl StepTable {
         self.d[k] * a
     }
 
-    /// `c_k (alpha + beta c_k)` with `c_k = d_k a_k(tx, ty)`, for every move `k`.
+    /// `c_k (alpha + beta[k % 2] c_k)` with `c_k = d_k a_k(tx, ty)`, for every move `k`.
     #[inline(always)]
-    fn weights(&self, tx: f64, ty: f64, alpha: f64, beta: f64) -> [f64; 8] {
+    fn weights(&self, tx: f64, ty: f64, alpha: f64, beta: [f64; 2]) -> [f64; 8] {
         let weight = |k: usize| {
             let ck = self.coefficient(k, tx, ty);
-            ck * (alpha + beta * ck)
+            ck * (alpha + beta[k & 1] * ck)
         };
         if self.symmetric {
             let (orthogonal, diagonal) = (weight(0), weight(1));
@@ -826,19 +844,22 @@ impl Search {
         record: Record,
     ) -> Option<f64> {
         // Monomorphise the hot loop per weighting, so the weight is inlined branch-free.
+        let x = q.model.correlation().kappa_extras();
         match (weighting, record) {
             (Weighting::Surrogate { z }, Record::Nothing) => {
-                self.backward_with::<0>(q, towards_start, move |c| Weighting::Surrogate { z }.coefficients(c))
+                self.backward_with::<0>(q, towards_start, move |c| {
+                    Weighting::Surrogate { z }.coefficients(c, x)
+                })
             }
             (Weighting::Lambda(l), Record::Mean) => {
-                self.backward_with::<1>(q, towards_start, move |c| Weighting::Lambda(l).coefficients(c))
+                self.backward_with::<1>(q, towards_start, move |c| Weighting::Lambda(l).coefficients(c, x))
             }
             (Weighting::VarianceOnly, Record::Var) => {
-                self.backward_with::<2>(q, towards_start, |c| Weighting::VarianceOnly.coefficients(c))
+                self.backward_with::<2>(q, towards_start, |c| Weighting::VarianceOnly.coefficients(c, x))
             }
-            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, move |c| w.coefficients(c)),
-            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, move |c| w.coefficients(c)),
-            (w, Record::Var) => self.backward_with::<2>(q, towards_start, move |c| w.coefficients(c)),
+            (w, Record::Nothing) => self.backward_with::<0>(q, towards_start, move |c| w.coefficients(c, x)),
+            (w, Record::Mean) => self.backward_with::<1>(q, towards_start, move |c| w.coefficients(c, x)),
+            (w, Record::Var) => self.backward_with::<2>(q, towards_start, move |c| w.coefficients(c, x)),
         }
     }
 
@@ -847,7 +868,7 @@ impl Search {
         &mut self,
         q: &Query<'_>,
         bound: &StartBound,
-        coefficients: impl Fn(BeliefCell) -> (f64, f64),
+        coefficients: impl Fn(BeliefCell) -> (f64, [f64; 2]),
     ) -> Option<f64> {
         let ProbeFrame { grid, res, start: (sx, sy), offsets, plan_stamp, steps, rows } = self.begin_probe(q);
         let Search { records, queue, to_goal, stamp, .. } = self;
@@ -906,14 +927,15 @@ impl Search {
         found
     }
 
-    /// A forward hull probe for weight `c mu + lambda c^2 var`, guided by the end probes'
-    /// [`HullBound`]. Returns whether the goal was reached; the path is read back from the
+    /// A forward hull probe for weight `c mu + lambda c^2 var_plan`, guided by the end
+    /// probes' [`HullBound`]. Returns whether the goal was reached; the path is read back from the
     /// goal through [`Search::cell_move`]. Needs [`Search::prepare_moves`] for this plan.
     pub(crate) fn forward_hull(&mut self, q: &Query<'_>, lambda: f64, hb: &HullBound<'_>) -> bool {
         let ProbeFrame { grid, res, start: (sx, sy), offsets, plan_stamp, steps, rows } = self.begin_probe(q);
         let Search { records, queue, to_goal, stamp, .. } = self;
         let mut f = Frontier { records, queue, stamp: *stamp };
         let (to_goal, cells) = (to_goal.as_slice(), q.cells);
+        let extra = q.model.correlation().kappa_extras();
         let k0 = hull_h(to_goal[q.start as usize], plan_stamp, hb, lambda, sx, sy);
         f.queue.start(grid.cells(), k0, k0 * 1.05, HULL_BUCKETS_PER_CELL);
         f.open_source(q.start, k0);
@@ -947,7 +969,11 @@ impl Search {
                 let ty = (vy as f64 - sy as f64) * res;
                 let c = steps.coefficient(k, tx, ty);
                 let cell = cells[v];
-                let ng = gu + c * (cell.mean as f64 + lambda * c * cell.var as f64);
+                // The planning variance, as CostModel::plan_var: `var` exactly when the
+                // cells are independent (`extra` = 0).
+                let s = cell.corr_sd as f64;
+                let var_plan = cell.var as f64 + s * s * extra[k & 1];
+                let ng = gu + c * (cell.mean as f64 + lambda * c * var_plan);
                 f.relax(v, k, ng, old, || hull_h(to_goal[v], plan_stamp, hb, lambda, vx, vy));
             }
         }
@@ -1075,13 +1101,14 @@ mod step_table_tests {
             assert_eq!(table.symmetric, symmetric, "symmetry detected wrongly");
             for _ in 0..2000 {
                 let (tx, ty) = (rng.random_range(-200.0..200.0), rng.random_range(-200.0..200.0));
-                let (alpha, beta) = (rng.random_range(0.0..3.0), rng.random_range(0.0..2.0));
+                let alpha = rng.random_range(0.0..3.0);
+                let beta = [rng.random_range(0.0..2.0), rng.random_range(0.0..2.0)];
                 let w = table.weights(tx, ty, alpha, beta);
                 for (k, &wk) in w.iter().enumerate() {
                     let c = model.step_coefficient(k, tx, ty, res);
                     assert_eq!(
                         wk.to_bits(),
-                        (c * (alpha + beta * c)).to_bits(),
+                        (c * (alpha + beta[k % 2] * c)).to_bits(),
                         "heading {k} at ({tx}, {ty})"
                     );
                     assert_eq!(table.coefficient(k, tx, ty).to_bits(), c.to_bits(), "heading {k}");

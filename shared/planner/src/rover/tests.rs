@@ -17,8 +17,9 @@ fn model(p: f64) -> CostModel {
     CostModel::new(p, s, Mat6::identity(), Mat6::identity() * 1e-3).expect("valid model")
 }
 
-/// A deterministic belief with means from `least_mean` up in steps of 0.2 and variances up
-/// to 0.5, and a passability mask with a wall at column `wall_x` over rows `wall_rows`.
+/// A deterministic belief with means from `least_mean` up in steps of 0.2, variances up to
+/// 0.5 with correlated shares from none to all of the sd, and a passability mask with a wall
+/// at column `wall_x` over rows `wall_rows`.
 fn walled_map(
     grid: &Grid,
     least_mean: f32,
@@ -26,9 +27,13 @@ fn walled_map(
     wall_rows: std::ops::Range<u32>,
 ) -> (Vec<BeliefCell>, Vec<u8>) {
     let cells = (0..grid.cells())
-        .map(|i| BeliefCell {
-            mean: least_mean + ((i * 7919) % 13) as f32 * 0.2,
-            var: ((i * 104_729) % 11) as f32 * 0.05,
+        .map(|i| {
+            let var = ((i * 104_729) % 11) as f32 * 0.05;
+            BeliefCell {
+                mean: least_mean + ((i * 7919) % 13) as f32 * 0.2,
+                var,
+                corr_sd: var.sqrt() * ((i * 31) % 5) as f32 * 0.25,
+            }
         })
         .collect();
     let mut passable = vec![1u8; grid.cells()];
@@ -68,15 +73,23 @@ fn box_min_matches_dense_scan() {
 #[test]
 fn astar_equals_plain_dijkstra() {
     let grid = Grid::new(30, 20, 0.5).expect("grid");
-    let m = model(0.95);
+    // Independent cells, and errors correlated over 1.5 m (the planning variance then
+    // depends on the move).
+    for m in [model(0.95), model(0.95).with_correlation(1.5, grid.resolution_m).expect("valid")] {
+        astar_equals_plain_dijkstra_for(&grid, &m);
+    }
+}
+
+fn astar_equals_plain_dijkstra_for(grid: &Grid, m: &CostModel) {
+    let grid = *grid;
     let (cells, passable) = walled_map(&grid, 0.3, 12, 3..17);
-    let q = Query { model: &m, cells: &cells, start: grid.index(2, 2), goal: grid.index(27, 15) };
+    let q = Query { model: m, cells: &cells, start: grid.index(2, 2), goal: grid.index(27, 15) };
     let least = LeastBelief { mean: 0.3, var: 0.0, surrogate: 0.3 };
     let mut search = Search::new(grid);
     search.prepare_moves(&passable);
     search.next_plan();
     let mut sums = StartBound::new(&grid);
-    sums.prepare_plan(&grid, &m, q.start);
+    sums.prepare_plan(&grid, m, q.start);
     let mut blocks = TerrainBlocks::new(&grid);
     blocks.prepare_plan(&grid, &cells, &passable, &sums);
     let mut sums_mean = StartBound::new(&grid);
@@ -84,7 +97,7 @@ fn astar_equals_plain_dijkstra() {
     let (mut start_mean, mut start_var) = (0.0, 0.0);
     let plain_weight = |search: &mut Search, weighting: Weighting| {
         let mut zero = StartBound::new(&grid);
-        zero.prepare_plan(&grid, &m, q.start);
+        zero.prepare_plan(&grid, m, q.start);
         zero.prepare(&mut TerrainBlocks::new(&grid), |_| (0.0, 0.0));
         let w = search.backward(&q, weighting, &zero, Record::Nothing).expect("reachable");
         (w, search.settled)
@@ -98,7 +111,7 @@ fn astar_equals_plain_dijkstra() {
         // As the planner: the lattice for probes that record nothing, the rings for the
         // hull's end probes.
         if record == Record::Nothing {
-            sums.prepare(&mut blocks, |c| weighting.coefficients(c));
+            sums.prepare(&mut blocks, |c| weighting.lower_cell_coefficients(c));
         } else {
             sums.prepare_rings(weighting.lower_coefficients(&least));
         }
@@ -160,13 +173,13 @@ fn read_forward(search: &Search, q: &Query<'_>, grid: &Grid) -> Vec<u32> {
 fn path_weight(path: &[u32], q: &Query<'_>, weighting: Weighting, grid: &Grid) -> f64 {
     let mut total = 0.0;
     q.model
-        .for_each_step(grid, path, |i, c| {
+        .for_each_move(grid, path, |i, k, c| {
             let cell = q.cells[i as usize];
-            let (mu, var) = (cell.mean as f64, cell.var as f64);
+            let (mu, var, plan) = (cell.mean as f64, cell.var as f64, q.model.plan_var(cell, k));
             total += match weighting {
                 Weighting::Surrogate { z } => c * (mu + z * var.sqrt()),
-                Weighting::Lambda(l) => c * mu + l * c * c * var,
-                Weighting::VarianceOnly => c * c * var,
+                Weighting::Lambda(l) => c * mu + l * c * c * plan,
+                Weighting::VarianceOnly => c * c * plan,
             };
         })
         .expect("8-connected");
@@ -177,7 +190,7 @@ fn path_weight(path: &[u32], q: &Query<'_>, weighting: Weighting, grid: &Grid) -
 fn start_equal_goal_is_the_single_cell() {
     let grid = Grid::new(5, 5, 1.0).expect("grid");
     let m = model(0.95);
-    let cells = vec![BeliefCell { mean: 1.0, var: 0.1 }; 25];
+    let cells = vec![BeliefCell::prior(1.0, 0.1); 25];
     let passable = vec![1u8; 25];
     let mut planner = RoverPlanner::new(grid, 10);
     for objective in [RoverObjective::Surrogate, RoverObjective::Quantile] {
@@ -195,7 +208,7 @@ fn start_equal_goal_is_the_single_cell() {
 fn move_table_follows_a_changed_map() {
     let grid = Grid::new(9, 9, 1.0).expect("grid");
     let m = model(0.95);
-    let cells = vec![BeliefCell { mean: 1.0, var: 0.1 }; 81];
+    let cells = vec![BeliefCell::prior(1.0, 0.1); 81];
     let mut passable = vec![1u8; 81];
     let (start, goal) = (grid.index(0, 4), grid.index(8, 4));
     let mut planner = RoverPlanner::new(grid, 81);
@@ -329,11 +342,11 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                 let sand = ((x as f32 * 0.31).sin() + (y as f32 * 0.17).cos()) > 0.3;
                 let j = 0.9 + 0.2 * rng.random::<f32>();
                 if free && (x * 7 + y * 3) % 61 == 0 {
-                    BeliefCell { mean: 1e-5, var: 0.0 }
+                    BeliefCell::prior(1e-5, 0.0)
                 } else if sand {
-                    BeliefCell { mean: 2.2 * j, var: 1.2 * j }
+                    BeliefCell::prior(2.2 * j, 1.2 * j)
                 } else {
-                    BeliefCell { mean: 0.4 * j, var: 0.01 * j }
+                    BeliefCell::prior(0.4 * j, 0.01 * j)
                 }
             })
             .collect();
@@ -386,7 +399,7 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                 Weighting::Lambda(4.0),
                 Weighting::VarianceOnly,
             ] {
-                bound.prepare(&mut blocks, |c| weighting.coefficients(c));
+                bound.prepare(&mut blocks, |c| weighting.lower_cell_coefficients(c));
                 rings_only.prepare_rings(weighting.lower_coefficients(&least));
                 for (name, b) in [("lattice", &bound), ("rings", &rings_only)] {
                     assert_eq!(b.eval(sx, sy), 0.0, "{weighting:?}: the {name} bound at the start");
@@ -400,7 +413,8 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                     let (tx, ty) =
                         ((vx as f64 - tsx) * grid.resolution_m, (vy as f64 - tsy) * grid.resolution_m);
                     tighter += (bound.eval(vx, vy) > rings_only.eval(vx, vy) * 1.01) as usize;
-                    let (alpha, beta) = weighting.coefficients(cells[v as usize]);
+                    let (alpha, beta) =
+                        weighting.coefficients(cells[v as usize], m.correlation().kappa_extras());
                     for (k, &(dx, dy)) in MOVES.iter().enumerate() {
                         // Cell v entered by move k from u = v - MOVES[k], legal if u's move k is.
                         let (ux, uy) = (vx as i64 - dx as i64, vy as i64 - dy as i64);
@@ -412,7 +426,7 @@ fn start_bound_is_consistent_and_sees_the_terrain() {
                             continue;
                         }
                         let c = m.step_coefficient(k, tx, ty, grid.resolution_m);
-                        let weight = c * (alpha + beta * c);
+                        let weight = c * (alpha + beta[k % 2] * c);
                         for (name, b) in [("lattice", &bound), ("rings", &rings_only)] {
                             let rise = b.eval(vx, vy) - b.eval(ux as u32, uy as u32);
                             assert!(

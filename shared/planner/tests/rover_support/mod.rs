@@ -70,7 +70,7 @@ pub fn direct_cost(m: &CostModel, grid: &Grid, cells: &[BeliefCell], path: &[u32
 /// A random belief: means in [0.2, 3], variances in [0, var_max].
 pub fn random_cells(rng: &mut ChaCha8Rng, n: usize, var_max: f32) -> Vec<BeliefCell> {
     (0..n)
-        .map(|_| BeliefCell { mean: rng.random_range(0.2f32..3.0), var: rng.random_range(0.0f32..var_max) })
+        .map(|_| BeliefCell::prior(rng.random_range(0.2f32..3.0), rng.random_range(0.0f32..var_max)))
         .collect()
 }
 
@@ -120,7 +120,7 @@ pub fn realistic_map(seed: u64, size: u32) -> (Grid, Vec<BeliefCell>, Vec<u8>) {
             } else {
                 (2.2, 1.2) // sand ripples: feature-poor, uncertain from orbit
             };
-            cells.push(BeliefCell { mean: mean * jitter, var: var * jitter });
+            cells.push(BeliefCell::prior(mean * jitter, var * jitter));
             // The paper's start and goal, (20, 20) m and (140, 140) m on 800 x 800, scaled
             // to the map, are kept clear of hazards.
             let side = size as f64 * 0.2;

@@ -673,7 +673,7 @@ fn measure_end_to_end(
 
 /// The value of cell `i` of sample `seq` (cheap, and different for every sample).
 fn cell_value(i: usize, seq: u64) -> IpcCell {
-    IpcCell(BeliefCell { mean: seq as f32 + i as f32 * 1e-6, var: 1.0 })
+    IpcCell(BeliefCell::prior(seq as f32 + i as f32 * 1e-6, 1.0))
 }
 
 /// What the peer sends back for a belief sample: the sample's seq and last cell, so the bench

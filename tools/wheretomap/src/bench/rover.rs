@@ -223,7 +223,7 @@ pub fn synthetic_site(seed: u64, side: u32) -> Result<SyntheticSite, BenchError>
             } else {
                 (2.2, 1.2)
             };
-            cells.push(BeliefCell { mean: mean * jitter, var: var * jitter });
+            cells.push(BeliefCell::prior(mean * jitter, var * jitter));
             let clear = ends.iter().any(|&(cx, cy)| (x - cx).powi(2) + (y - cy).powi(2) < 9.0);
             let hazard =
                 !clear && hazards.iter().any(|&(hx, hy, r)| (x - hx).powi(2) + (y - hy).powi(2) < r * r);
