@@ -19,6 +19,7 @@ mod raster;
 mod schema;
 mod site;
 mod synth;
+mod truth;
 mod validate;
 
 pub use error::ScenarioError;
@@ -27,7 +28,10 @@ pub use schema::{
     CameraConfig, Capacities, CopterConfig, Matrix6Spec, ModelConfig, PlannerConfig, RoverConfig,
     RoverObjective, Scenario, SiteConfig, SiteSource, TerrainClass, TerrainConfig, TerrainRole,
 };
-pub use site::{NO_CLASS, Site, TRUTH_FLOOR};
+pub use site::{MAX_CLAMP_FRACTION, NO_CLASS, Site, TRUTH_FLOOR};
+pub use truth::{
+    MAX_TRUTH_KERNEL_RADIUS, TRUTH_STREAM_BASE, TruthDraw, TruthSampler, expected_clamp_fraction, normal_cdf,
+};
 
 use std::path::Path;
 
@@ -77,10 +81,25 @@ impl Scenario {
         Ok(Grid::new(self.site.width, self.site.height, self.site.resolution_m)?)
     }
 
-    /// The cost model of `[model]`: `CostModel::new(quantile_p, sigma_unit, weight, p0)`.
+    /// The cost model of `[model]`: `CostModel::new(quantile_p, sigma_unit, weight, p0)`
+    /// with the belief's errors correlated over `correlation_m`, tabulated for the site's
+    /// resolution.
     pub fn cost_model(&self) -> Result<CostModel, ScenarioError> {
+        self.cost_model_with_correlation(self.model.correlation_m)
+    }
+
+    /// The same cost model with another correlation length (`0`: the independent-cells
+    /// model, which calibration reports beside the declared one).
+    pub fn cost_model_with_correlation(&self, correlation_m: f64) -> Result<CostModel, ScenarioError> {
         let m = &self.model;
-        Ok(CostModel::new(m.quantile_p, m.sigma_unit.matrix(), m.weight.matrix(), m.p0.matrix())?)
+        Ok(CostModel::new(m.quantile_p, m.sigma_unit.matrix(), m.weight.matrix(), m.p0.matrix())?
+            .with_correlation(correlation_m, self.site.resolution_m)?)
+    }
+
+    /// The correlation length the synthetic truth is drawn with: `site.truth_correlation_m`
+    /// when set, else the model's.
+    pub fn truth_correlation_m(&self) -> f64 {
+        self.site.truth_correlation_m.unwrap_or(self.model.correlation_m)
     }
 
     /// The copter's flight constraints for `max_images` images (1 ..= capacities.max_images,

@@ -87,10 +87,11 @@ pub struct SiteConfig {
     /// class's `texture` (class_png) or 1 (npy).
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub texture_npy: Option<PathBuf>,
-    /// Correlation length of the ground truth's deviation from the prior, metres (the
-    /// radius of the smoothing of its white noise; 0 = independent cells).
-    #[serde(default = "default_truth_correlation_m")]
-    pub truth_correlation_m: f64,
+    /// Correlation length of the synthetic ground truth's deviation from the prior, metres
+    /// (0 = independent cells). Default: the model's `model.correlation_m`, so the truth is
+    /// what the belief says it is; set it to study a misspecified model.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub truth_correlation_m: Option<f64>,
     /// `synthetic`: points `[x, y]` (metres) the generator keeps clear of hazards (rover and
     /// copter starts and goals of the experiments). The site depends on `[site]` and
     /// `[terrain]` only, so moving a vehicle never changes the map.
@@ -101,9 +102,6 @@ pub struct SiteConfig {
     pub keep_clear_radius_m: f64,
 }
 
-fn default_truth_correlation_m() -> f64 {
-    1.0
-}
 fn default_keep_clear_radius_m() -> f64 {
     6.0
 }
@@ -300,6 +298,10 @@ pub struct ModelConfig {
     /// `P0`: the pose covariance at the start (m^2, rad^2); default zero.
     #[serde(default = "Matrix6Spec::zeros")]
     pub p0: Matrix6Spec,
+    /// `l`, the correlation length of the belief's errors, metres: the prior error field's
+    /// kernel is `rho(r) = exp(-r^2 / (2 l^2))` between cell centres (0 = independent
+    /// cells). Required: it sets how much of a path's uncertainty averages out.
+    pub correlation_m: f64,
 }
 
 /// `[rover]`.

@@ -7,6 +7,7 @@ use wtm_belief::{BeliefCell, Grid, MapBelief};
 
 use crate::raster::{check_values, read_class_png, read_npy_f32, read_npy_u8};
 use crate::schema::{Scenario, SiteSource, TerrainClass};
+use crate::truth::{TruthSampler, expected_clamp_fraction};
 use crate::{ScenarioError, synth};
 
 /// `class_map` value of a cell with no terrain class (a site from `.npy` rasters).
@@ -15,6 +16,11 @@ pub const NO_CLASS: u8 = 255;
 /// The ground truth is clamped to at least this (dimensionless): a localizability index
 /// must be positive, and a Gaussian draw from a wide prior can fall below zero.
 pub const TRUTH_FLOOR: f32 = 0.05;
+
+/// The largest expected fraction of a passable class's (or an `.npy` prior's passable)
+/// cells whose truth the clamp may raise: 2.5 %, a prior sd of about half its mean. Wider
+/// priors are refused, because their truth is no longer what the belief says it is.
+pub const MAX_CLAMP_FRACTION: f64 = 0.025;
 
 /// A site, ready for planning and simulation. All rasters have one value per cell, index
 /// `iy * width + ix`, row 0 south.
@@ -31,6 +37,9 @@ pub struct Site {
     /// The hidden ground truth of the localizability index (> 0), seen only by synthetic
     /// copter measurements.
     pub truth: Vec<f32>,
+    /// The fraction of cells whose drawn truth the clamp at [`TRUTH_FLOOR`] raised (0 for a
+    /// truth read from `site.truth_npy`).
+    pub truth_clamped_fraction: f64,
     /// 1 where the rover may drive (hazards known from orbit are 0). Keep-out zones of a
     /// plan (the landing disk) are added by the planner, not here.
     pub passable: Vec<u8>,
@@ -42,12 +51,14 @@ impl Site {
     /// Builds the site of a scenario. `base_dir` is where the scenario's relative raster
     /// paths start (see [`Scenario::base_dir`]). Validates the scenario first.
     ///
-    /// Ground truth, unless `site.truth_npy` gives it: `truth_i = max(mean_i + sqrt(var_i)
-    /// g_i, TRUTH_FLOOR)`, with `g` a spatially correlated Gaussian field of zero mean and
-    /// unit variance (white noise from `site.seed`, smoothed over
-    /// `site.truth_correlation_m`, renormalised). The clamp touches only cells more than
-    /// `mean / sqrt(var)` standard deviations below their mean (about 8 % of the cells of a
-    /// class with `var = mean^2 / 2`) and raises that class's truth mean by about 2.5 %.
+    /// Ground truth, unless `site.truth_npy` gives it: draw 0 of a [`crate::TruthSampler`]
+    /// over the prior, `truth_i = max(mean_i + sqrt(var_i) g_i, TRUTH_FLOOR)` with `g` the
+    /// unit-variance Gaussian field of correlation length [`Scenario::truth_correlation_m`]
+    /// seeded by `site.seed`. The prior's cells are [`BeliefCell::prior`]: their whole error
+    /// is the correlated field's.
+    ///
+    /// A prior whose truth the clamp would raise on more than [`MAX_CLAMP_FRACTION`] of the
+    /// passable cells is refused (the class table's check is in [`Scenario::validate`]).
     pub fn build(scenario: &Scenario, base_dir: &Path) -> Result<Site, ScenarioError> {
         scenario.validate()?;
         let grid = scenario.grid()?;
@@ -89,7 +100,8 @@ impl Site {
                         None
                     }
                 })?;
-                let cells = mean.iter().zip(&var).map(|(&mean, &var)| BeliefCell::prior(mean, var)).collect();
+                let cells: Vec<BeliefCell> =
+                    mean.iter().zip(&var).map(|(&mean, &var)| BeliefCell::prior(mean, var)).collect();
                 (vec![NO_CLASS; n], vec![1.0; n], cells)
             }
         };
@@ -108,21 +120,31 @@ impl Site {
             texture = read_npy_f32(&t, &grid)?;
             check_values(&t, &grid, &texture, positive)?;
         }
-        let truth = match &s.truth_npy {
+        // Variances below f32's normal range would make the Bayes update lose precision.
+        for c in &mut cells {
+            if c.var < f32::MIN_POSITIVE {
+                *c = BeliefCell::prior(c.mean, f32::MIN_POSITIVE);
+            }
+        }
+        let (truth, truth_clamped_fraction) = match &s.truth_npy {
             Some(t) => {
                 let t = path(t);
                 let truth = read_npy_f32(&t, &grid)?;
                 check_values(&t, &grid, &truth, positive)?;
-                truth
+                (truth, 0.0)
             }
-            None => draw_truth(&cells, &grid, s.truth_correlation_m, s.seed),
+            None => {
+                if s.source == SiteSource::Npy {
+                    check_npy_clamp(s.var_npy.as_deref(), &cells, &passable)?;
+                }
+                let mut sampler = TruthSampler::new(&grid, scenario.truth_correlation_m(), s.seed)?;
+                let mut truth = vec![0.0; n];
+                let drawn = sampler.draw(&cells, 0, &mut truth);
+                (truth, drawn.clamped_cells as f64 / n.max(1) as f64)
+            }
         };
-        // Variances below f32's normal range would make the Bayes update lose precision.
-        for c in &mut cells {
-            c.var = c.var.max(f32::MIN_POSITIVE);
-        }
         let prior = MapBelief::new(grid, cells)?;
-        Ok(Site { grid, classes, class_map, prior, truth, passable, texture })
+        Ok(Site { grid, classes, class_map, prior, truth, truth_clamped_fraction, passable, texture })
     }
 
     /// Whether the rover may drive on cell `index`.
@@ -151,6 +173,11 @@ impl Site {
     pub fn prior_var(&self) -> Vec<f32> {
         self.prior.cells().iter().map(|c| c.var).collect()
     }
+
+    /// The prior's correlated shares of the sd, one per cell (for export).
+    pub fn prior_corr_sd(&self) -> Vec<f32> {
+        self.prior.cells().iter().map(|c| c.corr_sd).collect()
+    }
 }
 
 fn missing(key: &str) -> ScenarioError {
@@ -163,13 +190,31 @@ fn class_cells(classes: &[TerrainClass], class_map: &[u8]) -> Vec<BeliefCell> {
     class_map.iter().map(|&c| table.get(c as usize).copied().unwrap_or(BeliefCell::prior(1.0, 1.0))).collect()
 }
 
-/// `truth_i = max(mean_i + sqrt(var_i) g_i, TRUTH_FLOOR)` (see [`Site::build`]).
-fn draw_truth(cells: &[BeliefCell], grid: &Grid, correlation_m: f64, seed: u64) -> Vec<f32> {
-    let radius = (correlation_m / grid.resolution_m).round().clamp(0.0, 10_000.0) as usize;
-    let g = synth::correlated_gaussian(grid.width as usize, grid.height as usize, radius, seed);
-    cells
-        .iter()
-        .zip(&g)
-        .map(|(c, &g)| ((c.mean as f64 + (c.var as f64).sqrt() * g as f64) as f32).max(TRUTH_FLOOR))
-        .collect()
+/// An `.npy` prior's truth: refused when the clamp would raise more than
+/// [`MAX_CLAMP_FRACTION`] of its passable cells on average.
+fn check_npy_clamp(
+    var_path: Option<&Path>,
+    cells: &[BeliefCell],
+    passable: &[u8],
+) -> Result<(), ScenarioError> {
+    let (mut sum, mut n) = (0.0, 0usize);
+    for (c, _) in cells.iter().zip(passable).filter(|(_, p)| **p != 0) {
+        sum += expected_clamp_fraction(c.mean as f64, c.var as f64);
+        n += 1;
+    }
+    let fraction = if n > 0 { sum / n as f64 } else { 0.0 };
+    if fraction > MAX_CLAMP_FRACTION {
+        let file = var_path.map_or_else(|| "site.var_npy".to_string(), |p| p.display().to_string());
+        return Err(ScenarioError::range(
+            "site.var_npy",
+            file,
+            &format!(
+                "puts {:.1} % of the passable cells' drawn truth below the floor {TRUTH_FLOOR} (at most {:.1} % \
+                 is allowed): narrow the prior, or give the truth with site.truth_npy",
+                100.0 * fraction,
+                100.0 * MAX_CLAMP_FRACTION
+            ),
+        ));
+    }
+    Ok(())
 }

@@ -29,7 +29,6 @@
 
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use rand_distr::StandardNormal;
 
 use crate::schema::{Scenario, TerrainRole};
 
@@ -44,7 +43,6 @@ mod stream {
     pub const RIPPLE: u64 = 7;
     pub const SMALL_ROCKS: u64 = 8;
     pub const HAZARDS: u64 = 9;
-    pub const TRUTH: u64 = 10;
 }
 
 /// Target fractions of all cells.
@@ -146,62 +144,6 @@ fn top_threshold(values: &[f32], include: impl Fn(usize) -> bool, fraction: f64)
         }
     }
     Some(lo)
-}
-
-/// Three passes of a separable box blur of radius `r` (about a Gaussian of sigma `r`),
-/// edges replicated. O(cells) per pass.
-fn box_blur(data: &mut [f32], w: usize, h: usize, r: usize) {
-    if r == 0 {
-        return;
-    }
-    let norm = 1.0 / (2 * r + 1) as f64;
-    let mut line = vec![0.0f32; w.max(h)];
-    let mut colsum = vec![0.0f64; w];
-    let mut out = vec![0.0f32; w * h];
-    for _ in 0..3 {
-        // Horizontal, in place through `line`.
-        for row in data.chunks_exact_mut(w) {
-            let at = |k: isize| row[k.clamp(0, w as isize - 1) as usize] as f64;
-            let mut s: f64 = (-(r as isize)..=r as isize).map(at).sum();
-            for (x, dst) in line.iter_mut().enumerate().take(w) {
-                *dst = (s * norm) as f32;
-                s += at(x as isize + r as isize + 1) - at(x as isize - r as isize);
-            }
-            row.copy_from_slice(&line[..w]);
-        }
-        // Vertical, with a running sum per column.
-        let row_at = |k: isize| k.clamp(0, h as isize - 1) as usize * w;
-        colsum.iter_mut().for_each(|s| *s = 0.0);
-        for k in -(r as isize)..=r as isize {
-            let base = row_at(k);
-            for (s, &v) in colsum.iter_mut().zip(&data[base..base + w]) {
-                *s += v as f64;
-            }
-        }
-        for y in 0..h {
-            let (add, sub) = (row_at(y as isize + r as isize + 1), row_at(y as isize - r as isize));
-            for x in 0..w {
-                out[y * w + x] = (colsum[x] * norm) as f32;
-                colsum[x] += data[add + x] as f64 - data[sub + x] as f64;
-            }
-        }
-        data.copy_from_slice(&out);
-    }
-}
-
-/// A spatially correlated Gaussian field with zero mean and unit variance: white
-/// `N(0, 1)` noise from stream `TRUTH` of `seed`, box-blurred (radius `radius` cells, three
-/// passes), then renormalised to empirical mean 0 and variance 1.
-pub(crate) fn correlated_gaussian(w: usize, h: usize, radius: usize, seed: u64) -> Vec<f32> {
-    let mut r = rng(seed, stream::TRUTH);
-    let mut g: Vec<f32> = (0..w * h).map(|_| r.sample::<f32, _>(StandardNormal)).collect();
-    box_blur(&mut g, w, h, radius);
-    let n = g.len().max(1) as f64;
-    let mean = g.iter().map(|&v| v as f64).sum::<f64>() / n;
-    let var = g.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
-    let inv = if var > 0.0 { 1.0 / var.sqrt() } else { 0.0 };
-    g.iter_mut().for_each(|v| *v = ((*v as f64 - mean) * inv) as f32);
-    g
 }
 
 /// The largest factor the generator multiplies a class's texture by (the ripples'
@@ -496,21 +438,5 @@ mod tests {
         let above = v.iter().filter(|&&x| x >= t).count();
         assert!((2400..=2600).contains(&above), "{above}");
         assert!(top_threshold(&v, |_| false, 0.5).is_none());
-    }
-
-    #[test]
-    fn blur_keeps_constants_and_smooths() {
-        let (w, h) = (37, 23);
-        let mut c = vec![2.5f32; w * h];
-        box_blur(&mut c, w, h, 4);
-        assert!(c.iter().all(|&v| (v - 2.5).abs() < 1e-5));
-        let g = correlated_gaussian(200, 150, 3, 7);
-        let n = g.len() as f64;
-        let mean = g.iter().map(|&v| v as f64).sum::<f64>() / n;
-        let var = g.iter().map(|&v| (v as f64 - mean).powi(2)).sum::<f64>() / n;
-        assert!(mean.abs() < 1e-5 && (var - 1.0).abs() < 1e-4);
-        // Neighbours are strongly correlated.
-        let lag1 = g.windows(2).map(|p| p[0] as f64 * p[1] as f64).sum::<f64>() / (n - 1.0);
-        assert!(lag1 > 0.8, "lag-1 correlation {lag1}");
     }
 }

@@ -19,6 +19,23 @@ fn non_negative(key: &str, v: f64) -> Result<f64> {
     if finite(key, v)? >= 0.0 { Ok(v) } else { Err(ScenarioError::range(key, v, "must be >= 0")) }
 }
 
+/// The synthetic truth's kernel for correlation length `l` on cells of `res` fits
+/// [`crate::MAX_TRUTH_KERNEL_RADIUS`] (see [`crate::TruthSampler`]).
+fn truth_kernel_fits(key: &str, l: f64, res: f64) -> Result {
+    let radius = (4.0 * l / (std::f64::consts::SQRT_2 * res)).ceil();
+    if radius > crate::MAX_TRUTH_KERNEL_RADIUS as f64 {
+        return Err(ScenarioError::range(
+            key,
+            l,
+            &format!(
+                "needs a synthetic-truth kernel of radius {radius} cells of {res} m, more than {}",
+                crate::MAX_TRUTH_KERNEL_RADIUS
+            ),
+        ));
+    }
+    Ok(())
+}
+
 fn dist2(a: [f64; 2], b: [f64; 2]) -> f64 {
     ((a[0] - b[0]).powi(2) + (a[1] - b[1]).powi(2)).sqrt()
 }
@@ -98,7 +115,13 @@ impl Scenario {
             return Err(too_large(cap.max_cells, "capacities.max_cells"));
         }
         positive("site.resolution_m", s.resolution_m)?;
-        non_negative("site.truth_correlation_m", s.truth_correlation_m)?;
+        if let Some(l) = s.truth_correlation_m {
+            truth_kernel_fits(
+                "site.truth_correlation_m",
+                non_negative("site.truth_correlation_m", l)?,
+                s.resolution_m,
+            )?;
+        }
         non_negative("site.keep_clear_radius_m", s.keep_clear_radius_m)?;
         for (i, p) in s.keep_clear_m.iter().enumerate() {
             self.in_map(&format!("site.keep_clear_m[{i}]"), p)?;
@@ -238,6 +261,25 @@ impl Scenario {
                     ));
                 }
             }
+            // A truth drawn from the prior is clamped at TRUTH_FLOOR; a prior wide enough for
+            // the clamp to touch many cells makes the drawn truth no longer what the belief
+            // says (its mean rises), and the calibration meaningless.
+            let clamped = crate::expected_clamp_fraction(c.prior_mean, c.prior_var);
+            if c.passable && clamped > crate::MAX_CLAMP_FRACTION {
+                return Err(ScenarioError::range(
+                    key("prior_var"),
+                    c.prior_var,
+                    &format!(
+                        "puts {:.1} % of the class's truth below the floor {} (sd {:.3} for mean {}): at most \
+                         {:.1} % is allowed; keep the prior's sd below about 0.4 x its mean",
+                        100.0 * clamped,
+                        crate::TRUTH_FLOOR,
+                        c.prior_var.sqrt(),
+                        c.prior_mean,
+                        100.0 * crate::MAX_CLAMP_FRACTION
+                    ),
+                ));
+            }
             if let Some(role) = c.role {
                 if !roles.insert(role) {
                     return Err(ScenarioError::Duplicate {
@@ -286,6 +328,24 @@ impl Scenario {
         check_matrix("model.sigma_unit", &m.sigma_unit)?;
         check_matrix("model.weight", &m.weight)?;
         check_matrix("model.p0", &m.p0)?;
+        let l = non_negative("model.correlation_m", m.correlation_m)?;
+        let reach = wtm_planner::cost::CORRELATION_REACH_LENGTHS * l / self.site.resolution_m;
+        let max_reach = wtm_planner::cost::MAX_CORRELATION_REACH;
+        if reach > max_reach as f64 {
+            return Err(ScenarioError::range(
+                "model.correlation_m",
+                l,
+                &format!(
+                    "reaches {:.0} cells of {} m (5 lengths), more than the cost model's {max_reach}",
+                    reach.ceil(),
+                    self.site.resolution_m
+                ),
+            ));
+        }
+        if self.site.truth_correlation_m.is_none() {
+            // The truth is drawn with the model's length: its kernel must fit too.
+            truth_kernel_fits("model.correlation_m", l, self.site.resolution_m)?;
+        }
         if m.sigma_unit.entries().iter().all(|(_, v)| *v == 0.0) {
             return Err(ScenarioError::range(
                 "model.sigma_unit",

@@ -209,13 +209,26 @@ fn npy_site_source() {
     let grid = Grid::new(200, 200, 0.2).expect("grid");
     let n = grid.cells();
     let mean: Vec<f32> = (0..n).map(|i| 0.5 + (i % 7) as f32 * 0.25).collect();
-    let var: Vec<f32> = (0..n).map(|i| 0.05 + (i % 5) as f32 * 0.1).collect();
+    // sd from 0.1 to 0.3 of the mean.
+    let var: Vec<f32> = (0..n).map(|i| ((0.1 + (i % 5) as f32 * 0.05) * mean[i]).powi(2)).collect();
     write_npy_f32(&dir.path("mean.npy"), &grid, &mean).expect("mean");
     write_npy_f32(&dir.path("var.npy"), &grid, &var).expect("var");
     let s = npy_scenario(&dir, "");
     let site = Site::build(&s, &dir.0).expect("npy site");
     assert_eq!(site.prior_mean(), mean);
     assert_eq!(site.prior_var(), var);
+    // The prior's whole error is the correlated field's.
+    assert!(site.prior.cells().iter().all(|c| c.corr_sd == (c.var as f64).sqrt() as f32));
+    assert!(site.truth_clamped_fraction < 0.001, "{}", site.truth_clamped_fraction);
+
+    // A prior so wide that the clamp would raise much of the drawn truth is refused,
+    // naming the raster; with the truth given, it is accepted.
+    let wide: Vec<f32> = mean.iter().map(|m| m * m).collect();
+    write_npy_f32(&dir.path("wide.npy"), &grid, &wide).expect("wide");
+    let mut s_wide = npy_scenario(&dir, "");
+    s_wide.site.var_npy = Some("wide.npy".into());
+    let err = Site::build(&s_wide, &dir.0).expect_err("too wide").to_string();
+    assert!(err.contains("wide.npy") && err.contains("below the floor"), "{err}");
     assert!(site.class_map.iter().all(|&c| c == NO_CLASS));
     assert!(site.passable.iter().all(|&p| p == 1) && site.texture.iter().all(|&t| t == 1.0));
     assert!(site.truth.iter().all(|&t| t > 0.0));

@@ -100,11 +100,16 @@ fn every_validation_error_names_key_and_problem() {
         ("camera = \"high-res\"", "camera = \"mid-res\"", "copter.camera = \"mid-res\": unknown camera"),
         ("role = \"dunes\"\n", "", "a [[terrain.classes]] entry with role = \"dunes\" is required"),
         (
-            "prior_var = 6.0 ",
+            "prior_var = 0.49 ",
             "prior_var = -2.0 ",
             "terrain class 'sand_ripples': terrain.classes[3].prior_var = -2 must be > 0",
         ),
-        ("prior_var = 6.0 ", "prior_var = 0.0 ", "terrain.classes[3].prior_var = 0 must be > 0"),
+        ("prior_var = 0.49 ", "prior_var = 0.0 ", "terrain.classes[3].prior_var = 0 must be > 0"),
+        (
+            "prior_var = 0.49 ",
+            "prior_var = 6.0 ",
+            "terrain class 'sand_ripples': terrain.classes[3].prior_var = 6 puts 21.3 % of the class's truth below the floor",
+        ),
         (
             "prior_mean = 2.0",
             "prior_mean = inf",
@@ -175,10 +180,23 @@ fn every_validation_error_names_key_and_problem() {
         ("max_path_cells = 65536", "max_path_cells = 100", "more than capacities.max_path_cells = 100"),
         ("resolution_m = 0.2 ", "resolution_m = 0.0 ", "site.resolution_m = 0 must be > 0"),
         (
-            "truth_correlation_m = 1.0",
-            "truth_correlation_m = -1.0",
+            "source = \"synthetic\"",
+            "source = \"synthetic\"\ntruth_correlation_m = -1.0",
             "site.truth_correlation_m = -1 must be >= 0",
         ),
+        (
+            "source = \"synthetic\"",
+            "source = \"synthetic\"\ntruth_correlation_m = 1e9",
+            "site.truth_correlation_m = 1000000000 needs a synthetic-truth kernel",
+        ),
+        ("\ncorrelation_m = 2.0 ", "\ncorrelation_m = -0.5 ", "model.correlation_m = -0.5 must be >= 0"),
+        ("\ncorrelation_m = 2.0 ", "\ncorrelation_m = nan ", "model.correlation_m"),
+        (
+            "\ncorrelation_m = 2.0 ",
+            "\ncorrelation_m = 1000.0 ",
+            "model.correlation_m = 1000 reaches 25000 cells",
+        ),
+        ("\ncorrelation_m = 2.0 ", "\n", "missing field `correlation_m`"),
         (
             "[20.0, 20.0], [140.0, 140.0], [30.0",
             "[200.0, 20.0], [140.0, 140.0], [30.0",
