@@ -5,7 +5,7 @@ use std::collections::VecDeque;
 use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
-use wtm_scenario::{Scenario, Site, TRUTH_FLOOR, TerrainRole};
+use wtm_scenario::{Scenario, Site, TRUTH_FLOOR, TerrainRole, TruthSampler};
 
 fn config(name: &str) -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config").join(name)
@@ -214,19 +214,29 @@ fn same_seed_same_site_other_seed_other_site() {
     assert_eq!(build(&moved).prior.fingerprint(), a.prior.fingerprint());
 }
 
+/// The site's truth is draw 0 of its sampler, and the truth's moments per class (over eight
+/// draws: within one draw a class's cells are correlated over metres, so a single map holds
+/// only a few hundred independent samples of it) are the clamped prior's.
 #[test]
 fn truth_is_drawn_from_the_prior() {
-    let (_, site) = jezero();
+    let (s, site) = jezero();
     assert!(site.truth.iter().all(|&t| t >= TRUTH_FLOOR && t.is_finite()));
+    let mut sampler = TruthSampler::new(&site.grid, s.truth_correlation_m(), s.site.seed).expect("sampler");
+    let mut draws = vec![vec![0.0f32; site.grid.cells()]; 8];
+    for (d, truth) in draws.iter_mut().enumerate() {
+        sampler.draw(site.prior.cells(), d as u64, truth);
+    }
+    assert_eq!(draws[0], site.truth, "the site's truth is draw 0");
     for (k, class) in site.classes.iter().enumerate() {
         let idx: Vec<usize> =
             (0..site.class_map.len()).filter(|&i| site.class_map[i] as usize == k).collect();
         if idx.len() < 20_000 {
             continue; // too few (correlated) samples for a tight check: the hazards
         }
-        let n = idx.len() as f64;
-        let mean = idx.iter().map(|&i| site.truth[i] as f64).sum::<f64>() / n;
-        let var = idx.iter().map(|&i| (site.truth[i] as f64 - mean).powi(2)).sum::<f64>() / n;
+        let n = (idx.len() * draws.len()) as f64;
+        let values = || draws.iter().flat_map(|t| idx.iter().map(move |&i| t[i] as f64));
+        let mean = values().sum::<f64>() / n;
+        let var = values().map(|v| (v - mean).powi(2)).sum::<f64>() / n;
         let (pm, pv) = (class.prior_mean, class.prior_var);
         // The truth is max(N(pm, pv), TRUTH_FLOOR): compare with that clamped normal's moments,
         // integrated numerically (the floor matters when the sd is as large as the mean).
