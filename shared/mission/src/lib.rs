@@ -6,6 +6,8 @@
 //! that once, in one place, so every entry point plans on exactly the same inputs.
 #![deny(missing_docs)]
 
+pub mod calibration;
+
 use std::path::{Path, PathBuf};
 
 use wtm_belief::{BeliefCell, CameraModel, Grid, GridError};

@@ -2,7 +2,8 @@
 //!
 //! 1. Rover path on the prior. 2. Copter plan for that path, on the prior. 3. Predicted
 //!    belief from the prior and that plan. 4. Rover path on the predicted belief. Steps 2-4
-//!    repeat until the copter plan stops changing, or the iteration cap.
+//!    repeat until the copter plan stops changing, or the iteration cap. The reduction rate
+//!    is reported in the calibrated `J` and in the paper's `J_paper`.
 //!
 //! The same three steps are what the onboard processes run (rover-nav, copter-sched and
 //! map-fusion): [`landing_keep_out`], [`RoverPlanner::plan`], [`CopterPlanner::plan`] and
@@ -194,8 +195,11 @@ pub struct IterationOutcome<'a> {
     pub trace: &'a [IterationRecord],
     /// Whether the plan stopped changing before the cap.
     pub converged: bool,
-    /// `100 (J_initial - J_final) / J_initial`.
+    /// `100 (J_initial - J_final) / J_initial`, in the calibrated `J`.
     pub reduction_rate_pct: f64,
+    /// The same reduction in the paper's measure `J_paper` (the paper's Tables I-II), on the
+    /// same two paths.
+    pub paper_reduction_rate_pct: f64,
     /// Time per stage.
     pub times: StageTimes,
 }
@@ -380,6 +384,8 @@ impl Mission {
         }
         times.total_ns = started.elapsed().as_nanos() as u64;
         let reduction_rate_pct = 100.0 * (initial_cost.j - final_cost.j) / initial_cost.j;
+        let paper_reduction_rate_pct =
+            100.0 * (initial_cost.paper_j - final_cost.paper_j) / initial_cost.paper_j;
         Ok(IterationOutcome {
             initial_path: &self.initial_path,
             initial_cost,
@@ -393,6 +399,7 @@ impl Mission {
             trace: &self.trace,
             converged,
             reduction_rate_pct,
+            paper_reduction_rate_pct,
             times,
         })
     }

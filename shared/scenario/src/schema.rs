@@ -75,6 +75,11 @@ pub struct SiteConfig {
     /// `npy`: prior variance, f32, shape (height, width), row = iy.
     #[serde(default, skip_serializing_if = "Option::is_none")]
     pub var_npy: Option<PathBuf>,
+    /// `npy`, optional: the correlated share of each cell's sd, f32 in `[0, sqrt(var)]`,
+    /// shape (height, width), row = iy (what `plan --export` writes as `prior_corr_sd.npy` and
+    /// `predicted_corr_sd.npy`). Default: `sqrt(var)`, a satellite prior's.
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub corr_sd_npy: Option<PathBuf>,
     /// `class_png`/`npy`, optional: passability, u8 0/1, shape (height, width), row = iy;
     /// ANDed with the classes' `passable`. Default: all passable (npy) or from the classes.
     #[serde(default, skip_serializing_if = "Option::is_none")]

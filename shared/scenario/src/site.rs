@@ -100,8 +100,26 @@ impl Site {
                         None
                     }
                 })?;
-                let cells: Vec<BeliefCell> =
+                let mut cells: Vec<BeliefCell> =
                     mean.iter().zip(&var).map(|(&mean, &var)| BeliefCell::prior(mean, var)).collect();
+                if let Some(p) = &s.corr_sd_npy {
+                    let p = path(p);
+                    let corr_sd = read_npy_f32(&p, &grid)?;
+                    let limit =
+                        |i: usize| ((var[i] as f64).sqrt() * (1.0 + wtm_belief::CORR_SD_SLACK)) as f32;
+                    check_values(&p, &grid, &corr_sd, |v: f32| {
+                        (v.is_nan() || v < 0.0).then_some("must be >= 0 (a share of the sd)")
+                    })?;
+                    if let Some(i) = (0..n).find(|&i| corr_sd[i] > limit(i)) {
+                        let (ix, iy) = grid.coords(i as u32);
+                        return Err(ScenarioError::range(
+                            "site.corr_sd_npy",
+                            format!("{} at cell ({ix}, {iy}) of {}", corr_sd[i], p.display()),
+                            &format!("must be <= sqrt(var) = {}", (var[i] as f64).sqrt()),
+                        ));
+                    }
+                    cells.iter_mut().zip(&corr_sd).for_each(|(c, &s)| c.corr_sd = s);
+                }
                 (vec![NO_CLASS; n], vec![1.0; n], cells)
             }
         };

@@ -135,7 +135,7 @@ impl Scenario {
             matches!(
                 (s.source, key),
                 (SiteSource::ClassPng, "class_png")
-                    | (SiteSource::Npy, "mean_npy" | "var_npy")
+                    | (SiteSource::Npy, "mean_npy" | "var_npy" | "corr_sd_npy")
                     | (SiteSource::ClassPng | SiteSource::Npy, "passable_npy" | "truth_npy" | "texture_npy")
             )
         };
@@ -143,6 +143,7 @@ impl Scenario {
             ("class_png", &s.class_png),
             ("mean_npy", &s.mean_npy),
             ("var_npy", &s.var_npy),
+            ("corr_sd_npy", &s.corr_sd_npy),
             ("passable_npy", &s.passable_npy),
             ("truth_npy", &s.truth_npy),
             ("texture_npy", &s.texture_npy),

@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod calibrate;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;

@@ -1,8 +1,9 @@
 //! `wheretomap`: where should the copter map, and where should the rover drive?
 //!
 //! One command for everything a mission planner or researcher runs: `plan` (the rover-copter
-//! iteration on a scenario), `tables` (the paper's Tables I and II), and the onboard process
-//! set's `launch`, `inject`, `status` and `bench`.
+//! iteration on a scenario), `tables` (the paper's Tables I and II), `calibrate` (is the
+//! p-quantile honest against drawn truths?), and the onboard process set's `launch`,
+//! `inject`, `status` and `bench`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,6 +12,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use std::time::Duration;
 
 use wheretomap::bench::BenchCommand;
+use wheretomap::calibrate::run_calibrate;
 use wheretomap::inject::{InjectOptions, InjectTarget, run_inject};
 use wheretomap::mission_day::{LaunchOptions, run_mission_day};
 use wheretomap::plan::{PlanOutputs, run_plan};
@@ -105,7 +107,8 @@ enum Command {
         /// Draw the plan (the paper's Fig. 3) as PNG.
         #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
-        /// Write prior_mean.npy, prior_var.npy, predicted_var.npy and passable.npy here.
+        /// Write prior_mean.npy, prior_var.npy, prior_corr_sd.npy, predicted_var.npy,
+        /// predicted_corr_sd.npy, texture.npy and passable.npy here.
         #[arg(long, value_name = "DIR")]
         export: Option<PathBuf>,
     },
@@ -194,6 +197,30 @@ enum Command {
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+    /// Check the plan's p-quantile against truths drawn from the model: the fraction of
+    /// draws whose realised cost stays below J must be p.
+    Calibrate {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Images the copter may take (n).
+        #[arg(long, value_name = "N")]
+        images: Option<usize>,
+        /// Camera preset.
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// Copter solver.
+        #[arg(long, value_enum, value_name = "SOLVER")]
+        copter_solver: Option<SolverArg>,
+        /// Rover objective.
+        #[arg(long, value_enum, value_name = "OBJECTIVE")]
+        rover_objective: Option<ObjectiveArg>,
+        /// Truth draws.
+        #[arg(long, default_value_t = 1000, value_name = "N")]
+        runs: usize,
+        /// Write the check as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
     },
     /// The paper's Table I and Table II on a scenario.
     Tables {
@@ -382,6 +409,24 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Bench { which } => wheretomap::bench::run(which),
+        Command::Calibrate { scenario, images, camera, copter_solver, rover_objective, runs, json } => {
+            let overrides = Overrides {
+                seed: scenario.seed,
+                images,
+                camera,
+                solver: copter_solver.map(solver),
+                objective: rover_objective.map(objective),
+                ..Overrides::default()
+            };
+            let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            let report = run_calibrate(scenario.scenario.as_deref(), &overrides, runs, progress)
+                .map_err(|e| e.to_string())?;
+            print!("{}", report.render());
+            if let Some(path) = json {
+                write_json(&path, &report)?;
+            }
+            Ok(())
+        }
         Command::Tables { scenario, json, runs } => {
             let overrides = Overrides { seed: scenario.seed, ..Overrides::default() };
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());

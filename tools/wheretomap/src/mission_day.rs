@@ -216,7 +216,14 @@ impl PathWatch {
                 seq: p.seq,
                 predicted: p.predicted == 1,
                 belief_seq: p.belief_seq,
-                cost: CostJson { mean: p.mean_m, var: p.var, j: p.j },
+                cost: CostJson {
+                    mean: p.mean_m,
+                    var: p.var,
+                    var_plan: f64::NAN,
+                    j: p.j,
+                    j_plan: f64::NAN,
+                    paper_j: f64::NAN,
+                },
                 cells: p.path().to_vec(),
             });
         }

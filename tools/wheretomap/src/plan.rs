@@ -103,11 +103,18 @@ fn write_outputs(
         };
         wtm_scenario::write_npy_f32(&dir.join("prior_mean.npy"), &grid, &column(|c| c.mean, prior))?;
         wtm_scenario::write_npy_f32(&dir.join("prior_var.npy"), &grid, &column(|c| c.var, prior))?;
+        wtm_scenario::write_npy_f32(&dir.join("prior_corr_sd.npy"), &grid, &column(|c| c.corr_sd, prior))?;
         wtm_scenario::write_npy_f32(
             &dir.join("predicted_var.npy"),
             &grid,
             &column(|c| c.var, out.predicted),
         )?;
+        wtm_scenario::write_npy_f32(
+            &dir.join("predicted_corr_sd.npy"),
+            &grid,
+            &column(|c| c.corr_sd, out.predicted),
+        )?;
+        wtm_scenario::write_npy_f32(&dir.join("texture.npy"), &grid, &setup.site.texture)?;
         wtm_scenario::write_npy_u8(&dir.join("passable.npy"), &grid, out.rover_mask)?;
     }
     Ok(())

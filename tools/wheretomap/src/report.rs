@@ -68,22 +68,40 @@ pub struct ModelJson {
     pub p0: [[f64; 6]; 6],
     /// Rover start, metres (centre of the start cell).
     pub rover_start: [f64; 2],
+    /// `l`, the correlation length of the belief's errors, metres (0: independent cells).
+    pub correlation_m: f64,
 }
 
-/// `cost`: mean, variance and p-quantile of the terminal cost.
+/// `truth`: how the scenario's hidden ground truth was drawn.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TruthJson {
+    /// Correlation length the truth was drawn with, metres (the model's unless the scenario
+    /// sets `site.truth_correlation_m`; `null` when the truth was read from a raster).
+    pub correlation_m: Option<f64>,
+    /// Fraction of cells whose drawn truth the clamp at the floor raised.
+    pub clamped_fraction: f64,
+}
+
+/// `cost`: mean, variances and p-quantiles of the terminal cost.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
 pub struct CostJson {
     /// `M`.
     pub mean: f64,
-    /// `V`.
+    /// `V`, exact under the correlated belief.
     pub var: f64,
-    /// `J = M + z_p sqrt(V)`.
+    /// `V_plan`, the additive approximation the rover search optimises.
+    pub var_plan: f64,
+    /// `J = M + z_p sqrt(V)`, the calibrated p-quantile.
     pub j: f64,
+    /// `J_plan = M + z_p sqrt(V_plan)`.
+    pub j_plan: f64,
+    /// `J_paper = tr(W P0) + sum c_i (mu_i + z_p sqrt(var_i))`, the paper's measure.
+    pub paper_j: f64,
 }
 
 impl From<PathCost> for CostJson {
     fn from(c: PathCost) -> Self {
-        Self { mean: c.mean, var: c.var, j: c.j }
+        Self { mean: c.mean, var: c.var, var_plan: c.var_plan, j: c.j, j_plan: c.j_plan, paper_j: c.paper_j }
     }
 }
 
@@ -229,6 +247,8 @@ pub struct PlanReport {
     pub grid: GridJson,
     /// The cost model.
     pub model: ModelJson,
+    /// The hidden ground truth.
+    pub truth: TruthJson,
     /// What was asked.
     pub run: RunJson,
     /// The first rover path, on the prior.
@@ -244,8 +264,23 @@ pub struct PlanReport {
     pub iteration_trace: Vec<IterationJson>,
     /// `100 (J_initial - J_final) / J_initial`.
     pub reduction_rate_pct: f64,
+    /// The same in the paper's measure: `100 (J_paper_initial - J_paper_final) /
+    /// J_paper_initial`.
+    pub paper_reduction_rate_pct: f64,
     /// Wall-clock times, milliseconds (vary run to run; everything else is deterministic).
     pub timing_ms: TimingJson,
+}
+
+/// `J`, `J_paper`, `M`, `V` and `V / V_plan` of a cost, for the summaries.
+pub fn cost_line(c: &CostJson) -> String {
+    format!(
+        "J = {:.6}, J_paper = {:.6} (M = {:.6}, V = {:.3e}, V / V_plan = {:.3})",
+        c.j,
+        c.paper_j,
+        c.mean,
+        c.var,
+        c.var / c.var_plan
+    )
 }
 
 /// Cell centres of a path, metres.
@@ -283,6 +318,16 @@ impl PlanReport {
                     let (x, y) = grid.centre_of(setup.rover_start);
                     [x, y]
                 },
+                correlation_m: setup.cost.correlation().length_m(),
+            },
+            truth: TruthJson {
+                correlation_m: setup
+                    .scenario
+                    .site
+                    .truth_npy
+                    .is_none()
+                    .then(|| setup.scenario.truth_correlation_m()),
+                clamped_fraction: setup.site.truth_clamped_fraction,
             },
             run: RunJson {
                 scenario: setup.scenario.site.name.clone(),
@@ -315,6 +360,7 @@ impl PlanReport {
                 })
                 .collect(),
             reduction_rate_pct: out.reduction_rate_pct,
+            paper_reduction_rate_pct: out.paper_reduction_rate_pct,
             timing_ms: TimingJson {
                 total: ms(total_ns),
                 site: ms(site_ns),
@@ -344,14 +390,18 @@ impl PlanReport {
             r.rover_objective
         ));
         s.push_str(&format!(
-            "initial rover path: {} cells, J = {:.6} (M = {:.6}, V = {:.3e})\n",
+            "model: p = {}, errors correlated over {} m; truth clamped on {:.2} % of cells\n",
+            self.model.quantile_p,
+            self.model.correlation_m,
+            100.0 * self.truth.clamped_fraction
+        ));
+        s.push_str(&format!(
+            "initial rover path: {} cells, {}\n",
             self.initial.rover_path.len(),
-            self.initial.cost.j,
-            self.initial.cost.mean,
-            self.initial.cost.var
+            cost_line(&self.initial.cost)
         ));
         if let Some(sc) = &self.initial.surrogate_cost {
-            s.push_str(&format!("  (paper's surrogate path on the prior: J = {:.6})\n", sc.j));
+            s.push_str(&format!("  (paper's surrogate path on the prior: {})\n", cost_line(sc)));
         }
         for (k, o) in f.copter.observations.iter().enumerate() {
             s.push_str(&format!(
@@ -373,15 +423,14 @@ impl PlanReport {
             f.copter.max_flight_length_m.unwrap_or(f64::NAN)
         ));
         s.push_str(&format!(
-            "final rover path: {} cells, J = {:.6} (M = {:.6}, V = {:.3e}) on the predicted belief\n",
+            "final rover path: {} cells on the predicted belief, {}\n",
             f.rover_path.len(),
-            f.cost.j,
-            f.cost.mean,
-            f.cost.var
+            cost_line(&f.cost)
         ));
         s.push_str(&format!(
-            "reduction rate {:.2} % after {} copter plan(s){}; {:.0} ms in all\n",
+            "reduction rate {:.2} % (paper's measure {:.2} %) after {} copter plan(s){}; {:.0} ms in all\n",
             self.reduction_rate_pct,
+            self.paper_reduction_rate_pct,
             self.iterations,
             if self.converged { ", converged" } else { ", iteration cap reached" },
             self.timing_ms.total
