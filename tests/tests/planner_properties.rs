@@ -1,7 +1,8 @@
-//! The planner's properties on whole scenarios (issue: "How it is checked"): more images help,
-//! the high-res camera beats the low-res one, the exact copter solver is never beaten by the
-//! heuristic ones on the same rover path, the proposed planner beats the random baseline by a
-//! wide margin, and the exact quantile path's J is never above the surrogate's.
+//! The planner's properties on whole scenarios: more images help, the high-res camera beats
+//! the low-res one, the exact copter solver is never beaten by the heuristic ones on the same
+//! rover path, the proposed planner beats the random baseline by a wide margin (each
+//! ordering in the calibrated `J` and in the paper's `J_paper`), and the quantile path's
+//! `J_plan` is never above the surrogate's.
 //!
 //! These run on `config/small.toml` (40 m x 40 m) over several seeds and rover starts, and on
 //! the default scenario.
@@ -27,10 +28,14 @@ fn variant(base: &MissionSetup, o: &Overrides) -> MissionSetup {
         .expect("valid setup")
 }
 
-fn reduction(s: &MissionSetup) -> f64 {
+/// The reduction rate in the calibrated `J` and in the paper's measure.
+fn reductions(s: &MissionSetup) -> [f64; 2] {
     let mut m = Mission::new(*s.grid(), s.capacities).expect("mission");
-    m.run(&s.inputs(), &s.settings).expect("plans").reduction_rate_pct
+    let out = m.run(&s.inputs(), &s.settings).expect("plans");
+    [out.reduction_rate_pct, out.paper_reduction_rate_pct]
 }
+
+const MEASURES: [&str; 2] = ["J", "J_paper"];
 
 /// The scenarios the properties are checked on: small-site seeds, and a moved rover start.
 fn cases() -> Vec<MissionSetup> {
@@ -45,31 +50,36 @@ fn cases() -> Vec<MissionSetup> {
 #[test]
 fn more_images_help_and_high_res_beats_low_res() {
     for base in cases() {
-        let mut last = [0.0f64; 2];
+        // [camera][measure]
+        let mut last = [[0.0f64; 2]; 2];
         for n in 1..=3 {
-            let mut r = [0.0; 2];
+            let mut r = [[0.0; 2]; 2];
             for (k, camera) in ["high-res", "low-res"].iter().enumerate() {
                 let s = variant(
                     &base,
                     &Overrides { images: Some(n), camera: Some(camera.to_string()), ..Overrides::default() },
                 );
-                r[k] = reduction(&s);
-                assert!(
-                    r[k] >= last[k] - 1e-9,
-                    "seed {}: {camera} n = {n} gives {} % < {} % at n - 1",
-                    base.scenario.site.seed,
-                    r[k],
-                    last[k]
-                );
+                r[k] = reductions(&s);
+                for (m, measure) in MEASURES.iter().enumerate() {
+                    assert!(
+                        r[k][m] >= last[k][m] - 1e-9,
+                        "seed {}: {camera} n = {n} gives {} % < {} % at n - 1 ({measure})",
+                        base.scenario.site.seed,
+                        r[k][m],
+                        last[k][m]
+                    );
+                }
             }
-            assert!(
-                r[0] > r[1],
-                "seed {} n = {n}: high-res {} % must beat low-res {} %",
-                base.scenario.site.seed,
-                r[0],
-                r[1]
-            );
-            assert!(r[0] > 0.0);
+            for (m, measure) in MEASURES.iter().enumerate() {
+                assert!(
+                    r[0][m] > r[1][m],
+                    "seed {} n = {n}: high-res {} % must beat low-res {} % ({measure})",
+                    base.scenario.site.seed,
+                    r[0][m],
+                    r[1][m]
+                );
+                assert!(r[0][m] > 0.0);
+            }
             last = r;
         }
     }
@@ -108,25 +118,30 @@ fn exact_copter_solver_is_never_beaten_on_the_same_rover_path() {
 #[test]
 fn proposed_beats_the_random_baseline_by_a_wide_margin() {
     for base in cases() {
-        let proposed = reduction(&variant(&base, &Overrides { images: Some(1), ..Overrides::default() }));
+        let proposed = reductions(&variant(&base, &Overrides { images: Some(1), ..Overrides::default() }));
         let mut random = variant(
             &base,
             &Overrides { images: Some(1), solver: Some(CopterSolverKind::Random), ..Overrides::default() },
         );
         random.settings.iteration_cap = 1;
         let runs = 20;
-        let mean = (0..runs)
-            .map(|seed| {
-                random.settings.seed = seed;
-                reduction(&random)
-            })
-            .sum::<f64>()
-            / runs as f64;
-        assert!(
-            proposed > 1.5 * mean,
-            "seed {}: proposed {proposed} % vs random {mean} %",
-            base.scenario.site.seed
-        );
+        let mut mean = [0.0; 2];
+        for seed in 0..runs {
+            random.settings.seed = seed;
+            let r = reductions(&random);
+            for m in 0..2 {
+                mean[m] += r[m] / runs as f64;
+            }
+        }
+        for (m, measure) in MEASURES.iter().enumerate() {
+            assert!(
+                proposed[m] > 1.5 * mean[m],
+                "seed {}: proposed {} % vs random {} % ({measure})",
+                base.scenario.site.seed,
+                proposed[m],
+                mean[m]
+            );
+        }
     }
 }
 
@@ -139,17 +154,22 @@ fn quantile_objective_is_never_above_the_surrogate() {
             variant(&base, &Overrides { objective: Some(RoverObjective::Surrogate), ..Overrides::default() });
         let mut mq = Mission::new(*q.grid(), q.capacities).expect("mission");
         let oq = mq.run(&q.inputs(), &q.settings).expect("plans");
+        // The quantile path minimises J_plan exactly, so it is never above the surrogate's
+        // J_plan; the surrogate path minimises J_paper.
         let sur = oq.initial_surrogate_cost.expect("quantile reports the surrogate");
-        assert!(oq.initial_cost.j <= sur.j + 1e-12, "{} > {}", oq.initial_cost.j, sur.j);
-        let (jq_initial, jq_final) = (oq.initial_cost.j, oq.final_cost.j);
+        assert!(oq.initial_cost.j_plan <= sur.j_plan + 1e-12, "{} > {}", oq.initial_cost.j_plan, sur.j_plan);
+        assert!(
+            sur.paper_j <= oq.initial_cost.paper_j + 1e-12,
+            "{} > {}",
+            sur.paper_j,
+            oq.initial_cost.paper_j
+        );
+        let (jq_initial, jq_final) = (oq.initial_cost.j_plan, oq.final_cost.j);
         let mut ms = Mission::new(*s.grid(), s.capacities).expect("mission");
         let os = ms.run(&s.inputs(), &s.settings).expect("plans");
-        // On the prior both search the same belief: the exact quantile path can't be worse.
-        assert!(jq_initial <= os.initial_cost.j + 1e-12, "{jq_initial} > {}", os.initial_cost.j);
-        assert!(
-            (sur.j - os.initial_cost.j).abs() < 1e-9,
-            "the reported surrogate is the surrogate planner's path"
-        );
+        // On the prior both search the same belief: the quantile path can't be worse in J_plan.
+        assert!(jq_initial <= os.initial_cost.j_plan + 1e-12, "{jq_initial} > {}", os.initial_cost.j_plan);
+        assert_eq!(sur, os.initial_cost, "the reported surrogate is the surrogate planner's path");
         assert!(jq_final.is_finite() && os.final_cost.j.is_finite());
     }
 }
@@ -159,12 +179,20 @@ fn quantile_objective_is_never_above_the_surrogate() {
 fn default_scenario_orderings() {
     let base = MissionSetup::load_or_default(None, &Overrides::default()).expect("built-in scenario");
     assert_eq!((base.grid().width, base.grid().height), (800, 800));
-    let r: Vec<f64> = (1..=2)
-        .map(|n| reduction(&variant(&base, &Overrides { images: Some(n), ..Overrides::default() })))
+    let r: Vec<[f64; 2]> = (1..=2)
+        .map(|n| reductions(&variant(&base, &Overrides { images: Some(n), ..Overrides::default() })))
         .collect();
-    let low = reduction(&variant(
+    let low = reductions(&variant(
         &base,
         &Overrides { images: Some(1), camera: Some("low-res".into()), ..Overrides::default() },
     ));
-    assert!(r[1] > r[0] && r[0] > low && low > 0.0, "n=1 {} %, n=2 {} %, low-res n=1 {low} %", r[0], r[1]);
+    for (m, measure) in MEASURES.iter().enumerate() {
+        assert!(
+            r[1][m] > r[0][m] && r[0][m] > low[m] && low[m] > 0.0,
+            "{measure}: n=1 {} %, n=2 {} %, low-res n=1 {} %",
+            r[0][m],
+            r[1][m],
+            low[m]
+        );
+    }
 }
