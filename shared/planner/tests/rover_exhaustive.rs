@@ -8,7 +8,7 @@ use rand_chacha::ChaCha8Rng;
 use rover_support::{STEPS, direct_coefficient, direct_cost, model, move_allowed, random_cells};
 use wtm_belief::{BeliefCell, Grid};
 use wtm_planner::CostModel;
-use wtm_planner::rover::{RoverError, RoverObjective, RoverPlanner};
+use wtm_planner::rover::{HullStop, RoverError, RoverObjective, RoverPlanner};
 
 /// Bellman-Ford on the surrogate weight `c (mu + z sqrt(var))`; `None` if unreachable.
 fn bellman_ford(
@@ -188,10 +188,11 @@ fn quantile_matches_enumeration_of_every_simple_path() {
     quantile_matches_enumeration(0.0, 5);
 }
 
-/// (2') The same with errors correlated over 1.7 cells: the quantile path's `J_plan` (the
-/// additive `V_plan = sum c^2 (var + s^2 (kappa(d) - 1))`, `kappa` from its definition
-/// here) equals the least over every simple path, with correlated shares of the sd drawn
-/// from none to all of it.
+/// (2') The same with errors correlated over 1.7 cells: with [`HullStop::Exact`] the
+/// quantile path's `J_plan` (the additive `V_plan = sum c^2 (var + s^2 (kappa(d) - 1))`,
+/// `kappa` from its definition here) equals the least over every simple path, with
+/// correlated shares of the sd drawn from none to all of it; with the default stop it is
+/// within `J`'s departure from `J_plan` on the path found.
 #[test]
 fn plan_quantile_matches_enumeration_with_correlated_cells() {
     quantile_matches_enumeration(1.7, 6);
@@ -228,7 +229,8 @@ fn quantile_matches_enumeration(length_cells: f64, seed: u64) {
         let paths = all_simple_paths(&m, &grid, &passable, start, goal);
         eprintln!("{w}x{h}: {} simple paths", paths.len());
         assert!(paths.len() > 50, "{w}x{h}: only {} paths", paths.len());
-        let mut planner = RoverPlanner::new(grid, grid.cells());
+        let mut planner = RoverPlanner::new(grid, grid.cells()).with_hull_stop(HullStop::Exact);
+        let mut default_stop = RoverPlanner::new(grid, grid.cells());
         for trial in 0..40 {
             // Half the beliefs with large variances, where V matters and the quantile path
             // leaves the surrogate's.
@@ -265,6 +267,19 @@ fn quantile_matches_enumeration(length_cells: f64, seed: u64) {
             );
             if l == 0.0 {
                 assert_eq!(sol.cost.j, sol.cost.j_plan, "independent cells: J is J_plan");
+            }
+            let quick = default_stop
+                .plan(&m, &cells, &passable, start, goal, RoverObjective::Quantile)
+                .expect("reachable")
+                .cost;
+            let slack = (quick.j - quick.j_plan).abs() + 1e-9 * best;
+            assert!(
+                quick.j_plan <= best + slack,
+                "{w}x{h} trial {trial}: {} vs {best} + {slack}",
+                quick.j_plan
+            );
+            if l == 0.0 {
+                assert_eq!(quick, sol.cost, "independent cells: the default stop is exact");
             }
             let surrogate = sol.surrogate_cost.expect("quantile reports the surrogate").j_plan;
             assert!(sol.cost.j_plan <= surrogate);

@@ -13,8 +13,10 @@
 //!   `(M, V_plan)`, so the optimum is a vertex of the lower-left convex hull of the
 //!   achievable `(M, V_plan)` pairs, and each vertex minimises `M + lambda V_plan` for some
 //!   `lambda >= 0`, an additive weight `c mu_v + lambda c^2 var_plan(v, k)` (the planning
-//!   variance of cell `v` entered by move `k`). It is exact for `V_plan`, and for `V`
-//!   itself when the cells are independent. The hull is searched
+//!   variance of cell `v` entered by move `k`). With [`HullStop::Exact`] it is exact for
+//!   `V_plan`, and for `V` itself when the cells are independent; by default
+//!   ([`HullStop::WithinModelError`]) the search stops once what is left to find is within
+//!   `J_plan`'s own error against `J` (exact again for independent cells). The hull is searched
 //!   dichotomically: probes at `lambda = 0` (least `M`) and `lambda = infinity` (least `V`)
 //!   give its two ends; between hull points `a` and `b` the probe
 //!   `lambda = (M_b - M_a) / (V_a - V_b)` either finds a point strictly below the segment
@@ -59,6 +61,22 @@ pub const DEFAULT_MAX_HULL_PROBES: usize = 64;
 /// when a scenario loads.
 pub const MAX_GRID_CELLS: usize = search::MAX_SEARCH_CELLS;
 
+/// When the quantile objective's hull search may stop.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
+#[serde(rename_all = "snake_case")]
+pub enum HullStop {
+    /// When no open hull segment can hold a path whose `J_plan` is below the best one's by
+    /// more than `J`'s own departure from `J_plan` on that path,
+    /// `z_p |sqrt(V) - sqrt(V_plan)|` (0 for independent cells, where the search is exact).
+    /// `J_plan` is the searches' additive stand-in for `J`; a path that beats the best one in
+    /// `J_plan` by less than the stand-in's error on it is no reliably better path in `J`, and
+    /// the probes that would find it cost as much as the rest of the search.
+    #[default]
+    WithinModelError,
+    /// Only when the hull search has proven the least `J_plan` (to a relative `1e-12`).
+    Exact,
+}
+
 /// Which objective the rover planner minimises.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
 #[serde(rename_all = "snake_case")]
@@ -84,7 +102,8 @@ pub struct RoverSolution<'a> {
     /// belief, so both methods' `J` can be reported. `None` for the surrogate objective.
     pub surrogate_cost: Option<PathCost>,
     /// Whether the result is proven optimal for its objective: always for the surrogate; for
-    /// the quantile, unless the hull-probe budget ran out before the bound closed.
+    /// the quantile, unless the hull-probe budget ran out before the bound closed (within the
+    /// planner's [`HullStop`] tolerance).
     pub proven_optimal: bool,
     /// Cells settled over all probes (a measure of the search effort).
     pub settled_cells: u64,
@@ -303,6 +322,7 @@ pub struct RoverPlanner {
     grid: Grid,
     max_path_cells: usize,
     max_hull_probes: usize,
+    hull_stop: HullStop,
     search: Search,
     /// The current backward probe's start-centred bound, and copies kept for the hull
     /// bound.
@@ -339,6 +359,7 @@ impl RoverPlanner {
             grid,
             max_path_cells,
             max_hull_probes: DEFAULT_MAX_HULL_PROBES,
+            hull_stop: HullStop::default(),
             search: Search::new(grid),
             sums: StartBound::new(&grid),
             sums_mean: StartBound::new(&grid),
@@ -357,6 +378,17 @@ impl RoverPlanner {
         self.max_hull_probes = max_hull_probes;
         self.segments = Vec::with_capacity(max_hull_probes + 1);
         self
+    }
+
+    /// Sets when the hull search may stop (default [`HullStop::WithinModelError`]).
+    pub fn with_hull_stop(mut self, hull_stop: HullStop) -> Self {
+        self.hull_stop = hull_stop;
+        self
+    }
+
+    /// When the hull search stops.
+    pub fn hull_stop(&self) -> HullStop {
+        self.hull_stop
     }
 
     /// The grid this planner was built for.
@@ -419,11 +451,9 @@ impl RoverPlanner {
             });
         }
 
-        let (best, proven, hull_searches, hull_settled) = self.hull_search(&q, &least, surrogate)?;
+        let (cost, proven, hull_searches, hull_settled) = self.hull_search(&q, &least, surrogate)?;
         probes += hull_searches;
         settled += hull_settled;
-        // The surrogate path kept (no probe beat it) already has its exact cost.
-        let cost = if best == additive(&surrogate) { surrogate } else { self.exact_cost(&q, best)? };
         Ok(RoverSolution {
             path: &self.best,
             cost,
@@ -444,10 +474,10 @@ impl RoverPlanner {
         Ok(q.model.with_exact_variance(a, var))
     }
 
-    /// The exact-quantile part of [`plan`](Self::plan): the two hull end probes and the
+    /// The quantile part of [`plan`](Self::plan): the two hull end probes and the
     /// dichotomic `lambda` search, with the surrogate path's cost as the incumbent. Returns
-    /// the best cost, whether it is proven optimal, and the searches and settled cells it
-    /// took. Kept out of line so instruction counts (`wheretomap bench flight`) can
+    /// the best path's full cost, whether it is proven optimal (within the [`HullStop`]
+    /// tolerance), and the searches and settled cells it took. Kept out of line so instruction counts (`wheretomap bench flight`) can
     /// attribute it.
     #[inline(never)]
     fn hull_search(
@@ -455,20 +485,20 @@ impl RoverPlanner {
         q: &Query<'_>,
         least: &LeastBelief,
         surrogate: PathCost,
-    ) -> Result<(AdditiveCost, bool, u32, u64), RoverError> {
-        let mut best = additive(&surrogate);
+    ) -> Result<(PathCost, bool, u32, u64), RoverError> {
+        let mut best = surrogate;
         let z = q.model.z_p();
         let (mut probes, mut settled) = (0u32, 0u64);
         let (a, start_mean) = self.probe_backward(q, Weighting::Lambda(0.0), least, Record::Mean)?;
         self.sums_mean.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
-        self.keep_if_better(a, &mut best);
+        self.keep_if_better(q, a, &mut best)?;
         let (b, start_var) = self.probe_backward(q, Weighting::VarianceOnly, least, Record::Var)?;
         self.sums_var.copy_from(&self.sums);
         probes += 1;
         settled += self.search.settled;
-        self.keep_if_better(b, &mut best);
+        self.keep_if_better(q, b, &mut best)?;
 
         self.segments.clear();
         let (pa, pb) =
@@ -488,9 +518,10 @@ impl RoverPlanner {
                 }
             })
         {
-            // Stop when no open segment can beat the best J (a relative tolerance, so
-            // rounding noise of the bound cannot keep the search going).
-            if seg.bound >= best.j_plan - 1e-12 * best.j_plan.abs() {
+            // Stop when no open segment can beat the best J_plan by more than the tolerance
+            // (at least a relative 1e-12, so rounding noise of the bound cannot keep the
+            // search going).
+            if seg.bound >= self.stop_level(&best) {
                 break;
             }
             if hull_probes >= self.max_hull_probes {
@@ -503,7 +534,7 @@ impl RoverPlanner {
             probes += 1;
             hull_probes += 1;
             settled += self.search.settled;
-            self.keep_if_better(c, &mut best);
+            self.keep_if_better(q, c, &mut best)?;
             // A new vertex lies strictly below the segment's line (and so strictly between
             // its ends); otherwise the segment is a hull edge and is done.
             let line = seg.a.mean + lambda * seg.a.var;
@@ -515,12 +546,13 @@ impl RoverPlanner {
             if below && between {
                 // At most one segment is removed and two added per probe; the capacity is
                 // max_hull_probes + 1, and it is checked so the push never reallocates.
+                let level = self.stop_level(&best);
                 for s in
                     [Segment::new(seg.a, seg.la, pc, lambda, z), Segment::new(pc, lambda, seg.b, seg.lb, z)]
                 {
-                    if s.bound < best.j_plan && self.segments.len() <= self.max_hull_probes {
+                    if s.bound < level && self.segments.len() <= self.max_hull_probes {
                         self.segments.push(s);
-                    } else if s.bound < best.j_plan {
+                    } else if s.bound < level {
                         proven = false;
                     }
                 }
@@ -530,12 +562,29 @@ impl RoverPlanner {
     }
 
     /// Keeps the last probe's path if its `J_plan` is strictly the least so far (the first
-    /// found wins ties, which is deterministic). Swapping the buffers copies nothing.
-    fn keep_if_better(&mut self, cost: AdditiveCost, best: &mut AdditiveCost) {
+    /// found wins ties, which is deterministic), with its exact cost. Swapping the buffers
+    /// copies nothing.
+    fn keep_if_better(
+        &mut self,
+        q: &Query<'_>,
+        cost: AdditiveCost,
+        best: &mut PathCost,
+    ) -> Result<(), RoverError> {
         if cost.j_plan < best.j_plan {
-            *best = cost;
             std::mem::swap(&mut self.scratch, &mut self.best);
+            *best = self.exact_cost(q, cost)?;
         }
+        Ok(())
+    }
+
+    /// The `J_plan` an open hull segment's bound must reach for the search to stop, with the
+    /// best path so far (see [`HullStop`]).
+    fn stop_level(&self, best: &PathCost) -> f64 {
+        let slack = match self.hull_stop {
+            HullStop::Exact => 0.0,
+            HullStop::WithinModelError => (best.j - best.j_plan).abs(),
+        };
+        best.j_plan - slack.max(1e-12 * best.j_plan.abs())
     }
 
     /// Checks sizes, start and goal, and every passable cell's belief; returns the least
@@ -710,11 +759,6 @@ impl RoverPlanner {
     fn evaluate_scratch(&self, q: &Query<'_>) -> Result<AdditiveCost, RoverError> {
         q.model.evaluate_additive(&self.grid, q.cells, &self.scratch).map_err(|_| self.unreachable(q))
     }
-}
-
-/// The additive part of a full cost.
-fn additive(c: &PathCost) -> AdditiveCost {
-    AdditiveCost { mean: c.mean, var_plan: c.var_plan, j_plan: c.j_plan, paper_j: c.paper_j }
 }
 
 #[cfg(test)]
