@@ -1,4 +1,4 @@
-//! The copter's nadir camera: footprint and noise as functions of altitude (MODEL.md).
+//! The copter's nadir camera: footprint and noise as functions of altitude (docs/model.md).
 //!
 //! A camera with field of view `fov` at altitude `z` sees a square of side
 //! `2 z tan(fov / 2)`; a cell is seen when its centre lies inside the square (boundary

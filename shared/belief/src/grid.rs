@@ -1,4 +1,4 @@
-//! The regular grid: size, resolution and the cell <-> metre conventions of MODEL.md.
+//! The regular grid: size, resolution and the cell <-> metre conventions of docs/model.md.
 
 use serde::{Deserialize, Serialize};
 
@@ -103,7 +103,7 @@ impl Grid {
         (self.width as f64 * r, self.height as f64 * r)
     }
 
-    /// The cell that contains a position in metres (MODEL.md: a position belongs to the cell
+    /// The cell that contains a position in metres (docs/model.md: a position belongs to the cell
     /// that contains it; the north and east map edges belong to the last row and column).
     pub fn cell_at(&self, x: f64, y: f64) -> Result<(u32, u32), GridError> {
         let (w, h) = self.extent_m();

@@ -1,4 +1,4 @@
-//! The rover-copter iteration (the paper's Algorithm 2, MODEL.md "Iteration").
+//! The rover-copter iteration (the paper's Algorithm 2, docs/model.md "Iteration").
 //!
 //! 1. Rover path on the prior. 2. Copter plan for that path, on the prior. 3. Predicted
 //!    belief from the prior and that plan. 4. Rover path on the predicted belief. Steps 2-4
@@ -109,7 +109,7 @@ pub enum IterationError {
 }
 
 /// Writes the rover mask used during planning: the orbital passability with the disk of
-/// radius `safety_distance_m` around the copter's landing site made keep-out (MODEL.md: the
+/// radius `safety_distance_m` around the copter's landing site made keep-out (docs/model.md: the
 /// landing site stays more than Delta from every cell of the rover path). Allocation-free.
 pub fn landing_keep_out(
     grid: &Grid,

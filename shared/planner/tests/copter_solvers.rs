@@ -10,7 +10,7 @@ use wtm_planner::copter::{CopterPlan, CopterPlanner, CopterSolverKind, PlanStatu
 const SOLVERS: [CopterSolverKind; 4] =
     [CopterSolverKind::Exact, CopterSolverKind::Greedy, CopterSolverKind::Sampling, CopterSolverKind::Random];
 
-/// Every constraint of MODEL.md on a returned plan, checked from its output alone.
+/// Every constraint of docs/model.md on a returned plan, checked from its output alone.
 fn check_plan(o: &Owned, plan: &CopterPlan) {
     let obs = plan.observations();
     assert!(obs.len() <= o.fc.max_images);

@@ -8,7 +8,7 @@
 //! the grid, the terrain-class map, the satellite prior ([`wtm_belief::MapBelief`]), the
 //! hidden ground truth, the passability mask and the per-cell texture factor.
 //!
-//! Raster conventions (MODEL.md): arrays are row-major with `iy` as the row, row 0 the
+//! Raster conventions (docs/model.md): arrays are row-major with `iy` as the row, row 0 the
 //! southern edge. A PNG's row 0 is the top (north) of the image, so PNG rows are flipped on
 //! load and save; `.npy` rasters have shape `(height, width)` with row = `iy`, so they are
 //! not flipped (`np.flipud` shows them north-up).

@@ -288,7 +288,7 @@ impl<'de> Deserialize<'de> for Matrix6Spec {
     }
 }
 
-/// `[model]`: the hyper-belief cost's parameters (MODEL.md).
+/// `[model]`: the hyper-belief cost's parameters (docs/model.md).
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct ModelConfig {

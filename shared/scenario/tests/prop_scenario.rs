@@ -11,7 +11,7 @@
 //! - whenever it returns `Ok`, `validate` passes again (parsing validated it) and, for grids
 //!   of at most 40 000 cells (to bound the work), `Site::build` never panics either: it
 //!   returns an error with a message, or a site whose prior is a valid Gaussian in every
-//!   cell (finite mean > 0, finite var > 0, as MODEL.md requires of `m_i`), whose truth and
+//!   cell (finite mean > 0, finite var > 0, as docs/model.md requires of `m_i`), whose truth and
 //!   texture are finite and > 0, whose passability is 0/1, and whose rover start and goal
 //!   are passable when they lie well inside a `site.keep_clear_m` disk (the generator's
 //!   promise; elsewhere the rover planner refuses a blocked start or goal).

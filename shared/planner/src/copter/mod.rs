@@ -1,4 +1,4 @@
-//! The copter planner: where to take the images (MODEL.md, "Copter measurements" and
+//! The copter planner: where to take the images (docs/model.md, "Copter measurements" and
 //! "Copter planning").
 //!
 //! [`CopterPlanner`] is built once with its [`CopterCapacities`] and allocates nothing while

@@ -4,7 +4,7 @@ use crate::cost::{CostModel, PathCost};
 use serde::{Deserialize, Serialize};
 use wtm_belief::{BeliefCell, CameraModel, Grid};
 
-/// The copter's flight constraints (MODEL.md, "Copter planning").
+/// The copter's flight constraints (docs/model.md, "Copter planning").
 ///
 /// The flight path is take-off -> images (in shortest-tour order) -> landing, straight 3D
 /// legs. Its length may not exceed `l_max = speed (budget - hover * images)`. Every point of

@@ -187,7 +187,7 @@ struct Context {
     truncated: bool,
 }
 
-/// The copter planner (MODEL.md, "Copter planning"). Built once with its capacities; every
+/// The copter planner (docs/model.md, "Copter planning"). Built once with its capacities; every
 /// [`plan`](Self::plan) call reuses its buffers and allocates nothing.
 #[derive(Debug, Clone)]
 pub struct CopterPlanner {

@@ -1,4 +1,4 @@
-//! The rover planner: graph search on the grid (MODEL.md, "Rover planning").
+//! The rover planner: graph search on the grid (docs/model.md, "Rover planning").
 //!
 //! The rover drives an 8-connected path of cells, start first. Diagonal moves may not cut
 //! the corner of an impassable cell: a diagonal is allowed only when both orthogonal
@@ -21,7 +21,7 @@
 //!   give its two ends; between hull points `a` and `b` the probe
 //!   `lambda = (M_b - M_a) / (V_a - V_b)` either finds a point strictly below the segment
 //!   (a new vertex, which splits it) or proves the segment a hull edge. No path between `a`
-//!   and `b` has `J` below `M_a + z_p sqrt(V_b)` (MODEL's bound; we use a tighter one from
+//!   and `b` has `J` below `M_a + z_p sqrt(V_b)` (the corner bound; we use a tighter one from
 //!   the probes' supporting lines, see `segment_bound`), so segments are visited best bound first
 //!   and the search stops when the best bound reaches the best `J` found. The surrogate
 //!   path is probed first and kept as the incumbent, so `J(quantile) <= J(surrogate)`
@@ -270,7 +270,7 @@ const SEGMENT_BOUND_SLACK: f64 = 1e-9;
 /// A lower bound of `J` over the paths whose `(M, V)` could still be a hull vertex between
 /// `a` and `b`.
 ///
-/// MODEL.md's bound is `M_a + z_p sqrt(V_b)`, `J` at the corner `(M_a, V_b)` of the
+/// The plain bound (docs/model.md) is `M_a + z_p sqrt(V_b)`, `J` at the corner `(M_a, V_b)` of the
 /// rectangle spanned by `a` and `b`. **Departure (tighter, still exact):** `a` minimised
 /// `M + la V` over all paths, so every path has `M + la V >= M_a + la V_a`; likewise for `b`
 /// and `lb`. An unexplored vertex therefore lies in the triangle between the segment and
@@ -279,8 +279,8 @@ const SEGMENT_BOUND_SLACK: f64 = 1e-9;
 /// triangle is at a corner: the bound is `min(J(a), J(b), J(p))`. `a` and `b` are known
 /// paths, so the incumbent is at most `min(J(a), J(b))` and the search stops exactly when
 /// `J(p)` reaches it. For the first segment (`la = 0`, `lb = infinity`) `p` is the
-/// rectangle's corner and the bound is MODEL's. It prunes the near-degenerate segments
-/// that MODEL's bound keeps probing; the optimum found is the same. `J(p)` is
+/// rectangle's corner and the bound is the corner bound. It prunes the near-degenerate segments
+/// that the corner bound keeps probing; the optimum found is the same. `J(p)` is
 /// shrunk by a relative `1e-9` so the rounding of `p` cannot prune a segment that holds a
 /// better path (improvements below that are far below the cost model's own precision).
 fn segment_bound(a: HullPoint, la: f64, b: HullPoint, lb: f64, z: f64) -> f64 {

@@ -277,7 +277,7 @@ fn stamps_wrap_around_cleanly() {
 /// `segment_bound` is a valid lower bound: on random point sets standing in for the
 /// achievable `(M, V)` pairs, every point below a segment (one the dichotomic search would
 /// still have to find) has `J` at least the segment's bound, and the bound is never looser
-/// than MODEL's corner bound.
+/// than the corner bound.
 #[test]
 fn segment_bound_is_valid_and_tighter_than_the_corner() {
     let mut rng = ChaCha8Rng::seed_from_u64(0x2545_f491_4f6c_dd1d);
@@ -300,7 +300,7 @@ fn segment_bound_is_valid_and_tighter_than_the_corner() {
             }
             let bound = segment_bound(a, la, b, lb, z);
             let corner = a.mean + z * b.var.sqrt();
-            assert!(bound >= corner, "looser than MODEL's bound: {bound} < {corner}");
+            assert!(bound >= corner, "looser than the corner bound: {bound} < {corner}");
             tighter += (bound > corner * (1.0 + 1e-6)) as usize;
             let lambda = (b.mean - a.mean) / (a.var - b.var);
             let line = a.mean + lambda * a.var;
