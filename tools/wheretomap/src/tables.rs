@@ -256,7 +256,7 @@ impl Tables {
             "Table I: observation positions (OP) and reduction rates: calibrated J | paper's measure J_paper | the paper\n",
         );
         s.push_str(&format!(
-            "{:<10} {:>2}  {:<54} {:>9} {:>9} {:>9}\n",
+            "{:<10} {:>2}  {:<62} {:>9} {:>9} {:>9}\n",
             "camera", "n", "OP #1 .. #n [m]", "J", "J_paper", "paper"
         ));
         for r in &self.table1 {
@@ -269,7 +269,7 @@ impl Tables {
                 _ => format!("{:>9}", "-"),
             };
             s.push_str(&format!(
-                "{:<10} {:>2}  {:<54} {:>7.2} % {:>7.2} % {paper}\n",
+                "{:<10} {:>2}  {:<62} {:>7.2} % {:>7.2} % {paper}\n",
                 r.camera, r.n, ops, r.reduction_rate_pct, r.paper_reduction_rate_pct
             ));
         }
