@@ -145,14 +145,17 @@ pub struct RoverBenchReport {
 }
 
 /// The cost model of the bench: 2 cm/sqrt(m) position, 1 mrad/sqrt(m) rotation odometry
-/// error, `W = I`, `P0 = 1e-3 I`, `p = 0.95`.
+/// error, `W = I`, `P0 = 1e-3 I`, `p = 0.95`, the belief's errors correlated over 2 m (the
+/// default scenario's) on the bench's 0.2 m cells.
 pub fn bench_model() -> CostModel {
     let mut s = Mat6::zeros();
     for i in 0..3 {
         s[(i, i)] = 4e-4;
         s[(i + 3, i + 3)] = 1e-6;
     }
-    CostModel::new(0.95, s, Mat6::identity(), Mat6::identity() * 1e-3).expect("valid model")
+    CostModel::new(0.95, s, Mat6::identity(), Mat6::identity() * 1e-3)
+        .and_then(|m| m.with_correlation(2.0, 0.2))
+        .expect("valid model")
 }
 
 /// A small deterministic generator (SplitMix64), so the bench needs no RNG crate.
