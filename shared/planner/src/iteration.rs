@@ -144,7 +144,7 @@ pub fn landing_keep_out(
     Ok(())
 }
 
-/// One pass of steps 2-4.
+/// One pass of steps 2-4 (a plan that changed the images; the converging plan makes none).
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub struct IterationRecord {
     /// The copter plan made for the previous rover path, on the prior.
@@ -153,8 +153,6 @@ pub struct IterationRecord {
     pub rover_cost: PathCost,
     /// Cells of the new rover path.
     pub rover_path_cells: usize,
-    /// Whether this plan's images differ from the previous plan's.
-    pub plan_changed: bool,
 }
 
 /// Wall-clock time spent in each stage over the whole iteration, nanoseconds.
@@ -233,10 +231,94 @@ pub struct Mission {
     trace: heapless::Vec<IterationRecord, MAX_ITERATIONS>,
 }
 
-fn same_images(a: &CopterPlan, b: &CopterPlan) -> bool {
-    let key =
-        |p: &CopterPlan| p.observations().iter().map(|o| (o.x, o.y, o.z)).collect::<heapless::Vec<_, 16>>();
-    a.status == b.status && key(a) == key(b)
+/// Whether two copter plans take the same images (the same status and the same image
+/// positions in the same order): the iteration's convergence test.
+pub fn same_images(a: &CopterPlan, b: &CopterPlan) -> bool {
+    a.status == b.status
+        && a.observations().len() == b.observations().len()
+        && a.observations().iter().zip(b.observations()).all(|(x, y)| (x.x, x.y, x.z) == (y.x, y.y, y.z))
+}
+
+/// Where the iteration stands after a copter plan.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
+pub enum IterationStep {
+    /// A new plan: predict the belief with it and replan the rover path (steps 3-4).
+    Continue,
+    /// The plan is the previous one: the rover path was planned for it, the iteration is over.
+    Converged,
+    /// The cap of plans was reached: the last plan stands, the iteration is over.
+    CapReached,
+}
+
+/// The iteration's rule (steps 2-4 and when they stop), written once for [`Mission::run`]
+/// and for a process that receives rover paths one by one (copter-sched).
+///
+/// Each rover path of an iteration asks [`IterationRule::next`] what to do: while fewer
+/// than `cap` plans were made, plan the copter for it and [`record`](Self::record) the plan
+/// (a plan equal to the previous one converges); at the cap, the last plan stands.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct IterationRule {
+    cap: usize,
+    plans: usize,
+    last: Option<CopterPlan>,
+    over: bool,
+}
+
+/// What to do with the next rover path of an iteration.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub enum NextPlan {
+    /// Plan the copter's images for it, then [`IterationRule::record`] the plan.
+    Plan,
+    /// The cap is reached: this plan (the last one) is final.
+    CapReached(CopterPlan),
+    /// The iteration is over; nothing more to plan.
+    Over,
+}
+
+impl IterationRule {
+    /// A new iteration of at most `cap` copter plans.
+    pub fn new(cap: usize) -> Self {
+        Self { cap, plans: 0, last: None, over: false }
+    }
+
+    /// Plans made so far.
+    pub fn plans(&self) -> usize {
+        self.plans
+    }
+
+    /// The latest plan.
+    pub fn last(&self) -> Option<&CopterPlan> {
+        self.last.as_ref()
+    }
+
+    /// Whether the iteration has ended (converged or capped).
+    pub fn is_over(&self) -> bool {
+        self.over
+    }
+
+    /// What to do with the next rover path.
+    pub fn next(&mut self) -> NextPlan {
+        match (self.over, self.last) {
+            (true, _) => NextPlan::Over,
+            (false, Some(last)) if self.plans >= self.cap => {
+                self.over = true;
+                NextPlan::CapReached(last)
+            }
+            _ => NextPlan::Plan,
+        }
+    }
+
+    /// Records the plan made for the latest rover path and says how the iteration goes on.
+    pub fn record(&mut self, plan: CopterPlan) -> IterationStep {
+        let unchanged = self.last.as_ref().is_some_and(|prev| same_images(prev, &plan));
+        self.last = Some(plan);
+        if unchanged {
+            self.over = true;
+            return IterationStep::Converged;
+        }
+        self.plans += 1;
+        IterationStep::Continue
+    }
 }
 
 impl Mission {
@@ -325,7 +407,8 @@ impl Mission {
         self.predicted.copy_from_slice(inputs.prior);
 
         let mut converged = false;
-        for _ in 0..settings.iteration_cap {
+        let mut rule = IterationRule::new(settings.iteration_cap);
+        while rule.next() == NextPlan::Plan {
             // Step 2: the copter plan for the current rover path, on the prior.
             let t = Instant::now();
             let problem = CopterProblem {
@@ -341,9 +424,8 @@ impl Mission {
             };
             let plan = *self.copter.plan(&problem, settings.solver, settings.seed)?;
             times.copter_ns += t.elapsed().as_nanos() as u64;
-            let changed = self.trace.is_empty() || !same_images(&plan, &self.plan);
             self.plan = plan;
-            if !changed {
+            if rule.record(plan) == IterationStep::Converged {
                 // The plan is the one the current rover path was planned for: done.
                 converged = true;
                 break;
@@ -379,7 +461,6 @@ impl Mission {
                 plan,
                 rover_cost: final_cost,
                 rover_path_cells: self.path.len(),
-                plan_changed: changed,
             });
         }
         times.total_ns = started.elapsed().as_nanos() as u64;
@@ -402,5 +483,51 @@ impl Mission {
             paper_reduction_rate_pct,
             times,
         })
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::copter::{CopterSolverKind, Observation};
+
+    fn plan_at(points: &[(f64, f64, f64)]) -> CopterPlan {
+        let obs: Vec<Observation> = points
+            .iter()
+            .map(|&(x, y, z)| Observation { x, y, z, footprint_side_m: 2.0 * z, noise_var: 0.1 })
+            .collect();
+        CopterPlan::for_test(CopterSolverKind::Exact, &obs)
+    }
+
+    /// The rule without IPC: a changed plan continues, a repeated one converges, the cap
+    /// makes the last plan final, and an iteration that is over plans nothing more.
+    #[test]
+    fn rule_continues_converges_and_caps() {
+        let (a, b) = (plan_at(&[(1.0, 2.0, 5.0)]), plan_at(&[(3.0, 2.0, 5.0)]));
+        let mut rule = IterationRule::new(5);
+        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.record(a), IterationStep::Continue);
+        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.record(b), IterationStep::Continue);
+        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.record(b), IterationStep::Converged);
+        assert!(rule.is_over());
+        assert_eq!(rule.next(), NextPlan::Over);
+        assert_eq!(rule.plans(), 2, "the converging plan is not a new one");
+
+        let mut capped = IterationRule::new(2);
+        assert_eq!(capped.record(a), IterationStep::Continue);
+        assert_eq!(capped.next(), NextPlan::Plan);
+        assert_eq!(capped.record(b), IterationStep::Continue);
+        assert_eq!(capped.next(), NextPlan::CapReached(b), "at the cap the last plan stands");
+        assert_eq!(capped.next(), NextPlan::Over);
+
+        // A different image count, or the same positions in another order, is a change.
+        assert!(!same_images(&plan_at(&[(1.0, 2.0, 5.0)]), &plan_at(&[(1.0, 2.0, 5.0), (3.0, 2.0, 5.0)])));
+        assert!(!same_images(
+            &plan_at(&[(1.0, 2.0, 5.0), (3.0, 2.0, 5.0)]),
+            &plan_at(&[(3.0, 2.0, 5.0), (1.0, 2.0, 5.0)])
+        ));
+        assert!(same_images(&a, &plan_at(&[(1.0, 2.0, 5.0)])));
     }
 }

@@ -233,6 +233,17 @@ impl CopterPlan {
         }
     }
 
+    /// A planned plan of these images (flight path take-off and landing at the origin), for
+    /// tests of what is done with plans.
+    #[cfg(test)]
+    pub(crate) fn for_test(solver: CopterSolverKind, observations: &[Observation]) -> Self {
+        let mut plan = Self::empty(solver);
+        plan.status = PlanStatus::Planned;
+        plan.n_observations = observations.len().min(MAX_IMAGES);
+        plan.observations[..plan.n_observations].copy_from_slice(&observations[..plan.n_observations]);
+        plan
+    }
+
     /// The images, in flight order.
     pub fn observations(&self) -> &[Observation] {
         &self.observations[..self.n_observations]
