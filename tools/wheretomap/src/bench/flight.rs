@@ -20,8 +20,8 @@
 //!   counts x86-64 instructions; a PowerPC or ARMv7 build needs a similar number of
 //!   instructions (both are RISC load/store machines with more registers than x86's 16),
 //!   which is the assumption behind both figures.
-//! - **Target:** the whole iteration within [`TARGET_INSTRUCTIONS`] = 3e9 instructions (10 s
-//!   on the RAD750-class computer).
+//! - **Target:** the whole iteration within [`TARGET_INSTRUCTIONS`] = 2.5e9 instructions
+//!   (8.3 s on the RAD750-class computer), correlated belief included.
 
 use std::fmt;
 use std::path::{Path, PathBuf};
@@ -32,7 +32,7 @@ use wtm_mission::{MissionSetup, Overrides};
 use wtm_planner::iteration::Mission;
 
 /// Instructions the whole iteration should stay within.
-pub const TARGET_INSTRUCTIONS: f64 = 3e9;
+pub const TARGET_INSTRUCTIONS: f64 = 2.5e9;
 /// Instructions per second of the RAD750-class flight computer.
 pub const RAD750_IPS: f64 = 300e6;
 /// Clock of one Snapdragon 801 (Krait 400) core, Hz.
