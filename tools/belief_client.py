@@ -4,8 +4,8 @@
 A client in another language (issue 3, item 10): it joins the iceoryx2 domain of a running
 process set through iceoryx2's Python bindings (PyPI ``iceoryx2==0.10.0``), subscribes to
 
-* ``wheretomap/belief`` - a slice of ``Cell {mean: f32, var: f32}`` with the ``BeliefHeader``
-  user header (docs/ipc-layout.md), and
+* ``wheretomap/belief`` - a slice of ``Cell {mean: f32, var: f32, corr_sd: f32}`` with the
+  ``BeliefHeader`` user header (docs/ipc-layout.md), and
 * ``wheretomap/rover_path`` - a fixed-size ``RoverPath``,
 
 sleeps in an iceoryx2 WaitSet on the two paired event services (no busy polling) until it
@@ -16,10 +16,10 @@ seconds, and prints one JSON object::
      "height": ..., "fingerprint": "<sha256 hex>", "rover_path_seq": ...,
      "rover_path_len": ..., "rover_j": ..., ...}
 
-``fingerprint`` is MODEL.md's belief fingerprint: SHA-256 over the cells in index order,
-each cell as ``mean`` then ``var``, little-endian IEEE-754 f32 - exactly the bytes of the
-shared-memory slice on a little-endian machine, so it is hashed straight out of shared
-memory without a copy into Python objects.
+``fingerprint`` is the belief fingerprint: SHA-256 over the cells in index order, the fields
+of each cell interleaved (``mean``, ``var``, ``corr_sd``), little-endian IEEE-754 f32 -
+exactly the bytes of the shared-memory slice on a little-endian machine, so it is hashed
+straight out of shared memory without a copy into Python objects.
 
 Usage::
 
@@ -48,6 +48,7 @@ import hashlib
 import json
 import os
 import re
+import struct
 import sys
 import time
 
@@ -65,19 +66,21 @@ MAX_PATH_CELLS = 8192
 
 
 class Cell(ctypes.Structure):
-    """One belief cell, ``wheretomap::belief::Cell::v1`` (8 B, align 4)."""
+    """One belief cell, ``wheretomap::belief::Cell::v2`` (12 B, align 4): the mean and variance
+    of the cell's localizability index and ``corr_sd``, the share of its standard deviation
+    that is correlated with the neighbours' errors."""
 
-    _fields_ = [("mean", ctypes.c_float), ("var", ctypes.c_float)]
+    _fields_ = [("mean", ctypes.c_float), ("var", ctypes.c_float), ("corr_sd", ctypes.c_float)]
 
     @staticmethod
     def type_name() -> str:
-        return "wheretomap::belief::Cell::v1"
+        return "wheretomap::belief::Cell::v2"
 
 
 class BeliefHeader(ctypes.Structure):
-    """User header of the belief slice, ``wheretomap::belief::BeliefHeader::v1`` (56 B, align 8)."""
+    """User header of the belief slice, ``wheretomap::belief::BeliefHeader::v2`` (56 B, align 8)."""
 
-    VERSION = 1
+    VERSION = 2
     _fields_ = [
         ("version", ctypes.c_uint32),
         ("predicted", ctypes.c_uint32),
@@ -94,13 +97,13 @@ class BeliefHeader(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "wheretomap::belief::BeliefHeader::v1"
+        return "wheretomap::belief::BeliefHeader::v2"
 
 
 class RoverPath(ctypes.Structure):
-    """The rover path, ``wheretomap::plan::RoverPath::v1`` (32,848 B, align 8)."""
+    """The rover path, ``wheretomap::plan::RoverPath::v2`` (32,864 B, align 8)."""
 
-    VERSION = 1
+    VERSION = 2
     _fields_ = [
         ("version", ctypes.c_uint32),
         ("predicted", ctypes.c_uint32),
@@ -109,9 +112,11 @@ class RoverPath(ctypes.Structure):
         ("belief_plan_seq", ctypes.c_uint64),
         ("mean_m", ctypes.c_double),
         ("var", ctypes.c_double),
+        ("var_plan", ctypes.c_double),
         ("j", ctypes.c_double),
+        ("j_plan", ctypes.c_double),
+        ("paper_j", ctypes.c_double),
         ("surrogate_j", ctypes.c_double),
-        ("_reserved", ctypes.c_uint64),
         ("status", ctypes.c_uint32),
         ("len", ctypes.c_uint32),
         ("cells", ctypes.c_uint32 * MAX_PATH_CELLS),
@@ -119,14 +124,14 @@ class RoverPath(ctypes.Structure):
 
     @staticmethod
     def type_name() -> str:
-        return "wheretomap::plan::RoverPath::v1"
+        return "wheretomap::plan::RoverPath::v2"
 
 
 # The compile-time asserts of payload.rs, repeated: a mismatch would only show up as an
 # "incompatible type" error when the service is opened.
-assert ctypes.sizeof(Cell) == 8 and ctypes.alignment(Cell) == 4
+assert ctypes.sizeof(Cell) == 12 and ctypes.alignment(Cell) == 4
 assert ctypes.sizeof(BeliefHeader) == 56 and ctypes.alignment(BeliefHeader) == 8
-assert ctypes.sizeof(RoverPath) == 32848 and ctypes.alignment(RoverPath) == 8
+assert ctypes.sizeof(RoverPath) == 32864 and ctypes.alignment(RoverPath) == 8
 assert sys.byteorder == "little", "the fingerprint hashes the raw little-endian f32 bytes"
 
 # ---------------------------------------------------------------------------------------------
@@ -140,14 +145,14 @@ BELIEF = {
     "subscriber_max_buffer_size": 1,
     "subscriber_max_borrowed_samples": 1,
     "max_publishers": 2,
-    "max_subscribers": 4,
+    "max_subscribers": 5,
     "max_nodes": 16,
     "enable_safe_overflow": True,
 }
 ROVER_PATH = {
     "name": "wheretomap/rover_path",
     "history_size": 1,
-    "subscriber_max_buffer_size": 2,
+    "subscriber_max_buffer_size": 16,
     "subscriber_max_borrowed_samples": 1,
     "max_publishers": 2,
     "max_subscribers": 4,
@@ -257,12 +262,28 @@ def read_path(sample) -> dict:
     if p.version != RoverPath.VERSION:
         raise ClientError(f"rover path payload version {p.version}, expected {RoverPath.VERSION}")
     n = min(p.len, MAX_PATH_CELLS)
+    costs = {
+        "mean_m": p.mean_m,
+        "var": p.var,
+        "var_plan": p.var_plan,
+        "j": p.j,
+        "j_plan": p.j_plan,
+        "paper_j": p.paper_j,
+        "surrogate_j": p.surrogate_j,
+    }
     return {
         "rover_path_seq": p.seq,
         "rover_path_len": p.len,
         "rover_j": p.j,
         "rover_mean_m": p.mean_m,
         "rover_var": p.var,
+        "rover_var_plan": p.var_plan,
+        "rover_j_plan": p.j_plan,
+        "rover_paper_j": p.paper_j,
+        "rover_surrogate_j": p.surrogate_j,
+        # The same figures as the f64 bit patterns (a decimal in JSON need not parse back to
+        # the same double in every reader).
+        "rover_cost_bits": {k: struct.unpack("<Q", struct.pack("<d", v))[0] for k, v in costs.items()},
         "rover_path_belief_seq": p.belief_seq,
         "rover_path_predicted": bool(p.predicted),
         "rover_path_status": p.status,

@@ -2,8 +2,8 @@
 //!
 //! It sleeps until map-fusion publishes a fused belief or a predicted belief, plans the rover
 //! path on it (the scenario's objective; the exact p-quantile path by default) straight out
-//! of shared memory, and publishes the path with its M, V, J and the sequence of the belief
-//! it used. A predicted belief older than the newest fused one is stale and skipped.
+//! of shared memory, and publishes the path with its cost (M, the exact V and J, V_plan and
+//! J_plan, the paper's J) and the sequence of the belief it used. A predicted belief older than the newest fused one is stale and skipped.
 //!
 //! The planner and every buffer are allocated before the loop starts.
 
@@ -93,7 +93,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     Ok(sol) => {
                         p.mean_m = sol.cost.mean;
                         p.var = sol.cost.var;
+                        p.var_plan = sol.cost.var_plan;
                         p.j = sol.cost.j;
+                        p.j_plan = sol.cost.j_plan;
+                        p.paper_j = sol.cost.paper_j;
                         p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
                         p.status = plan_status::OK;
                         p.len = sol.path.len() as u32;

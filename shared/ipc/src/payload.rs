@@ -98,6 +98,12 @@ macro_rules! versioned {
 #[derive(Debug, Clone, Copy, PartialEq, Default)]
 pub struct IpcCell(pub BeliefCell);
 
+impl IpcCell {
+    /// The layout version of the cell: the `::vN` of its type name (the cell has no version
+    /// field of its own; [`BeliefHeader::VERSION`] moves with it).
+    pub const VERSION: u32 = 2;
+}
+
 // SAFETY: `IpcCell` is `#[repr(transparent)]` over `BeliefCell`, which is `#[repr(C)]` with three
 // `f32` fields: no pointers, no padding, valid for any bit pattern that is three f32s. The derive
 // macro cannot be used because it insists on `#[repr(C)]` and on `BeliefCell: ZeroCopySend`
@@ -148,7 +154,7 @@ pub fn fill_cells(dst: &mut [MaybeUninit<IpcCell>], mut f: impl FnMut(usize) -> 
 /// row-major (`index = row * width + col`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::belief::BeliefHeader::v1")]
+#[type_name("wheretomap::belief::BeliefHeader::v2")]
 pub struct BeliefHeader {
     /// Must equal [`BeliefHeader::VERSION`].
     pub version: u32,
@@ -173,7 +179,7 @@ pub struct BeliefHeader {
     /// Always 0; keeps the size a multiple of 8 without implicit padding.
     pub _reserved: u32,
 }
-versioned!(BeliefHeader, 1);
+versioned!(BeliefHeader, 2);
 
 impl BeliefHeader {
     /// Number of cells the payload slice must have.
@@ -315,9 +321,13 @@ pub mod plan_status {
 }
 
 /// The rover path planned on one belief (service `wheretomap/rover_path`). About 32 KiB.
+///
+/// The cost figures are those of `wtm_planner::PathCost` for the path on the belief it was
+/// planned on: `var` and `j` are the exact ones, `var_plan` and `j_plan` the additive
+/// approximation the searches optimise, `paper_j` the paper's measure.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
-#[type_name("wheretomap::plan::RoverPath::v1")]
+#[type_name("wheretomap::plan::RoverPath::v2")]
 pub struct RoverPath {
     /// Must equal [`RoverPath::VERSION`].
     pub version: u32,
@@ -331,14 +341,19 @@ pub struct RoverPath {
     pub belief_plan_seq: u64,
     /// M: mean cost of the path.
     pub mean_m: f64,
-    /// V: variance of the path cost.
+    /// V: the exact variance of the path cost (the correlated quadratic form).
     pub var: f64,
-    /// J: the hyper-belief cost that was minimised.
+    /// V_plan: the additive approximation of V the planners search with.
+    pub var_plan: f64,
+    /// J = M + z_p sqrt(V): the calibrated p-quantile of the path cost.
     pub j: f64,
-    /// Planner surrogate objective if one is used (else equal to `j`).
+    /// J_plan = M + z_p sqrt(V_plan): what the rover search minimises.
+    pub j_plan: f64,
+    /// J_paper: the paper's measure (per-cell quantiles summed).
+    pub paper_j: f64,
+    /// J of the paper's surrogate path on the same belief (equal to `j` when the surrogate
+    /// objective planned this path).
     pub surrogate_j: f64,
-    /// Always 0; room for one more 8-byte figure.
-    pub _reserved: u64,
     /// One of [`plan_status`].
     pub status: u32,
     /// Number of valid entries in `cells`.
@@ -346,7 +361,7 @@ pub struct RoverPath {
     /// Row-major grid indices from start to goal; only `cells[..len]` is meaningful.
     pub cells: [u32; MAX_PATH_CELLS],
 }
-versioned!(RoverPath, 1);
+versioned!(RoverPath, 2);
 // SAFETY: integers and floats only.
 unsafe impl ZeroInit for RoverPath {}
 
@@ -595,7 +610,7 @@ const _: () = assert!(size_of::<BeliefHeader>() == 56 && align_of::<BeliefHeader
 const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell>() == 4);
 const _: () = assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
 const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<MeasurementAck>() == 8);
-const _: () = assert!(size_of::<RoverPath>() == 32_848 && align_of::<RoverPath>() == 8);
+const _: () = assert!(size_of::<RoverPath>() == 32_864 && align_of::<RoverPath>() == 8);
 const _: () = assert!(size_of::<Observation>() == 40 && align_of::<Observation>() == 8);
 const _: () = assert!(size_of::<CopterPlan>() == 1136 && align_of::<CopterPlan>() == 8);
 const _: () = assert!(size_of::<Heartbeat>() == 88 && align_of::<Heartbeat>() == 8);

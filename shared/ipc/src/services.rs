@@ -89,7 +89,7 @@ pub const ROVER_PATH_BUFFER: usize = 16;
 
 /// Fused belief: map-fusion -> rover-nav, copter-sched, tools. Payload `[IpcCell]`, header
 /// [`BeliefHeader`]. History 1 so a (re)started reader gets the current belief at once.
-/// 10 samples per publisher (5.12 MB each for 800x800).
+/// 10 samples per publisher (7.68 MB each for 800x800: 640,000 cells of 12 bytes).
 pub const BELIEF: ServiceSpec = ServiceSpec {
     name: "wheretomap/belief",
     qos: PubSubQos {

@@ -15,8 +15,9 @@ macro_rules! layout {
 
 #[test]
 fn layouts_match_the_documentation() {
-    layout!(IpcCell, size 8, align 4, []);
-    layout!(wtm_belief::BeliefCell, size 8, align 4, [mean @ 0, var @ 4]);
+    layout!(IpcCell, size 12, align 4, []);
+    layout!(wtm_belief::BeliefCell, size 12, align 4, [mean @ 0, var @ 4, corr_sd @ 8]);
+    assert_eq!(wtm_belief::CELL_BYTES, size_of::<IpcCell>(), "the fingerprint hashes the cell's bytes");
     layout!(BeliefHeader, size 56, align 8, [
         version @ 0, predicted @ 4, seq @ 8, source_measurement_seq @ 16, plan_seq @ 24,
         width @ 32, height @ 36, resolution_m @ 40, origin_x_m @ 44, origin_y_m @ 48, _reserved @ 52,
@@ -27,9 +28,10 @@ fn layouts_match_the_documentation() {
         noise_var @ 32, cell_count @ 36, cells @ 40,
     ]);
     layout!(MeasurementAck, size 24, align 8, [version @ 0, accepted @ 4, seq @ 8, reason @ 16, _reserved @ 20]);
-    layout!(RoverPath, size 32_848, align 8, [
+    layout!(RoverPath, size 32_864, align 8, [
         version @ 0, predicted @ 4, seq @ 8, belief_seq @ 16, belief_plan_seq @ 24, mean_m @ 32,
-        var @ 40, j @ 48, surrogate_j @ 56, _reserved @ 64, status @ 72, len @ 76, cells @ 80,
+        var @ 40, var_plan @ 48, j @ 56, j_plan @ 64, paper_j @ 72, surrogate_j @ 80, status @ 88,
+        len @ 92, cells @ 96,
     ]);
     layout!(Observation, size 40, align 8, [x_m @ 0, y_m @ 8, z_m @ 16, footprint_side_m @ 24, noise_var @ 32]);
     layout!(CopterPlan, size 1136, align 8, [
@@ -64,13 +66,14 @@ fn type_names_are_explicit_and_versioned() {
             <Heartbeat as ZeroCopySend>::type_name(),
         ]
     };
-    assert_eq!(names[0], "wheretomap::belief::Cell::v1");
-    assert_eq!(names[1], "wheretomap::belief::BeliefHeader::v1");
+    assert_eq!(names[0], format!("wheretomap::belief::Cell::v{}", IpcCell::VERSION));
+    assert_eq!(names[1], format!("wheretomap::belief::BeliefHeader::v{}", BeliefHeader::VERSION));
+    assert_eq!(names[5], format!("wheretomap::plan::RoverPath::v{}", RoverPath::VERSION));
     for n in names {
         let version = n.rsplit("::v").next().and_then(|v| v.parse::<u32>().ok());
         assert!(n.starts_with("wheretomap::") && version.is_some(), "{n}");
     }
-    assert_eq!(BeliefHeader::VERSION, 1);
+    assert_eq!((IpcCell::VERSION, BeliefHeader::VERSION, RoverPath::VERSION), (2, 2, 2));
     assert_eq!(CopterPlan::VERSION, 2, "the plan's type name and version move together");
     assert!(names[6].ends_with("::v2") && names[7].ends_with("::v2"));
     assert!(!BeliefHeader::default().is_current_version(), "a zeroed header must be rejected");

@@ -86,9 +86,9 @@ fn belief_800x800_slice_with_header_round_trip() {
             shm as f64 / 1048576.0,
             BELIEF.qos.samples_per_publisher()
         );
-        // 10 samples * 5.12 MB plus management segments
-        assert!(shm >= (BELIEF.qos.samples_per_publisher() * n * 8) as u64);
-        assert!(shm < 64 << 20, "belief service uses {shm} bytes");
+        // 10 samples * 7.68 MB plus management segments
+        assert!(shm >= (BELIEF.qos.samples_per_publisher() * n * core::mem::size_of::<IpcCell>()) as u64);
+        assert!(shm < 96 << 20, "belief service uses {shm} bytes");
 
         // a second publish of a wrong length is refused without sending
         let bad = BeliefHeader { width: W + 1, ..header };
@@ -279,7 +279,7 @@ fn whole_set_shared_memory_footprint() {
             "whole set, one publisher each (+4 heartbeat publishers): {total} bytes = {:.1} MiB in /dev/shm",
             total as f64 / 1048576.0
         );
-        assert!(total < 96 << 20);
+        assert!(total < 144 << 20, "the whole set uses {total} bytes");
         drop((hps, events));
     }
 }

@@ -61,7 +61,7 @@
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 4 | magic `WTMJ` (`57 54 4d 4a`) |
-//! | 4 | 2 | format version, u16 = 1 |
+//! | 4 | 2 | format version, u16 = 2 |
 //! | 6 | 2 | record kind, u16 = 1 (measurement) |
 //! | 8 | 4 | payload length `P`, u32 = 24 + 12 n |
 //! | 12 | 4 | belief cell count, u32 (sanity: must equal the prior's) |
@@ -82,17 +82,17 @@
 //! | offset | size | field |
 //! |---|---|---|
 //! | 0 | 4 | magic `WTMS` |
-//! | 4 | 2 | format version, u16 = 1 |
+//! | 4 | 2 | format version, u16 = 2 |
 //! | 6 | 2 | kind, u16 = 2 (snapshot) |
 //! | 8 | 4 | cell count N, u32 |
 //! | 12 | 4 | flags, 0 |
 //! | 16 | 8 | last included seq S, u64 (must match the file name) |
-//! | 24 | 32 | SHA-256 of the cells = the belief fingerprint of MODEL.md |
+//! | 24 | 32 | SHA-256 of the cells = the belief fingerprint (`wtm_belief::fingerprint`) |
 //! | 56 | 4 | header CRC-32 over bytes 0..56 |
 //! | 60 | 4 | reserved, 0 |
-//! | 64 | 8 N | cells in index order, each mean f32 then var f32 |
+//! | 64 | 12 N | cells in index order, the fields of each cell interleaved: mean, var, corr_sd (f32 each) |
 //!
-//! The file is exactly `64 + 8 N` bytes (5,120,064 for 800 × 800).
+//! The file is exactly `64 + 12 N` bytes (7,680,064 for 800 × 800).
 //!
 //! # Recovery rules ([`Journal::open`])
 //!

@@ -234,7 +234,7 @@ fn flipped_bit_in_newest_snapshot_falls_back_to_the_previous_one() {
     assert_eq!(snaps, vec![ms[59].seq, ms[89].seq]);
     drop(j);
     let newest = snapshots(&tmp.journal()).pop().expect("a snapshot");
-    flip_bit(&newest, 64 + 8 * 1234 + 2, 0);
+    flip_bit(&newest, 64 + 12 * 1234 + 2, 0);
 
     let (mut j, rec) = Journal::open(tmp.journal(), &p, options(30)).expect("reopen");
     println!("{rec}");

@@ -9,6 +9,7 @@ use std::time::{Duration, Instant};
 use serde::Serialize;
 use wtm_ipc::{ROVER_PATH, RoverPath, TypedSubscriber, Versioned, iteration_state, plan_status};
 use wtm_mission::{MissionError, MissionSetup, Overrides};
+use wtm_planner::PathCost;
 use wtm_planner::copter::Observation;
 
 use crate::inject::{ImageRequest, InjectError, Injector, Pacing};
@@ -159,6 +160,18 @@ pub struct DayTiming {
     pub total: f64,
 }
 
+/// The cost figures a rover path carries, as the planner's [`PathCost`].
+fn path_cost(p: &RoverPath) -> PathCost {
+    PathCost {
+        mean: p.mean_m,
+        var: p.var,
+        var_plan: p.var_plan,
+        j: p.j,
+        j_plan: p.j_plan,
+        paper_j: p.paper_j,
+    }
+}
+
 /// A rover path received from rover-nav.
 #[derive(Debug, Clone)]
 struct ReceivedPath {
@@ -216,7 +229,7 @@ impl PathWatch {
                 seq: p.seq,
                 predicted: p.predicted == 1,
                 belief_seq: p.belief_seq,
-                cost: CostJson { mean: p.mean_m, var: p.var, j: p.j },
+                cost: CostJson::from(path_cost(p)),
                 cells: p.path().to_vec(),
             });
         }

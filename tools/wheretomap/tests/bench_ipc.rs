@@ -28,7 +28,9 @@ fn quick_ipc_bench_is_well_formed() {
     let report = run_ipc_bench(&opts).expect("bench runs");
     let e = &report.end_to_end;
     assert_eq!(e.grid, [200, 200]);
-    assert_eq!(e.belief_bytes, 56 + 200 * 200 * 8);
+    let cell = core::mem::size_of::<wtm_ipc::IpcCell>();
+    assert_eq!(cell, 12);
+    assert_eq!(e.belief_bytes, 56 + 200 * 200 * cell);
     assert!(e.cells_per_measurement > 0);
     let n = wheretomap::bench::ipc::E2E_SAMPLES.0;
     well_formed("measurement_to_belief", &e.measurement_to_belief, n);
@@ -39,7 +41,7 @@ fn quick_ipc_bench_is_well_formed() {
     );
 
     let t = &report.transport;
-    assert_eq!((t.full_bytes, t.small_bytes), (56 + 800 * 800 * 8, 56 + 4096));
+    assert_eq!((t.full_bytes, t.small_bytes), (56 + 800 * 800 * cell, 56 + 336 * cell));
     let n = wheretomap::bench::ipc::TRANSPORT_SAMPLES.0;
     for (name, s) in [
         ("iceoryx2_small", &t.iceoryx2_small),

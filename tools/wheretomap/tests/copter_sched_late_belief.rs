@@ -96,7 +96,10 @@ fn a_path_that_arrives_before_its_belief_is_planned_on_when_the_belief_comes() {
         p.status = plan_status::OK;
         p.mean_m = sol.cost.mean;
         p.var = sol.cost.var;
+        p.var_plan = sol.cost.var_plan;
         p.j = sol.cost.j;
+        p.j_plan = sol.cost.j_plan;
+        p.paper_j = sol.cost.paper_j;
         p.surrogate_j = sol.cost.j;
         p.len = path_cells.len() as u32;
         p.cells[..path_cells.len()].copy_from_slice(&path_cells);

@@ -268,7 +268,18 @@ fn python_client_reads_the_belief_and_rover_path() {
     assert_eq!(py["fingerprint"].as_str(), Some(fingerprint.as_str()), "belief fingerprint");
     assert_eq!(py["rover_path_seq"], path.seq, "rover path seq");
     assert_eq!(py["rover_path_len"], path.len, "rover path length");
-    assert_eq!(py["rover_j"].as_f64().map(f64::to_bits), Some(path.j.to_bits()), "rover J, bit for bit");
+    for (key, value) in [
+        ("mean_m", path.mean_m),
+        ("var", path.var),
+        ("var_plan", path.var_plan),
+        ("j", path.j),
+        ("j_plan", path.j_plan),
+        ("paper_j", path.paper_j),
+        ("surrogate_j", path.surrogate_j),
+    ] {
+        assert_eq!(py["rover_cost_bits"][key].as_u64(), Some(value.to_bits()), "rover {key}, bit for bit");
+    }
+    assert!(path.var > 0.0 && path.var_plan > 0.0 && path.paper_j > 0.0, "rover-nav fills every cost field");
     assert_eq!(py["rover_path_belief_seq"], path.belief_seq, "belief the path was planned on");
     assert_eq!(py["rover_path_start"], path.path().first().copied().unwrap_or_default());
     assert_eq!(py["rover_path_goal"], path.path().last().copied().unwrap_or_default());

@@ -13,8 +13,9 @@
 //!    meets an idle set.
 //! 2. **iceoryx2 delivery, full belief against 4 KiB** ([`Transport`]). A peer process (this
 //!    binary re-executed as the hidden `bench ipc-peer`) subscribes to two belief-typed
-//!    services of a private domain: one with the full 800 x 800 belief (5,120,000 B of cells
-//!    plus the 56 B header), one with 512 cells (4,096 B). Each sample is loaned
+//!    services of a private domain: one with the full 800 x 800 belief (7,680,000 B of
+//!    12-byte cells plus the 56 B header), one with 336 cells (4,032 B, the largest
+//!    16-cell-wide grid within 4 KiB). Each sample is loaned
 //!    uninitialised and written in place (timed separately, [`Transport::full_write`]); the
 //!    clock starts just before `send()`, the event service wakes the peer (it sleeps in
 //!    `Listener::timed_wait`, no polling), and the peer stamps the moment its `receive()`
@@ -60,8 +61,9 @@ use crate::supervisor::{Supervisor, SupervisorError};
 
 /// Side of the full belief of the transport figures (the default scenario's grid).
 pub const FULL_SIDE: u32 = 800;
-/// Cells of the small payload: 512 x 8 B = 4,096 B.
-pub const SMALL_CELLS: u32 = 512;
+/// Cells of the small payload: 336 x 12 B = 4,032 B (a 21 x 16 grid; the largest 16-wide
+/// one within 4 KiB).
+pub const SMALL_CELLS: u32 = 336;
 /// Samples of the end-to-end figure (quick, full run).
 pub const E2E_SAMPLES: (usize, usize) = (5, 10);
 /// Samples of each transport figure (quick, full run).
@@ -252,9 +254,9 @@ pub struct EndToEnd {
 pub struct Transport {
     /// Where the subscriber runs (`process`: the re-executed binary).
     pub peer: String,
-    /// Bytes of the full sample: 56 B header + 800 x 800 x 8 B cells.
+    /// Bytes of the full sample: 56 B header + 800 x 800 x 12 B cells.
     pub full_bytes: usize,
-    /// Bytes of the small sample: 56 B header + 512 x 8 B cells.
+    /// Bytes of the small sample: 56 B header + 336 x 12 B cells.
     pub small_bytes: usize,
     /// Samples left out at the start.
     pub warmup: usize,
@@ -877,9 +879,7 @@ fn transport(opts: &IpcBenchOptions) -> Result<Transport, IpcBenchError> {
         let small_len = header + SMALL_CELLS as usize * cell;
         let mut frame = vec![0u8; FRAME_HEADER + full_len];
         for (i, chunk) in frame[FRAME_HEADER + header..].chunks_exact_mut(cell).enumerate() {
-            let c = cell_value(i, 1).0;
-            chunk[..4].copy_from_slice(&c.mean.to_le_bytes());
-            chunk[4..].copy_from_slice(&c.var.to_le_bytes());
+            wtm_belief::encode_cell(&cell_value(i, 1).0, chunk);
         }
 
         // The four figures interleaved, so a change of the machine's load during the run
@@ -1069,7 +1069,8 @@ mod tests {
 
     #[test]
     fn small_payload_is_4_kib() {
-        assert_eq!(SMALL_CELLS as usize * core::mem::size_of::<IpcCell>(), 4096);
+        let cell = core::mem::size_of::<IpcCell>();
+        assert!(SMALL_CELLS as usize * cell <= 4096 && (SMALL_CELLS as usize + 16) * cell > 4096);
         assert_eq!((SMALL_CELLS / 16) * 16, SMALL_CELLS);
     }
 }
