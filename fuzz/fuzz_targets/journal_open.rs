@@ -55,7 +55,8 @@ fn template() -> &'static [(String, Vec<u8>)] {
             j.append_and_fuse(&m, &mut cells).expect("append");
             j.maybe_snapshot(&cells).expect("snapshot");
         }
-        j.count_rejection().expect("count");
+        j.append_rejection(&wtm_journal::JournalRejection { seq: 4, reason: 6, camera_id: 0, pose: [0.0; 4] })
+            .expect("rejection");
         drop(j);
         let mut files: Vec<(String, Vec<u8>)> = fs::read_dir(&dir)
             .expect("list")
@@ -103,9 +104,9 @@ fuzz_target!(|data: &[u8]| {
         Journal::open(&dir, &prior(), JournalOptions { snapshot_every: 2, max_readings: 16 })
     {
         assert!(validate_cells(&rec.cells).is_ok(), "a recovered belief holds an invalid cell");
-        assert!(rec.last_seq <= 3, "a record that was never written appeared: {}", rec.last_seq);
-        // The counter is checksummed, not signed: a patch can only make a slot invalid
-        // (CRC-32), so an undamaged or damaged counter reads 1 or 0 (or a stale slot's 0).
+        assert!(rec.last_seq <= 4, "a record that was never written appeared: {}", rec.last_seq);
+        // The counter and the rejection record are checksummed, not signed: a patch can only
+        // make a slot or the record invalid (CRC-32), so the count reads 1 or 0.
         assert!(j.rejected() <= 1, "the rejected count grew: {}", j.rejected());
     }
 });

@@ -151,7 +151,9 @@ pub fn fill_cells(dst: &mut [MaybeUninit<IpcCell>], mut f: impl FnMut(usize) -> 
 
 /// User header of the belief slice services (`wheretomap/belief`,
 /// `wheretomap/predicted_belief`). The payload is `[IpcCell]` of `width * height` cells,
-/// row-major (`index = row * width + col`).
+/// row-major with `iy` as the row (`index = iy * width + ix`), row 0 the southern edge; cell
+/// `(ix, iy)` has its centre at `origin + ((ix + 0.5) res, (iy + 0.5) res)` in the map frame
+/// (x east, y north).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("wheretomap::belief::BeliefHeader::v2")]
@@ -160,9 +162,16 @@ pub struct BeliefHeader {
     pub version: u32,
     /// 1 when this is a predicted belief (answer to a copter plan), 0 for a fused belief.
     pub predicted: u32,
-    /// Sequence number of this belief, strictly increasing per publisher, starting at 1.
+    /// Sequence number of this belief. Fused and predicted beliefs share one counter, which
+    /// only grows, across map-fusion restarts too: an instance starts at `CLOCK_MONOTONIC` in
+    /// microseconds (so above any earlier instance's) and adds 1 per belief published. Not
+    /// from 1; compare, do not count.
     pub seq: u64,
-    /// Sequence of the last copter measurement fused into it (0: prior only).
+    /// The last measurement seq decided when this belief was published: every seq up to it is
+    /// decided (fused or rejected) and the fused ones are in this belief (0: none, the
+    /// prior). A rejection publishes no belief, so the seq map-fusion expects next is this + 1
+    /// or more: [`MeasurementAck::next_seq`] and map-fusion's
+    /// [`Heartbeat::next_measurement_seq`] are always current.
     pub source_measurement_seq: u64,
     /// Sequence of the copter plan it was predicted from (0 if not predicted).
     pub plan_seq: u64,
@@ -172,14 +181,17 @@ pub struct BeliefHeader {
     pub height: u32,
     /// Cell side in metres.
     pub resolution_m: f32,
-    /// World x of the grid origin (corner of cell 0) in metres.
+    /// Map-frame x of the grid's south-west (bottom-left) corner, the outer corner of cell 0,
+    /// in metres (0 for a scenario's own map).
     pub origin_x_m: f32,
-    /// World y of the grid origin in metres.
+    /// Map-frame y of that corner, in metres.
     pub origin_y_m: f32,
     /// Always 0; keeps the size a multiple of 8 without implicit padding.
     pub _reserved: u32,
 }
 versioned!(BeliefHeader, 2);
+// SAFETY: integers and floats only.
+unsafe impl ZeroInit for BeliefHeader {}
 
 impl BeliefHeader {
     /// Number of cells the payload slice must have.
@@ -197,11 +209,12 @@ impl BeliefHeader {
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
 #[type_name("wheretomap::measurement::MeasuredCell::v1")]
 pub struct MeasuredCell {
-    /// Row-major grid index of the cell.
+    /// Row-major grid index of the cell (`iy * width + ix`, row 0 the southern edge).
     pub index: u32,
     /// Measured localizability index of the cell.
     pub reading: f32,
-    /// Measurement noise variance of this reading.
+    /// Noise variance of this reading: the image's `noise_var` times the cell's texture
+    /// factor, or more (a reading may be less confident than the camera model, never more).
     pub noise_var: f32,
 }
 // SAFETY: integers and floats only.
@@ -209,29 +222,35 @@ unsafe impl ZeroInit for MeasuredCell {}
 
 /// One copter image reduced to per-cell readings (service `wheretomap/measurements`).
 /// About 192 KiB: loan it uninitialised ([`crate::loan_zeroed`]) and write it in place.
+///
+/// The sequence rules (docs/ipc-layout.md, "Measurement sequence"): one sequence for the
+/// whole set, shared by every sender; map-fusion decides each `seq` once, in order, starting
+/// at 1; `seq` 0 asks for the next one.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("wheretomap::measurement::CopterMeasurement::v1")]
 pub struct CopterMeasurement {
     /// Must equal [`CopterMeasurement::VERSION`].
     pub version: u32,
-    /// Camera preset identifier.
+    /// The camera preset: its position in the scenario's `[[cameras]]` list, from 0.
     pub camera_id: u32,
-    /// Measurement sequence, strictly increasing per injector, starting at 1.
+    /// Measurement sequence number (see the type's docs); 0 is a query for the next one.
     pub seq: u64,
-    /// Camera position x in metres.
+    /// Camera position x in metres (map frame: x east from the south-west corner).
     pub x_m: f32,
-    /// Camera position y in metres.
+    /// Camera position y in metres (map frame: y north from the south-west corner).
     pub y_m: f32,
-    /// Camera altitude z in metres.
+    /// Camera altitude z in metres above the ground.
     pub z_m: f32,
-    /// Camera yaw in radians.
+    /// Heading of the footprint's edges in radians (0: axis-aligned).
     pub yaw_rad: f32,
-    /// Noise variance `w` at the reference altitude.
+    /// The camera model's noise variance `w` at this image's altitude `z_m`
+    /// (`w = w_ref (gsd(z) / gsd_ref)^2`), before per-cell texture factors.
     pub noise_var: f32,
-    /// Number of valid entries in `cells` (`<= MAX_CELLS_PER_MEASUREMENT`).
+    /// Number of valid entries in `cells` (`1..=MAX_CELLS_PER_MEASUREMENT`).
     pub cell_count: u32,
-    /// Per-cell readings; only the first `cell_count` are meaningful.
+    /// Per-cell readings in strictly increasing index order, each cell's centre inside the
+    /// footprint of the stated pose; only the first `cell_count` are meaningful.
     pub cells: [MeasuredCell; MAX_CELLS_PER_MEASUREMENT],
 }
 versioned!(CopterMeasurement, 1);
@@ -246,63 +265,180 @@ impl CopterMeasurement {
     }
 }
 
-/// Reasons in [`MeasurementAck::reason`].
-pub mod ack_reason {
-    /// Fused.
-    pub const OK: u32 = 0;
-    /// Wrong payload version.
-    pub const BAD_VERSION: u32 = 1;
-    /// Sequence not newer than the last fused one (duplicate or out of order).
-    pub const OUT_OF_ORDER: u32 = 2;
-    /// A cell index outside the grid or `cell_count` above the capacity.
-    pub const OUT_OF_BOUNDS: u32 = 3;
-    /// Non-finite or non-positive noise.
-    pub const BAD_NOISE: u32 = 4;
-    /// A non-finite reading.
-    pub const BAD_READING: u32 = 5;
-    /// The camera pose is outside the map or its altitude outside the copter's range.
-    pub const BAD_POSE: u32 = 6;
-    /// Already fused (a resend): acknowledged as accepted, not fused again.
-    pub const DUPLICATE: u32 = 7;
-    /// No readings, or an unknown camera.
-    pub const EMPTY: u32 = 8;
+/// A `u32` on the wire that is not one of an enum's values.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, thiserror::Error)]
+#[error("{value} is not a valid {what}")]
+pub struct UnknownValue {
+    /// The enum.
+    pub what: &'static str,
+    /// The value found.
+    pub value: u32,
+}
 
-    /// A short name of a reason, for logs and status.
-    pub fn name(reason: u32) -> &'static str {
-        match reason {
-            OK => "ok",
-            BAD_VERSION => "bad payload version",
-            OUT_OF_ORDER => "sequence gap (out of order)",
-            OUT_OF_BOUNDS => "cell outside the map",
-            BAD_NOISE => "noise variance not positive and finite",
-            BAD_READING => "reading not finite",
-            BAD_POSE => "camera pose outside the map or altitude range",
-            DUPLICATE => "duplicate (already fused)",
-            EMPTY => "no readings or unknown camera",
-            _ => "unknown reason",
+macro_rules! wire_enum {
+    (
+        $(#[$meta:meta])*
+        $name:ident, $what:literal {
+            $( $(#[$vmeta:meta])* $variant:ident = $value:literal, $wire_name:literal, $text:literal; )*
         }
+    ) => {
+        $(#[$meta])*
+        #[repr(u32)]
+        #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash)]
+        pub enum $name {
+            $( $(#[$vmeta])* $variant = $value, )*
+        }
+
+        impl $name {
+            /// Every value, in wire order.
+            pub const ALL: &'static [$name] = &[$($name::$variant),*];
+
+            /// The value on the wire.
+            pub const fn wire(self) -> u32 {
+                self as u32
+            }
+
+            /// The upper-case name used in docs/ipc-layout.md.
+            pub const fn name(self) -> &'static str {
+                match self {
+                    $( $name::$variant => $wire_name, )*
+                }
+            }
+
+            /// A short human description.
+            pub const fn describe(self) -> &'static str {
+                match self {
+                    $( $name::$variant => $text, )*
+                }
+            }
+        }
+
+        impl TryFrom<u32> for $name {
+            type Error = UnknownValue;
+            fn try_from(value: u32) -> Result<Self, UnknownValue> {
+                match value {
+                    $( $value => Ok($name::$variant), )*
+                    _ => Err(UnknownValue { what: $what, value }),
+                }
+            }
+        }
+
+        impl core::fmt::Display for $name {
+            fn fmt(&self, f: &mut core::fmt::Formatter<'_>) -> core::fmt::Result {
+                f.write_str(self.describe())
+            }
+        }
+    };
+}
+
+wire_enum! {
+    /// What map-fusion did with a measurement ([`MeasurementAck::status`]).
+    AckStatus, "ack status" {
+        /// Fused now; the seq is decided.
+        Fused = 1, "FUSED", "fused";
+        /// A resend of the measurement already fused with this seq (same contents): not fused
+        /// again.
+        AlreadyFused = 2, "ALREADY_FUSED", "already fused (a resend)";
+        /// Refused for good, with a reason; never fused. If its seq was `next_seq` and its
+        /// version was right, that seq is decided (used up): the next measurement takes the
+        /// following one.
+        Rejected = 3, "REJECTED", "rejected";
+        /// Not decided: send it again (a sequence gap: resend from `next_seq`; or the journal
+        /// could not make it durable and map-fusion restarts).
+        Retry = 4, "RETRY", "not decided, send again";
+        /// Not an answer to a measurement: map-fusion has (re)started and expects `next_seq`,
+        /// or answers a query (seq 0).
+        Ready = 5, "READY", "ready";
     }
 }
 
-/// Answer of map-fusion to one measurement (service `wheretomap/measurement_ack`).
+wire_enum! {
+    /// Why ([`MeasurementAck::reason`]); every refusal has its own.
+    AckReason, "ack reason" {
+        /// Nothing wrong (FUSED, ALREADY_FUSED, READY).
+        Ok = 0, "OK", "ok";
+        /// The payload's `version` is not the one this build reads (nothing else was read).
+        BadVersion = 1, "BAD_VERSION", "payload version not understood";
+        /// `seq` is beyond `next_seq` (a gap): resend from `next_seq`, in order.
+        SeqGap = 2, "SEQ_GAP", "sequence gap: resend from next_seq";
+        /// A cell index outside the grid.
+        CellOutsideMap = 3, "CELL_OUTSIDE_MAP", "cell index outside the map";
+        /// The image's or a reading's noise variance is not positive, finite and normal.
+        BadNoise = 4, "BAD_NOISE", "noise variance not positive, finite and normal";
+        /// A reading that is not finite.
+        BadReading = 5, "BAD_READING", "reading not finite";
+        /// The camera position (x, y) is not finite or outside the map.
+        PoseOutsideMap = 6, "POSE_OUTSIDE_MAP", "camera position outside the map";
+        /// `seq` is below `next_seq` but its measurement had other contents (or is too old to
+        /// compare): take `next_seq`.
+        SeqReused = 7, "SEQ_REUSED", "sequence number already used by another measurement";
+        /// `cell_count` is 0.
+        Empty = 8, "EMPTY", "no readings";
+        /// `cell_count` is above `MAX_CELLS_PER_MEASUREMENT`.
+        TooManyCells = 9, "TOO_MANY_CELLS", "cell_count above the capacity";
+        /// `camera_id` is not a camera of the scenario.
+        UnknownCamera = 10, "UNKNOWN_CAMERA", "unknown camera_id";
+        /// The image's `noise_var` is not the camera model's at its altitude.
+        ImageNoiseMismatch = 11, "IMAGE_NOISE_MISMATCH", "noise_var differs from the camera model at this altitude";
+        /// A reading claims less noise than the image's `noise_var` times the cell's texture.
+        CellNoiseTooLow = 12, "CELL_NOISE_TOO_LOW", "a reading is more confident than the camera model allows";
+        /// A cell whose centre lies outside the footprint of the stated pose.
+        CellOutsideFootprint = 13, "CELL_OUTSIDE_FOOTPRINT", "cell outside the image footprint";
+        /// Cells not in strictly increasing index order (or one twice).
+        CellsNotAscending = 14, "CELLS_NOT_ASCENDING", "cells not in strictly increasing index order";
+        /// The altitude is outside the copter's range.
+        AltitudeOutOfRange = 15, "ALTITUDE_OUT_OF_RANGE", "altitude outside the copter's range";
+        /// The yaw is not finite.
+        BadYaw = 16, "BAD_YAW", "yaw not finite";
+        /// The journal could not make the measurement durable; map-fusion restarts.
+        NotDurable = 17, "NOT_DURABLE", "journal failure: not made durable";
+    }
+}
+
+/// Answer of map-fusion to one measurement (service `wheretomap/measurement_ack`), and its
+/// start-up announcement (`status` READY, `seq` 0).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::measurement::MeasurementAck::v1")]
+#[type_name("wheretomap::measurement::MeasurementAck::v2")]
 pub struct MeasurementAck {
     /// Must equal [`MeasurementAck::VERSION`].
     pub version: u32,
-    /// 1 when fused, 0 when rejected.
-    pub accepted: u32,
-    /// Sequence of the acknowledged measurement.
+    /// One of [`AckStatus`].
+    pub status: u32,
+    /// Sequence of the measurement answered (0 for READY).
     pub seq: u64,
-    /// One of [`ack_reason`].
+    /// One of [`AckReason`].
     pub reason: u32,
     /// Always 0.
     pub _reserved: u32,
+    /// The seq map-fusion expects next: every seq below it is decided.
+    pub next_seq: u64,
 }
-versioned!(MeasurementAck, 1);
+versioned!(MeasurementAck, 2);
 // SAFETY: integer fields only; all-zero is a valid (if not current-version) ack.
 unsafe impl ZeroInit for MeasurementAck {}
+
+impl MeasurementAck {
+    /// An ack of the current version.
+    pub fn new(status: AckStatus, seq: u64, reason: AckReason, next_seq: u64) -> Self {
+        Self {
+            version: Self::VERSION,
+            status: status.wire(),
+            seq,
+            reason: reason.wire(),
+            _reserved: 0,
+            next_seq,
+        }
+    }
+    /// The status, if it is a known one.
+    pub fn status(&self) -> Result<AckStatus, UnknownValue> {
+        AckStatus::try_from(self.status)
+    }
+    /// The reason, if it is a known one.
+    pub fn reason(&self) -> Result<AckReason, UnknownValue> {
+        AckReason::try_from(self.reason)
+    }
+}
 
 // ---------------------------------------------------------------------------------------------
 // plans
@@ -477,12 +613,15 @@ pub mod process_state {
     pub const STOPPING: u32 = 3;
     /// An unrecoverable error; about to exit.
     pub const FAULT: u32 = 4;
+    /// Rebuilding its state (map-fusion: replaying the journal); the figures are not
+    /// meaningful yet.
+    pub const REPLAYING: u32 = 5;
 }
 
 /// Liveness and load figures of one process (service `wheretomap/heartbeat`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::Heartbeat::v3")]
+#[type_name("wheretomap::health::Heartbeat::v4")]
 pub struct Heartbeat {
     /// Must equal [`Heartbeat::VERSION`].
     pub version: u32,
@@ -499,25 +638,37 @@ pub struct Heartbeat {
     /// Last cycle, nanoseconds.
     pub last_cycle_ns: u64,
     /// System-heap allocations since start-up finished, the harness's own heartbeat sends
-    /// excluded: 0 in steady state. (iceoryx2 0.10's one `Rc` per loaned sample is served by
+    /// excluded: 0 in working cycles. (iceoryx2 0.10's one `Rc` per loaned sample is served by
     /// the fixed block pool of `wtm_runtime::alloc` after start-up; see
     /// `pool_allocations_since_startup`.)
     pub allocations_since_startup: u64,
-    /// Measurements fused (map-fusion; 0 elsewhere).
+    /// map-fusion: seqs decided as fused, over the journal's life (0 elsewhere).
     pub measurements_fused: u64,
-    /// Measurements rejected (map-fusion; 0 elsewhere).
+    /// map-fusion: seqs decided as rejected (invalid contents), over the journal's life.
     pub measurements_rejected: u64,
     /// Samples the process loaned from its publishers since start-up finished (through
     /// [`crate::send_belief_with`], [`crate::loan_zeroed`]; heartbeats excluded).
     pub loans_since_startup: u64,
     /// Allocations the fixed block pool served since start-up finished, heartbeats
-    /// excluded: with iceoryx2 0.10 it equals `loans_since_startup` in steady state.
+    /// excluded: with iceoryx2 0.10 it equals `loans_since_startup` over working cycles.
     pub pool_allocations_since_startup: u64,
     /// The most pool blocks the process ever held at once (the pool has
     /// `wtm_runtime::alloc::POOL_BLOCKS`).
     pub pool_high_water: u64,
+    /// map-fusion: RETRY answers since this instance started (sequence gaps, journal
+    /// failures): measurements to be sent again, not decided.
+    pub measurements_retried: u64,
+    /// map-fusion: ALREADY_FUSED answers since this instance started (resends).
+    pub measurements_duplicate: u64,
+    /// map-fusion: REJECTED answers since this instance started that decided no seq (a wrong
+    /// version, a reused seq, a resend of a rejected measurement).
+    pub measurements_refused: u64,
+    /// map-fusion: the seq it expects next (0 elsewhere and while replaying).
+    pub next_measurement_seq: u64,
 }
-versioned!(Heartbeat, 3);
+versioned!(Heartbeat, 4);
+// SAFETY: integers only.
+unsafe impl ZeroInit for Heartbeat {}
 
 // ---------------------------------------------------------------------------------------------
 // supervisor status
@@ -547,7 +698,7 @@ pub mod supervised_state {
 /// One supervised process in [`SupervisorStatus`].
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisedProcess::v3")]
+#[type_name("wheretomap::health::SupervisedProcess::v4")]
 pub struct SupervisedProcess {
     /// Index in the configured process list.
     pub index: u32,
@@ -575,11 +726,14 @@ pub struct SupervisedProcess {
     pub heartbeat: Heartbeat,
 }
 
+// SAFETY: integers, a byte array and a ZeroInit struct only.
+unsafe impl ZeroInit for SupervisedProcess {}
+
 /// The supervisor's view of the set (service `wheretomap/supervisor_status`), published
 /// periodically and on every state change.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, Default, ZeroCopySend)]
-#[type_name("wheretomap::health::SupervisorStatus::v3")]
+#[type_name("wheretomap::health::SupervisorStatus::v4")]
 pub struct SupervisorStatus {
     /// Must equal [`SupervisorStatus::VERSION`].
     pub version: u32,
@@ -598,7 +752,9 @@ pub struct SupervisorStatus {
     /// First `count` entries valid.
     pub processes: [SupervisedProcess; MAX_SUPERVISED],
 }
-versioned!(SupervisorStatus, 3);
+versioned!(SupervisorStatus, 4);
+// SAFETY: integers, arrays of bytes and of ZeroInit structs only.
+unsafe impl ZeroInit for SupervisorStatus {}
 
 // ---------------------------------------------------------------------------------------------
 // layout checks
@@ -609,12 +765,12 @@ const _: () = assert!(size_of::<BeliefCell>() == size_of::<IpcCell>());
 const _: () = assert!(size_of::<BeliefHeader>() == 56 && align_of::<BeliefHeader>() == 8);
 const _: () = assert!(size_of::<MeasuredCell>() == 12 && align_of::<MeasuredCell>() == 4);
 const _: () = assert!(size_of::<CopterMeasurement>() == 196_648 && align_of::<CopterMeasurement>() == 8);
-const _: () = assert!(size_of::<MeasurementAck>() == 24 && align_of::<MeasurementAck>() == 8);
+const _: () = assert!(size_of::<MeasurementAck>() == 32 && align_of::<MeasurementAck>() == 8);
 const _: () = assert!(size_of::<RoverPath>() == 32_864 && align_of::<RoverPath>() == 8);
 const _: () = assert!(size_of::<Observation>() == 40 && align_of::<Observation>() == 8);
 const _: () = assert!(size_of::<CopterPlan>() == 1136 && align_of::<CopterPlan>() == 8);
-const _: () = assert!(size_of::<Heartbeat>() == 88 && align_of::<Heartbeat>() == 8);
-const _: () = assert!(size_of::<SupervisedProcess>() == 168 && align_of::<SupervisedProcess>() == 8);
+const _: () = assert!(size_of::<Heartbeat>() == 120 && align_of::<Heartbeat>() == 8);
+const _: () = assert!(size_of::<SupervisedProcess>() == 200 && align_of::<SupervisedProcess>() == 8);
 const _: () = assert!(
-    size_of::<SupervisorStatus>() == 40 + 168 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
+    size_of::<SupervisorStatus>() == 40 + 200 * MAX_SUPERVISED && align_of::<SupervisorStatus>() == 8
 );

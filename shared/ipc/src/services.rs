@@ -139,12 +139,23 @@ pub const MEASUREMENTS: ServiceSpec = ServiceSpec {
     },
 };
 
+/// Most measurements one sender (an injector, a copter) keeps sent and unanswered: it sends
+/// the next only when an answer comes back. Bounds what a map-fusion crash can lose (so what
+/// must be resent), and, with [`ACK_BUFFER`], keeps every answer in the senders' buffers.
+pub const MAX_UNANSWERED: usize = 8;
+
+/// Answers each subscriber of [`MEASUREMENT_ACK`] buffers. map-fusion's answers go to every
+/// subscriber, so one sees the answers to every sender's measurements: 64 holds the full
+/// windows of [`MAX_UNANSWERED`] of 7 senders and a READY, and with safe overflow the
+/// oldest answer would be dropped only beyond that.
+pub const ACK_BUFFER: usize = 64;
+
 /// Measurement acknowledgements: map-fusion -> injectors, tools.
 pub const MEASUREMENT_ACK: ServiceSpec = ServiceSpec {
     name: "wheretomap/measurement_ack",
     qos: PubSubQos {
         history_size: 0,
-        subscriber_max_buffer_size: 32,
+        subscriber_max_buffer_size: ACK_BUFFER,
         subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,

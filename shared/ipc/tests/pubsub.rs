@@ -280,6 +280,16 @@ fn whole_set_shared_memory_footprint() {
             total as f64 / 1048576.0
         );
         assert!(total < 144 << 20, "the whole set uses {total} bytes");
+        // docs/ipc-layout.md states this figure.
+        let doc = include_str!("../../../docs/ipc-layout.md");
+        let stated = doc
+            .split("**")
+            .filter_map(|p| p.split_once(" B ").map(|(n, _)| n))
+            .filter_map(|n| n.replace(',', "").parse::<u64>().ok())
+            .next()
+            .expect("docs/ipc-layout.md states the measured footprint as **N B = ...**");
+        let off = (total as f64 - stated as f64).abs() / stated as f64;
+        assert!(off < 0.01, "measured {total} B, docs/ipc-layout.md says {stated} B");
         drop((hps, events));
     }
 }

@@ -1,6 +1,7 @@
 //! A small durable counter beside the journal (`counters.bin`): how many measurements
-//! map-fusion has rejected, kept across restarts the way the fused count is (that one is the
-//! journal's last seq).
+//! map-fusion has rejected, kept across restarts. Each rejection record in the log carries
+//! the count too (written first), so a crash between the two writes loses nothing; this file
+//! keeps the count once those records' segments are deleted.
 //!
 //! Format: two 16-byte slots, each `count` (u64 LE), the CRC-32 of those 8 bytes (u32 LE) and
 //! the magic `WTMC`. Value `n` is written to slot `n % 2` with one `pwrite` and an
@@ -73,10 +74,9 @@ impl DurableCounter {
         self.value
     }
 
-    /// Adds one and makes it durable (no allocation: one stack buffer, one `pwrite`, one
+    /// Stores `next` and makes it durable (no allocation: one stack buffer, one `pwrite`, one
     /// `fdatasync`). On error the in-memory count is not changed.
-    pub(crate) fn increment(&mut self) -> Result<u64, JournalError> {
-        let next = self.value + 1;
+    pub(crate) fn store(&mut self, next: u64) -> Result<u64, JournalError> {
         let slot = encode(next);
         let offset = (next % 2) * SLOT as u64;
         self.file.write_all_at(&slot, offset).map_err(|e| io_err("write", &self.path, e))?;

@@ -19,10 +19,14 @@ pub const FORMAT_VERSION: u16 = 2;
 pub const KIND_MEASUREMENT: u16 = 1;
 /// Record kind of a snapshot header.
 pub const KIND_SNAPSHOT: u16 = 2;
+/// Record kind of a rejected measurement: its seq is decided, nothing is fused.
+pub const KIND_REJECTION: u16 = 3;
 /// Bytes of a record header (magic .. header CRC).
 pub const RECORD_HEADER_LEN: usize = 36;
 /// Bytes of the fixed part of a measurement payload (camera id, count, pose).
 pub const PAYLOAD_FIXED_LEN: usize = 24;
+/// Bytes of a rejection payload (reason, camera id, pose, rejected total).
+pub const REJECTION_PAYLOAD_LEN: usize = 32;
 /// Bytes of one encoded reading (index u32, value f32, noise variance f32).
 pub const READING_LEN: usize = 12;
 /// Bytes of the record trailer (payload CRC).
@@ -57,6 +61,23 @@ pub struct JournalMeasurement<'a> {
     /// The per-cell readings, fused in this order by [`wtm_belief::fuse_readings`].
     pub readings: &'a [CellReading],
 }
+
+/// One rejected measurement, as journaled: its seq is decided (the next measurement takes the
+/// following seq), and the running count of rejections survives a crash with it.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub struct JournalRejection {
+    /// The measurement's seq; strictly increasing with the measurements'.
+    pub seq: u64,
+    /// Why it was rejected (the IPC ack reason code; the journal does not interpret it).
+    pub reason: u32,
+    /// Camera preset identifier it claimed.
+    pub camera_id: u32,
+    /// Pose it claimed: x, y, z (m) and yaw (rad).
+    pub pose: [f32; 4],
+}
+
+/// Total bytes of a rejection record.
+pub const REJECTION_RECORD_LEN: usize = RECORD_HEADER_LEN + REJECTION_PAYLOAD_LEN + RECORD_TRAILER_LEN;
 
 /// Total bytes of a measurement record with `readings` readings.
 pub const fn record_len(readings: usize) -> usize {
@@ -121,15 +142,7 @@ pub fn encode_record(buf: &mut Vec<u8>, grid_cells: u32, prev_seq: u64, m: &Jour
     buf.clear();
     buf.resize(len, 0);
     let b = buf.as_mut_slice();
-    put(b, 0, &RECORD_MAGIC);
-    put(b, 4, &FORMAT_VERSION.to_le_bytes());
-    put(b, 6, &KIND_MEASUREMENT.to_le_bytes());
-    put(b, 8, &payload_len.to_le_bytes());
-    put(b, 12, &grid_cells.to_le_bytes());
-    put(b, 16, &m.seq.to_le_bytes());
-    put(b, 24, &prev_seq.to_le_bytes());
-    let header_crc = crc(&b[..32]);
-    put(b, 32, &header_crc.to_le_bytes());
+    put_header(b, KIND_MEASUREMENT, payload_len, grid_cells, m.seq, prev_seq);
     let p = RECORD_HEADER_LEN;
     put(b, p, &m.camera_id.to_le_bytes());
     put(b, p + 4, &(n as u32).to_le_bytes());
@@ -147,6 +160,62 @@ pub fn encode_record(buf: &mut Vec<u8>, grid_cells: u32, prev_seq: u64, m: &Jour
     let payload_crc = crc(&b[p..at]);
     put(b, at, &payload_crc.to_le_bytes());
     len
+}
+
+fn put_header(b: &mut [u8], kind: u16, payload_len: u32, grid_cells: u32, seq: u64, prev_seq: u64) {
+    put(b, 0, &RECORD_MAGIC);
+    put(b, 4, &FORMAT_VERSION.to_le_bytes());
+    put(b, 6, &kind.to_le_bytes());
+    put(b, 8, &payload_len.to_le_bytes());
+    put(b, 12, &grid_cells.to_le_bytes());
+    put(b, 16, &seq.to_le_bytes());
+    put(b, 24, &prev_seq.to_le_bytes());
+    let header_crc = crc(&b[..32]);
+    put(b, 32, &header_crc.to_le_bytes());
+}
+
+/// The CRC-32 of a measurement's record payload (what [`encode_record`] stores in the
+/// record's trailer), computed without encoding it: a digest of the measurement's contents
+/// (camera, pose, every reading) that map-fusion compares a resend against. Allocation-free.
+pub fn measurement_crc(m: &JournalMeasurement<'_>) -> u32 {
+    let mut h = crc32fast::Hasher::new();
+    h.update(&m.camera_id.to_le_bytes());
+    h.update(&(m.readings.len() as u32).to_le_bytes());
+    for v in [m.x_m, m.y_m, m.z_m, m.yaw_rad] {
+        h.update(&v.to_le_bytes());
+    }
+    let mut block = [0u8; READING_LEN * 256];
+    for chunk in m.readings.chunks(256) {
+        for (dst, r) in block.chunks_exact_mut(READING_LEN).zip(chunk) {
+            dst[..4].copy_from_slice(&r.index.to_le_bytes());
+            dst[4..8].copy_from_slice(&r.value.to_le_bytes());
+            dst[8..12].copy_from_slice(&r.noise_var.to_le_bytes());
+        }
+        h.update(&block[..chunk.len() * READING_LEN]);
+    }
+    h.finalize()
+}
+
+/// Encodes one rejection record into `out` (the record's fixed length) and returns it.
+/// `rejected_total` is the count of rejections including this one.
+pub fn encode_rejection(
+    grid_cells: u32,
+    prev_seq: u64,
+    r: &JournalRejection,
+    rejected_total: u64,
+) -> [u8; REJECTION_RECORD_LEN] {
+    let mut b = [0u8; REJECTION_RECORD_LEN];
+    put_header(&mut b, KIND_REJECTION, REJECTION_PAYLOAD_LEN as u32, grid_cells, r.seq, prev_seq);
+    let p = RECORD_HEADER_LEN;
+    put(&mut b, p, &r.reason.to_le_bytes());
+    put(&mut b, p + 4, &r.camera_id.to_le_bytes());
+    for (k, v) in r.pose.iter().enumerate() {
+        put(&mut b, p + 8 + 4 * k, &v.to_le_bytes());
+    }
+    put(&mut b, p + 24, &rejected_total.to_le_bytes());
+    let payload_crc = crc(&b[p..p + REJECTION_PAYLOAD_LEN]);
+    put(&mut b, p + REJECTION_PAYLOAD_LEN, &payload_crc.to_le_bytes());
+    b
 }
 
 /// What is wrong with a record (or the bytes where a record should start).
@@ -247,6 +316,7 @@ impl fmt::Display for RecordProblem {
 /// A decoded record header.
 #[derive(Debug, Clone, Copy, PartialEq)]
 pub(crate) struct RecordHeader {
+    pub kind: u16,
     pub payload_len: u32,
     pub grid_cells: u32,
     pub seq: u64,
@@ -276,18 +346,26 @@ pub(crate) fn decode_header(b: &[u8; RECORD_HEADER_LEN]) -> Result<RecordHeader,
         return Err(RecordProblem::UnsupportedVersion(version));
     }
     let kind = get_u16(b, 6);
-    if kind != KIND_MEASUREMENT {
-        return Err(RecordProblem::UnknownKind(kind));
-    }
     let payload_len = get_u32(b, 8);
     let pl = payload_len as usize;
-    if pl < PAYLOAD_FIXED_LEN
-        || !(pl - PAYLOAD_FIXED_LEN).is_multiple_of(READING_LEN)
-        || (pl - PAYLOAD_FIXED_LEN) / READING_LEN > MAX_READINGS_PER_RECORD
-    {
-        return Err(RecordProblem::BadLength { payload_len });
+    match kind {
+        KIND_MEASUREMENT => {
+            if pl < PAYLOAD_FIXED_LEN
+                || !(pl - PAYLOAD_FIXED_LEN).is_multiple_of(READING_LEN)
+                || (pl - PAYLOAD_FIXED_LEN) / READING_LEN > MAX_READINGS_PER_RECORD
+            {
+                return Err(RecordProblem::BadLength { payload_len });
+            }
+        }
+        KIND_REJECTION => {
+            if pl != REJECTION_PAYLOAD_LEN {
+                return Err(RecordProblem::BadLength { payload_len });
+            }
+        }
+        _ => return Err(RecordProblem::UnknownKind(kind)),
     }
     Ok(RecordHeader {
+        kind,
         payload_len,
         grid_cells: get_u32(b, 12),
         seq: get_u64(b, 16),
@@ -300,6 +378,31 @@ pub(crate) fn decode_header(b: &[u8; RECORD_HEADER_LEN]) -> Result<RecordHeader,
 pub(crate) struct PayloadMeta {
     pub camera_id: u32,
     pub pose: [f32; 4],
+}
+
+/// A decoded rejection payload.
+#[derive(Debug, Clone, Copy, PartialEq)]
+pub(crate) struct RejectionMeta {
+    pub rejected_total: u64,
+}
+
+/// Checks a rejection record's payload CRC (`body` = payload and trailer) and decodes it.
+pub(crate) fn decode_rejection(header: &RecordHeader, body: &[u8]) -> Result<RejectionMeta, RecordProblem> {
+    let pl = header.payload_len as usize;
+    if pl != REJECTION_PAYLOAD_LEN || body.len() != pl + RECORD_TRAILER_LEN {
+        return Err(RecordProblem::BadLength { payload_len: header.payload_len });
+    }
+    let stored = get_u32(body, pl);
+    let computed = crc(&body[..pl]);
+    if stored != computed {
+        return Err(RecordProblem::PayloadChecksum { stored, computed });
+    }
+    Ok(RejectionMeta { rejected_total: get_u64(body, 24) })
+}
+
+/// The payload CRC stored in a record's trailer (`body` = payload and trailer), unchecked.
+pub(crate) fn stored_payload_crc(body_trailer: &[u8; RECORD_TRAILER_LEN]) -> u32 {
+    u32::from_le_bytes(*body_trailer)
 }
 
 /// Checks the payload CRC (`body` = payload followed by the 4-byte trailer) and decodes the
@@ -502,6 +605,57 @@ mod tests {
             hb.copy_from_slice(&b[..RECORD_HEADER_LEN]);
             let ok = decode_header(&hb)
                 .and_then(|h| decode_payload(&h, &b[RECORD_HEADER_LEN..], &mut out).map(|_| ()));
+            assert!(ok.is_err(), "flipping bit {bit} went unnoticed");
+        }
+    }
+
+    #[test]
+    fn measurement_crc_is_the_records_payload_crc() {
+        let readings: Vec<CellReading> = (0..700)
+            .map(|k| CellReading { index: k * 3, value: 1.0 + k as f32 * 0.01, noise_var: 0.05 })
+            .collect();
+        let m = JournalMeasurement {
+            seq: 9,
+            camera_id: 1,
+            x_m: 4.0,
+            y_m: 5.0,
+            z_m: 2.5,
+            yaw_rad: 0.25,
+            readings: &readings,
+        };
+        let mut buf = Vec::new();
+        let len = encode_record(&mut buf, 5000, 8, &m);
+        let stored = u32::from_le_bytes(buf[len - 4..len].try_into().expect("4 bytes"));
+        assert_eq!(measurement_crc(&m), stored);
+        // Any change of the contents changes the digest.
+        let mut other = readings.clone();
+        other[699].value += 1e-3;
+        assert_ne!(measurement_crc(&JournalMeasurement { readings: &other, ..m }), stored);
+        assert_ne!(measurement_crc(&JournalMeasurement { camera_id: 0, ..m }), stored);
+    }
+
+    #[test]
+    fn rejection_round_trip_and_every_bit_flip_is_caught() {
+        let r = JournalRejection { seq: 12, reason: 13, camera_id: 1, pose: [1.0, 2.0, 3.0, 0.5] };
+        let b = encode_rejection(100, 11, &r, 4);
+        let mut hb = [0u8; RECORD_HEADER_LEN];
+        hb.copy_from_slice(&b[..RECORD_HEADER_LEN]);
+        let h = decode_header(&hb).expect("valid header");
+        assert_eq!((h.kind, h.seq, h.prev_seq, h.record_len()), (KIND_REJECTION, 12, 11, b.len() as u64));
+        let meta = decode_rejection(&h, &b[RECORD_HEADER_LEN..]).expect("valid payload");
+        assert_eq!(meta.rejected_total, 4);
+        for bit in 0..b.len() * 8 {
+            let mut c = b;
+            c[bit / 8] ^= 1 << (bit % 8);
+            let mut hb = [0u8; RECORD_HEADER_LEN];
+            hb.copy_from_slice(&c[..RECORD_HEADER_LEN]);
+            let ok = decode_header(&hb).and_then(|h| {
+                if h.kind == KIND_REJECTION {
+                    decode_rejection(&h, &c[RECORD_HEADER_LEN..]).map(|_| ())
+                } else {
+                    Err(RecordProblem::UnknownKind(h.kind))
+                }
+            });
             assert!(ok.is_err(), "flipping bit {bit} went unnoticed");
         }
     }

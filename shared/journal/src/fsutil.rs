@@ -23,7 +23,8 @@ pub(crate) fn euid() -> u32 {
     unsafe { libc::geteuid() }
 }
 
-/// Creates `dir` (and missing parents) owner-only if it does not exist, then opens it without
+/// Creates `dir` (and missing parents, 0700 before the umask) owner-only if it does not
+/// exist, then opens it without
 /// following a symbolic link and checks, on the opened handle, that it is a directory owned
 /// by this user and not writable by group or others. Group/other read or search bits are
 /// removed (with a warning). Returns the open directory handle (used for directory fsync).
@@ -38,13 +39,15 @@ pub(crate) fn secure_dir(dir: &Path, warnings: &mut Vec<String>) -> Result<File,
         Ok(md) if !md.is_dir() => return Err(JournalError::NotADirectory { path: dir.to_path_buf() }),
         Ok(_) => {}
         Err(e) if e.kind() == io::ErrorKind::NotFound => {
+            // Missing parents are created too (0700 before the umask); `secure_tree` creates
+            // and checks each level itself, top first.
             DirBuilder::new()
                 .recursive(true)
                 .mode(DIR_MODE)
                 .create(dir)
                 .map_err(|e| io_err("create directory", dir, e))?;
-            // The umask may have removed bits we need, or a recursive create may have met an
-            // existing directory; set the mode explicitly.
+            // The umask may have removed bits we need (0700 can only lose bits to it, never
+            // gain any); set the mode explicitly so the owner can open it.
             fs::set_permissions(dir, Permissions::from_mode(DIR_MODE))
                 .map_err(|e| io_err("chmod directory", dir, e))?;
             // Make the new directory's entry durable in its parent.
@@ -83,6 +86,31 @@ pub(crate) fn secure_dir(dir: &Path, warnings: &mut Vec<String>) -> Result<File,
         handle
             .set_permissions(Permissions::from_mode(DIR_MODE))
             .map_err(|e| io_err("chmod directory", dir, e))?;
+    }
+    Ok(handle)
+}
+
+/// [`secure_dir`] for every directory from `top` down to `dir` (`dir` = `top`, or below it),
+/// in order, so each one is owner-only and checked before anything is created inside it.
+/// Returns the handle of `dir`.
+pub(crate) fn secure_tree(top: &Path, dir: &Path, warnings: &mut Vec<String>) -> Result<File, JournalError> {
+    let mut handle = secure_dir(top, warnings)?;
+    let Ok(rest) = dir.strip_prefix(top) else {
+        return Err(JournalError::InvalidOptions("the journal directory must lie inside its tree's top"));
+    };
+    let mut at = top.to_path_buf();
+    for part in rest.components() {
+        match part {
+            std::path::Component::Normal(name) => at.push(name),
+            _ => {
+                return Err(JournalError::InsecureDir {
+                    path: dir.to_path_buf(),
+                    reason: "the path below the tree's top has `..` or `.` components; give a plain path"
+                        .into(),
+                });
+            }
+        }
+        handle = secure_dir(&at, warnings)?;
     }
     Ok(handle)
 }

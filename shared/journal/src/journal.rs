@@ -13,8 +13,8 @@ use wtm_belief::{BeliefCell, CellReading, fuse_readings, validate_cells, validat
 use crate::JournalError;
 use crate::counter::{COUNTERS_FILE, DurableCounter};
 use crate::format::{
-    self, JournalMeasurement, RECORD_HEADER_LEN, RecordProblem, SNAPSHOT_CELL_LEN, SNAPSHOT_HEADER_LEN,
-    SnapshotProblem,
+    self, JournalMeasurement, JournalRejection, KIND_REJECTION, RECORD_HEADER_LEN, RECORD_TRAILER_LEN,
+    RecordProblem, SNAPSHOT_CELL_LEN, SNAPSHOT_HEADER_LEN, SnapshotProblem,
 };
 use crate::fsutil::{self, io_err};
 
@@ -80,15 +80,33 @@ pub struct RejectedSnapshot {
     pub problem: SnapshotProblem,
 }
 
+/// One decided seq the journal still holds a record of ([`Recovery::decided`]).
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+pub struct DecidedRecord {
+    /// The seq.
+    pub seq: u64,
+    /// `true`: a fused measurement; `false`: a rejection.
+    pub fused: bool,
+    /// The record's payload CRC: for a fused measurement, [`format::measurement_crc`] of it.
+    pub crc: u32,
+}
+
 /// What [`Journal::open`] rebuilt and what it found.
 #[derive(Debug, Clone, PartialEq)]
 pub struct Recovery {
     /// The rebuilt belief (the prior if the journal was empty).
     pub cells: Vec<BeliefCell>,
-    /// Seq of the last measurement in the belief (0: none). The next append needs a larger seq.
+    /// The last decided seq (fused or rejected; 0: none). The next append needs a larger seq.
     pub last_seq: u64,
-    /// Records replayed on top of the snapshot (or the prior).
+    /// Records replayed on top of the snapshot (or the prior), rejections included.
     pub records_replayed: u64,
+    /// Of those, rejections (decided, nothing fused).
+    pub rejections_replayed: u64,
+    /// The decided seqs whose records the journal still holds, in seq order: those replayed
+    /// and, read from their headers and trailers only, those the newest snapshot covers but
+    /// whose segments are kept (at least the last `snapshot_every` before it, when there are
+    /// that many). map-fusion compares a resent measurement's contents against these.
+    pub decided: Vec<DecidedRecord>,
     /// Seq of the snapshot the replay started from; `None`: from the prior.
     pub snapshot_used: Option<u64>,
     /// Snapshots refused (newest first).
@@ -116,8 +134,9 @@ impl fmt::Display for Recovery {
         }
         write!(
             f,
-            " + {} records replayed: belief at seq {}, fingerprint {} ({:.1} ms)",
+            " + {} records replayed ({} rejections): belief at seq {}, fingerprint {} ({:.1} ms)",
             self.records_replayed,
+            self.rejections_replayed,
             self.last_seq,
             &wtm_belief::fingerprint_hex(&wtm_belief::fingerprint(&self.cells))[..16],
             self.elapsed.as_secs_f64() * 1e3
@@ -190,6 +209,9 @@ pub struct Journal {
     io_buf: Box<[u8]>,
     poisoned: Option<String>,
     rejected: DurableCounter,
+    /// Rejections so far: the larger of the counter file and the totals the replayed
+    /// rejection records carry.
+    rejected_total: u64,
 }
 
 impl fmt::Debug for Journal {
@@ -211,7 +233,16 @@ impl fmt::Debug for Journal {
 enum Read {
     End,
     Bad { seq: Option<u64>, problem: RecordProblem },
-    Record { seq: u64, prev_seq: u64, len: u64 },
+    Record { seq: u64, prev_seq: u64, len: u64, kind: RecordKind, crc: u32 },
+}
+
+/// What a record that read back intact holds.
+#[derive(Debug, Clone, Copy, PartialEq, Eq)]
+enum RecordKind {
+    /// A measurement; its readings are in the caller's buffer.
+    Measurement,
+    /// A rejection, with the rejection count it carries.
+    Rejection { rejected_total: u64 },
 }
 
 impl Journal {
@@ -224,8 +255,31 @@ impl Journal {
         prior: &[BeliefCell],
         options: JournalOptions,
     ) -> Result<(Journal, Recovery), JournalError> {
+        let dir = dir.as_ref();
+        Self::open_under(dir, dir, prior, options)
+    }
+
+    /// [`Journal::open`] for a journal directory `dir` inside a directory tree of its own
+    /// whose top is `top` (e.g. `$TMPDIR/wheretomap-<domain>` above
+    /// `$TMPDIR/wheretomap-<domain>/journal`): every directory from `top` down to `dir` is
+    /// created owner-only (0700, whatever the umask) if missing, and must be a real directory
+    /// (not a symbolic link) owned by this user and writable by nobody else, or the journal is
+    /// refused ([`JournalError::InsecureDir`], [`JournalError::ForeignOwner`]); group/other
+    /// read and search bits are removed with a warning. So no other local user can rename or
+    /// remove the journal directory or anything above it up to `top`. `dir` must be `top` or
+    /// lie below it ([`JournalError::InvalidOptions`] otherwise).
+    pub fn open_under(
+        top: impl AsRef<Path>,
+        dir: impl AsRef<Path>,
+        prior: &[BeliefCell],
+        options: JournalOptions,
+    ) -> Result<(Journal, Recovery), JournalError> {
         let started = Instant::now();
+        let top = top.as_ref().to_path_buf();
         let dir = dir.as_ref().to_path_buf();
+        if !dir.starts_with(&top) {
+            return Err(JournalError::InvalidOptions("the journal directory must lie inside its tree's top"));
+        }
         if options.snapshot_every == 0 {
             return Err(JournalError::InvalidOptions("snapshot_every must be at least 1"));
         }
@@ -240,7 +294,7 @@ impl Journal {
         validate_cells(prior).map_err(|e| JournalError::InvalidPrior(e.to_string()))?;
 
         let mut warnings = Vec::new();
-        let dir_handle = fsutil::secure_dir(&dir, &mut warnings)?;
+        let dir_handle = fsutil::secure_tree(&top, &dir, &mut warnings)?;
         let lock = fsutil::lock(&dir, &dir_handle)?;
 
         // Inventory.
@@ -322,6 +376,9 @@ impl Journal {
         // 2. Replay.
         let mut last_seq = start;
         let mut records_replayed = 0u64;
+        let mut rejections_replayed = 0u64;
+        let mut records_rejected_total = 0u64;
+        let mut decided: Vec<DecidedRecord> = Vec::new();
         let mut dropped = Vec::new();
         let mut readings: Vec<CellReading> = Vec::new();
         let mut body: Vec<u8> = Vec::new();
@@ -330,7 +387,9 @@ impl Journal {
             if let Some(&next) = segments.get(i + 1)
                 && next.saturating_sub(1) <= start
             {
-                continue; // every record in it is covered by the snapshot
+                // Every record in it is covered by the snapshot: only what it decided.
+                scan_decided(&dir.join(log_file_name(base)), grid_cells, start, &mut decided);
+                continue;
             }
             let path = dir.join(log_file_name(base));
             let file = fsutil::open_read(&path)?;
@@ -358,10 +417,14 @@ impl Journal {
                         stop = Some((i, offset));
                         break 'segments;
                     }
-                    Read::Record { seq, prev_seq, len: rec_len } => {
+                    Read::Record { seq, prev_seq, len: rec_len, kind, crc } => {
                         if seq <= last_seq {
                             // At or below the snapshot's seq and before anything was replayed:
                             // covered by the snapshot. Otherwise: a duplicate.
+                            if last_seq == start && decided.last().is_none_or(|d| d.seq < seq) {
+                                let fused = kind == RecordKind::Measurement;
+                                decided.push(DecidedRecord { seq, fused, crc });
+                            }
                             if last_seq > start {
                                 dropped.push(DroppedRecord {
                                     file: path.clone(),
@@ -383,11 +446,18 @@ impl Journal {
                             });
                             stop = Some((i, offset));
                             break 'segments;
+                        } else if let RecordKind::Rejection { rejected_total } = kind {
+                            last_seq = seq;
+                            records_replayed += 1;
+                            rejections_replayed += 1;
+                            records_rejected_total = records_rejected_total.max(rejected_total);
+                            decided.push(DecidedRecord { seq, fused: false, crc });
                         } else {
                             match fuse_readings(&mut cells, &readings) {
                                 Ok(_) => {
                                     last_seq = seq;
                                     records_replayed += 1;
+                                    decided.push(DecidedRecord { seq, fused: true, crc });
                                 }
                                 Err(e) => {
                                     // fuse_readings leaves the belief untouched on error.
@@ -471,6 +541,7 @@ impl Journal {
         if dir_changed {
             fsutil::sync_dir(&dir_handle, &dir)?;
         }
+        let rejected_total = rejected.value().max(records_rejected_total);
 
         let journal = Journal {
             dir,
@@ -490,11 +561,14 @@ impl Journal {
             io_buf,
             poisoned: None,
             rejected,
+            rejected_total,
         };
         let recovery = Recovery {
             cells,
             last_seq,
             records_replayed,
+            rejections_replayed,
+            decided,
             snapshot_used,
             snapshots_rejected,
             dropped,
@@ -527,9 +601,46 @@ impl Journal {
         validate_readings(m.readings, self.grid_cells as usize)
             .map_err(|source| JournalError::InvalidMeasurement { seq: m.seq, source })?;
         let len = format::encode_record(&mut self.encode_buf, self.grid_cells, self.last_seq, m);
+        let encoded = core::mem::take(&mut self.encode_buf);
+        let written = self.write_durably(&encoded[..len]);
+        self.encode_buf = encoded;
+        written?;
+        self.last_seq = m.seq;
+        self.records_since_snapshot += 1;
+        Ok(())
+    }
+
+    /// Journals a rejected measurement and makes it durable before returning: its seq is
+    /// decided (the next append needs a larger seq) and nothing is fused. The record carries
+    /// the rejection count including this one, and the counter file is updated after it, so
+    /// the count survives a crash between the two. Returns the new count. Refuses, writing
+    /// nothing, a seq not above [`Journal::last_seq`]. Does not allocate. A failed write or
+    /// sync poisons the journal, as for [`Journal::append`].
+    pub fn append_rejection(&mut self, r: &JournalRejection) -> Result<u64, JournalError> {
+        if let Some(reason) = &self.poisoned {
+            return Err(JournalError::Poisoned { reason: reason.clone() });
+        }
+        if r.seq <= self.last_seq {
+            return Err(JournalError::SeqNotIncreasing { seq: r.seq, last_seq: self.last_seq });
+        }
+        let total = self.rejected_total + 1;
+        let record = format::encode_rejection(self.grid_cells, self.last_seq, r, total);
+        self.write_durably(&record)?;
+        self.last_seq = r.seq;
+        self.records_since_snapshot += 1;
+        self.rejected_total = total;
+        // The record holds the count now; the counter file keeps it once the record's segment
+        // is deleted. Its failure loses nothing yet, so it does not fail the append.
+        let _ = self.rejected.store(total);
+        Ok(total)
+    }
+
+    /// Writes `bytes` at the segment's good end, `fdatasync`, and advances the end; on failure
+    /// truncates back and poisons the journal.
+    fn write_durably(&mut self, bytes: &[u8]) -> Result<(), JournalError> {
         let written = self
             .segment
-            .write_all_at(&self.encode_buf[..len], self.segment_len)
+            .write_all_at(bytes, self.segment_len)
             .map_err(|e| ("pwrite", e))
             .and_then(|()| self.segment.sync_data().map_err(|e| ("fdatasync", e)));
         if let Err((op, e)) = written {
@@ -540,9 +651,7 @@ impl Journal {
             self.poisoned = Some(format!("{op} of {} failed: {e}", self.segment_path.display()));
             return Err(io_err(op, &self.segment_path, e));
         }
-        self.segment_len += len as u64;
-        self.last_seq = m.seq;
-        self.records_since_snapshot += 1;
+        self.segment_len += bytes.len() as u64;
         Ok(())
     }
 
@@ -667,20 +776,14 @@ impl Journal {
         Ok(deleted)
     }
 
-    /// Measurements rejected so far, across restarts (read from `counters.bin` at open).
+    /// Measurements rejected so far ([`Journal::append_rejection`]), across restarts: at open,
+    /// the larger of `counters.bin` and the count the replayed rejection records carry.
     pub fn rejected(&self) -> u64 {
-        self.rejected.value()
+        self.rejected_total
     }
 
-    /// Counts one more rejected measurement, durably (allocation-free: one `pwrite` and one
-    /// `fdatasync` of a 16-byte slot; the two slots alternate, so a torn write leaves the
-    /// previous count readable). Returns the new count; on error the count is unchanged.
-    pub fn count_rejection(&mut self) -> Result<u64, JournalError> {
-        self.rejected.increment()
-    }
-
-    /// Seq of the last journaled measurement (0: none). A measurement with a seq at or below
-    /// it is a duplicate: acknowledge it again, do not append it.
+    /// The last decided seq (a measurement or a rejection; 0: none). A measurement with a seq
+    /// at or below it is not appended again.
     pub fn last_seq(&self) -> u64 {
         self.last_seq
     }
@@ -805,10 +908,54 @@ fn read_record(
     let body_len = (rec_len - RECORD_HEADER_LEN as u64) as usize;
     body.resize(body_len, 0);
     file.read_exact_at(body, offset + RECORD_HEADER_LEN as u64).map_err(|e| io_err("read", path, e))?;
-    if let Err(problem) = format::decode_payload(&header, body, readings) {
-        return Ok(Read::Bad { seq, problem });
+    let kind = if header.kind == KIND_REJECTION {
+        match format::decode_rejection(&header, body) {
+            Ok(meta) => RecordKind::Rejection { rejected_total: meta.rejected_total },
+            Err(problem) => return Ok(Read::Bad { seq, problem }),
+        }
+    } else {
+        if let Err(problem) = format::decode_payload(&header, body, readings) {
+            return Ok(Read::Bad { seq, problem });
+        }
+        RecordKind::Measurement
+    };
+    let mut trailer = [0u8; RECORD_TRAILER_LEN];
+    trailer.copy_from_slice(&body[body_len - RECORD_TRAILER_LEN..]);
+    let crc = format::stored_payload_crc(&trailer);
+    Ok(Read::Record { seq: header.seq, prev_seq: header.prev_seq, len: rec_len, kind, crc })
+}
+
+/// Appends to `out` the decided seqs of a segment the snapshot at `start` covers, from each
+/// record's header (its CRC checked) and stored payload CRC, without reading or checking the
+/// payloads; stops quietly at the first record that does not read back (it is covered: the
+/// snapshot holds what it did).
+fn scan_decided(path: &Path, grid_cells: u32, start: u64, out: &mut Vec<DecidedRecord>) {
+    let Ok(file) = fsutil::open_read(path) else { return };
+    let Ok(len) = file.metadata().map(|m| m.len()) else { return };
+    let mut offset = 0u64;
+    while len - offset >= (RECORD_HEADER_LEN + RECORD_TRAILER_LEN) as u64 {
+        let mut hb = [0u8; RECORD_HEADER_LEN];
+        if file.read_exact_at(&mut hb, offset).is_err() {
+            return;
+        }
+        let Ok(header) = format::decode_header(&hb) else { return };
+        let rec_len = header.record_len();
+        if rec_len > len - offset || header.grid_cells != grid_cells || header.seq > start {
+            return;
+        }
+        let mut trailer = [0u8; RECORD_TRAILER_LEN];
+        if file.read_exact_at(&mut trailer, offset + rec_len - RECORD_TRAILER_LEN as u64).is_err() {
+            return;
+        }
+        if out.last().is_none_or(|d| d.seq < header.seq) {
+            out.push(DecidedRecord {
+                seq: header.seq,
+                fused: header.kind != KIND_REJECTION,
+                crc: format::stored_payload_crc(&trailer),
+            });
+        }
+        offset += rec_len;
     }
-    Ok(Read::Record { seq: header.seq, prev_seq: header.prev_seq, len: rec_len })
 }
 
 /// Loads and checks a snapshot into `cells` (which may be left clobbered on error).

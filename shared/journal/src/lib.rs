@@ -24,8 +24,11 @@
 //!
 //! The belief is changed only through [`wtm_belief::fuse_readings`], live and at replay, so the
 //! rebuilt belief is bit-identical (same operations on the same `f32` inputs in the same order).
-//! Sequence numbers must strictly increase; gaps are allowed (rejected measurements are never
-//! journaled). Use [`Journal::last_seq`] to recognise a resent duplicate before appending.
+//! Sequence numbers must strictly increase; gaps are allowed. A rejected measurement is
+//! journaled too ([`Journal::append_rejection`]): its seq is decided and nothing is fused.
+//! Use [`Journal::last_seq`] (the last decided seq) to recognise a resend before appending,
+//! and [`Recovery::decided`] with [`measurement_crc`] to tell a resend from another
+//! measurement that reuses its seq.
 //!
 //! # Directory
 //!
@@ -36,7 +39,7 @@
 //! | `snapshot-<S>.tmp` | a snapshot being written; deleted at open if a crash left it |
 //! | `*.damaged` | data set aside by recovery (never read again, never deleted by the journal) |
 //! | `lock` | `flock`ed by the one process that has the journal open |
-//! | `counters.bin` | the rejected-measurement count (two checksummed slots, see [`Journal::count_rejection`]) |
+//! | `counters.bin` | the rejected-measurement count (two checksummed slots, see [`Journal::append_rejection`]) |
 //!
 //! # Durability protocol
 //!
@@ -62,8 +65,8 @@
 //! |---|---|---|
 //! | 0 | 4 | magic `WTMJ` (`57 54 4d 4a`) |
 //! | 4 | 2 | format version, u16 = 2 |
-//! | 6 | 2 | record kind, u16 = 1 (measurement) |
-//! | 8 | 4 | payload length `P`, u32 = 24 + 12 n |
+//! | 6 | 2 | record kind, u16 = 1 (measurement) or 3 (rejection) |
+//! | 8 | 4 | payload length `P`, u32 = 24 + 12 n (measurement) or 32 (rejection) |
 //! | 12 | 4 | belief cell count, u32 (sanity: must equal the prior's) |
 //! | 16 | 8 | measurement seq, u64 |
 //! | 24 | 8 | prev seq, u64: the seq of the record before it in the journal, 0 for the first |
@@ -74,7 +77,13 @@
 //! | 60 | 12 n | payload: n × (cell index u32, reading f32, noise variance f32) |
 //! | 36 + P | 4 | payload CRC-32 over bytes 36..36+P |
 //!
-//! A record is `40 + P` bytes; 196,672 bytes for the largest (16384-reading) measurement.
+//! A rejection's payload (`P` = 32): reason code u32 (map-fusion's ack reason), camera id
+//! u32, pose x, y, z (m), yaw (rad) 4 × f32, then the count of rejections including this
+//! one, u64. Its seq is decided like a measurement's; replay fuses nothing for it.
+//!
+//! A record is `40 + P` bytes; 196,672 bytes for the largest (16384-reading) measurement, 72
+//! for a rejection. A measurement record's payload CRC is [`measurement_crc`] of it, the
+//! digest map-fusion compares a resend against.
 //! The prev-seq chain makes a lost record or segment visible even though seq may have gaps.
 //!
 //! # Snapshot format, little-endian
@@ -99,9 +108,10 @@
 //! 1. Snapshots newest first: the first one whose length, header CRC, cell count, name and
 //!    SHA-256 check out (and whose cells are valid Gaussians) is loaded; each one refused is
 //!    reported, renamed `*.damaged`, and the next older is tried. None: start from the prior.
-//! 2. The records after it are replayed in order through [`wtm_belief::fuse_readings`].
-//!    A record with seq not above the last replayed is a duplicate: reported, skipped
-//!    (records at or below the snapshot's seq are simply covered).
+//! 2. The records after it are replayed in order through [`wtm_belief::fuse_readings`] (a
+//!    rejection only advances the last decided seq and the rejection count). A record with
+//!    seq not above the last replayed is a duplicate: reported, skipped (records at or below
+//!    the snapshot's seq are simply covered).
 //! 3. Replay stops at the first record that is truncated, has a bad magic, CRC, version,
 //!    kind, length or cell count, does not chain to the last replayed record (a gap: records
 //!    missing), or fails validation. Nothing of it reaches the belief. The bytes from there to
@@ -121,12 +131,16 @@
 //! effective user, or writable by group or others ([`JournalError::InsecureDir`],
 //! [`JournalError::ForeignOwner`]); it tightens group/other read bits on the directory and on
 //! files with a warning, and refuses journal files owned by someone else or that are not
-//! regular files. Files are opened with `O_NOFOLLOW`. One process at a time: `flock` on `lock`.
+//! regular files. [`Journal::open_under`] does the same for every directory from the top of
+//! the journal's own tree down to it (map-fusion's default `$TMPDIR/wheretomap-<domain>/journal`
+//! has the top `$TMPDIR/wheretomap-<domain>`), so nobody else can rename or remove anything in
+//! it either. Files are opened with `O_NOFOLLOW`. One process at a time: `flock` on `lock`.
 //!
 //! This protects against **other local users** reading the measurements or tampering with the
 //! journal (and against a second map-fusion writing into the same journal). It does **not**
-//! protect against root, against other processes of the same user, against untrusted parent
-//! directories (an attacker who can rename a parent can swap the whole directory), or against
+//! protect against root, against other processes of the same user, against untrusted
+//! directories above the tree's top (an attacker who can rename one of those can swap the
+//! whole tree; the temp directory's sticky bit prevents that for the default), or against
 //! storage that loses data despite a successful fsync (the CRCs and SHA-256 then detect the
 //! damage, but cannot undo it). The checksums detect accidental corruption; they are not a
 //! signature (anyone who can write the files can recompute them).
@@ -138,10 +152,10 @@ mod fsutil;
 mod journal;
 
 pub use counter::COUNTERS_FILE;
-pub use format::{JournalMeasurement, RecordProblem, SnapshotProblem};
+pub use format::{JournalMeasurement, JournalRejection, RecordProblem, SnapshotProblem, measurement_crc};
 pub use journal::{
-    DroppedRecord, Journal, JournalOptions, Recovery, RejectedSnapshot, SnapshotInfo, log_file_name,
-    snapshot_file_name,
+    DecidedRecord, DroppedRecord, Journal, JournalOptions, Recovery, RejectedSnapshot, SnapshotInfo,
+    log_file_name, snapshot_file_name,
 };
 
 use std::path::PathBuf;

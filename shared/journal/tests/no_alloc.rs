@@ -51,11 +51,15 @@ fn append_and_fuse_do_not_allocate() {
     }
     let after = ALLOCATIONS.load(Ordering::Relaxed);
     assert_eq!(after - before, 0, "append allocated ({big} readings max)");
-    // Counting a rejected measurement (map-fusion does it in its loop) allocates nothing.
+    // Journaling a rejected measurement (map-fusion does it in its loop) allocates nothing,
+    // and neither does the digest of a measurement.
     let before = ALLOCATIONS.load(Ordering::Relaxed);
-    for _ in 0..10 {
-        j.count_rejection().expect("count");
+    for k in 0..10 {
+        let r = wtm_journal::JournalRejection { seq: 21 + k, reason: 3, camera_id: 0, pose: [0.0; 4] };
+        j.append_rejection(&r).expect("rejection");
     }
-    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "count_rejection allocated");
+    let digest = wtm_journal::measurement_crc(&ms[3].as_journal());
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "append_rejection allocated");
     assert_eq!(j.rejected(), 10);
+    assert_ne!(digest, 0);
 }

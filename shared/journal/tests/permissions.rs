@@ -119,3 +119,52 @@ fn dir_owned_by_another_user_is_refused() {
     println!("{err}");
     assert!(matches!(err, JournalError::ForeignOwner { owner: 54321, .. }), "{err}");
 }
+
+/// `open_under`: every directory from the tree's top down to the journal is created 0700
+/// whatever the umask (umask 000 here), and one that others can write, anywhere in the tree,
+/// refuses the journal and is left as found.
+#[test]
+fn the_whole_tree_from_its_top_is_owner_only_and_checked() {
+    let p = prior(CELLS);
+    let tmp = TempDir::new("tree");
+    let top = tmp.root().join("wheretomap-domain");
+    let dir = top.join("state").join("journal");
+    // SAFETY: umask has no preconditions; it is process-wide, hence this test's own binary.
+    let old = unsafe { libc::umask(0) };
+    let opened = Journal::open_under(&top, &dir, &p, JournalOptions::default());
+    // SAFETY: as above.
+    unsafe { libc::umask(old) };
+    let (j, _) = opened.expect("open under a new tree");
+    drop(j);
+    for d in [&top, &top.join("state"), &dir] {
+        assert_eq!(mode(d), 0o700, "{}", d.display());
+    }
+
+    // A level others could write, at the top or in the middle: refused, nothing changed.
+    for (level, m) in [(top.clone(), 0o777), (top.join("state"), 0o775), (top.clone(), 0o1777)] {
+        set_mode(&level, m);
+        let err = Journal::open_under(&top, &dir, &p, JournalOptions::default()).expect_err("insecure tree");
+        assert!(matches!(&err, JournalError::InsecureDir { path, .. } if *path == level), "{m:o}: {err}");
+        assert!(err.to_string().contains("writable by group or others"), "{err}");
+        assert_eq!(mode(&level), m, "left as found");
+        set_mode(&level, 0o700);
+    }
+    // Readable by others: tightened, with a warning naming the directory.
+    set_mode(&top, 0o755);
+    let (_j, rec) = Journal::open_under(&top, &dir, &p, JournalOptions::default()).expect("tightened");
+    assert_eq!(mode(&top), 0o700);
+    assert!(rec.warnings.iter().any(|w| w.contains("wheretomap-domain")), "{:?}", rec.warnings);
+    drop(_j);
+
+    // A symbolic link in the tree is refused; a journal outside its top is an error.
+    let elsewhere = tmp.root().join("elsewhere");
+    std::fs::create_dir(&elsewhere).expect("mkdir");
+    set_mode(&elsewhere, 0o700);
+    let linked = tmp.root().join("linked-top");
+    std::os::unix::fs::symlink(&elsewhere, &linked).expect("symlink");
+    let err = Journal::open_under(&linked, linked.join("journal"), &p, JournalOptions::default())
+        .expect_err("a link at the top");
+    assert!(err.to_string().contains("symbolic link"), "{err}");
+    let err = Journal::open_under(&top, &elsewhere, &p, JournalOptions::default()).expect_err("outside");
+    assert!(matches!(err, JournalError::InvalidOptions(_)), "{err}");
+}

@@ -434,9 +434,14 @@ fn a_prior_of_another_size_does_not_load_the_records() {
     assert!(same_bits(&rec.cells, &live));
 }
 
-/// The rejected-measurement count survives a reopen; a write torn in one slot leaves the
-/// previous count in the other; a file with no valid slot restarts at 0 with a warning;
-/// the belief is never affected.
+fn rejection(seq: u64) -> wtm_journal::JournalRejection {
+    wtm_journal::JournalRejection { seq, reason: 6, camera_id: 0, pose: [1.0, 2.0, 3.0, 0.0] }
+}
+
+/// The rejected-measurement count survives a reopen; a write torn in one counter slot leaves
+/// the previous count in the other, and the rejection records still in the log carry the
+/// count too; a counter file with no valid slot is reported; the belief is never affected,
+/// and a rejection decides its seq.
 #[test]
 fn rejected_count_survives_reopen_and_a_torn_slot() {
     let tmp = TempDir::new("rejected");
@@ -447,28 +452,38 @@ fn rejected_count_survives_reopen_and_a_torn_slot() {
     let mut live = rec.cells;
     j.append_and_fuse(&measurement(1, 1, 1000, 50).as_journal(), &mut live).expect("append");
     for k in 1..=5 {
-        assert_eq!(j.count_rejection().expect("count"), k);
+        assert_eq!(j.append_rejection(&rejection(1 + k)).expect("rejection"), k);
     }
+    assert_eq!(j.last_seq(), 6, "a rejection decides its seq");
+    assert!(j.append_rejection(&rejection(6)).is_err(), "a decided seq is not decided again");
+    let m7 = measurement(2, 7, 1000, 50);
+    j.append_and_fuse(&m7.as_journal(), &mut live).expect("append after rejections");
     drop(j);
     let (j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen");
     assert_eq!(j.rejected(), 5);
+    assert_eq!((rec.last_seq, rec.records_replayed, rec.rejections_replayed), (7, 7, 5));
+    let decided: Vec<(u64, bool)> = rec.decided.iter().map(|d| (d.seq, d.fused)).collect();
+    assert_eq!(decided, [(1, true), (2, false), (3, false), (4, false), (5, false), (6, false), (7, true)]);
+    assert_eq!(rec.decided[6].crc, wtm_journal::measurement_crc(&m7.as_journal()), "the digest of seq 7");
     assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
     assert!(same_bits(&rec.cells, &live));
     drop(j);
 
-    // 5 is in slot 1 (bytes 16..32), 4 in slot 0: tear slot 1.
+    // 5 is in slot 1 (bytes 16..32), 4 in slot 0: tear slot 1. The log's last rejection
+    // record still says 5.
     let path = tmp.journal().join(wtm_journal::COUNTERS_FILE);
     flip_bit(&path, 19, 3);
     let (mut j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen torn");
-    assert_eq!(j.rejected(), 4, "the other slot keeps the previous count");
+    assert_eq!(j.rejected(), 5, "the records keep the count the torn slot lost");
     assert!(rec.warnings.is_empty(), "{:?}", rec.warnings);
-    assert_eq!(j.count_rejection().expect("count"), 5, "the torn slot is rewritten");
+    assert_eq!(j.append_rejection(&rejection(8)).expect("rejection"), 6, "counting goes on from there");
     drop(j);
 
-    // Both slots garbage: 0, with a warning naming the file; the belief is untouched.
+    // Both slots garbage: a warning naming the file; the records keep the count; the belief
+    // is untouched.
     std::fs::write(&path, [0xAAu8; 32]).expect("garble");
     let (j, rec) = Journal::open(tmp.journal(), &p, JournalOptions::default()).expect("reopen garbled");
-    assert_eq!(j.rejected(), 0);
+    assert_eq!(j.rejected(), 6);
     assert!(rec.warnings.iter().any(|w| w.contains("counters.bin")), "{:?}", rec.warnings);
     assert!(same_bits(&rec.cells, &live));
 }

@@ -86,6 +86,8 @@ pub enum Wake {
     Event(usize),
     /// The heartbeat interval elapsed (the heartbeat has just been published).
     Heartbeat,
+    /// The previous cycle returned [`Flow::Pending`]: go on with the work it left.
+    Pending,
 }
 
 /// What the callback wants next.
@@ -93,6 +95,10 @@ pub enum Wake {
 pub enum Flow {
     /// Keep waiting.
     Continue,
+    /// More work is waiting (the cycle did a bounded share of it): run again at once, after
+    /// publishing the heartbeat if it is due, without sleeping. How a loop with much to do
+    /// keeps heartbeating.
+    Pending,
     /// Leave the loop ([`RunExit::Stopped`]).
     Stop,
 }
@@ -106,6 +112,24 @@ pub enum RunExit {
     Stopped,
 }
 
+/// map-fusion's measurement figures in its heartbeat (see [`Heartbeat`]'s fields of the same
+/// names).
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
+pub struct MeasurementFigures {
+    /// Seqs decided as fused, over the journal's life.
+    pub fused: u64,
+    /// Seqs decided as rejected, over the journal's life.
+    pub rejected: u64,
+    /// RETRY answers of this instance.
+    pub retried: u64,
+    /// ALREADY_FUSED answers of this instance.
+    pub duplicate: u64,
+    /// REJECTED answers of this instance that decided no seq.
+    pub refused: u64,
+    /// The seq expected next.
+    pub next_seq: u64,
+}
+
 /// The figures the heartbeat reports, and the process's handle on them inside a cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Cycle {
@@ -113,8 +137,7 @@ pub struct Cycle {
     cycle_count: u64,
     worst_cycle_ns: u64,
     last_cycle_ns: u64,
-    measurements_fused: u64,
-    measurements_rejected: u64,
+    measurements: MeasurementFigures,
     state_changed: bool,
 }
 
@@ -143,18 +166,13 @@ impl Cycle {
     pub fn last_cycle_ns(&self) -> u64 {
         self.last_cycle_ns
     }
-    /// Sets the measurement counters (map-fusion).
-    pub fn set_measurements(&mut self, fused: u64, rejected: u64) {
-        self.measurements_fused = fused;
-        self.measurements_rejected = rejected;
+    /// Sets the measurement figures (map-fusion).
+    pub fn set_measurements(&mut self, figures: MeasurementFigures) {
+        self.measurements = figures;
     }
-    /// Measurements fused so far.
-    pub fn measurements_fused(&self) -> u64 {
-        self.measurements_fused
-    }
-    /// Measurements rejected so far.
-    pub fn measurements_rejected(&self) -> u64 {
-        self.measurements_rejected
+    /// The measurement figures.
+    pub fn measurements(&self) -> MeasurementFigures {
+        self.measurements
     }
 }
 
@@ -166,6 +184,7 @@ pub fn state_name(state: u32) -> &'static str {
         process_state::BUSY => "busy",
         process_state::STOPPING => "stopping",
         process_state::FAULT => "fault",
+        process_state::REPLAYING => "replaying",
         _ => "unknown",
     }
 }
@@ -284,6 +303,15 @@ impl Harness {
         &mut self.cycle
     }
 
+    /// Sets the state and publishes the heartbeat at once, outside the loop (e.g. `REPLAYING`
+    /// before a long start-up step, so the supervisor and `status` see it).
+    pub fn announce_state(&mut self, state: u32) -> Result<(), RuntimeError> {
+        self.cycle.set_state(state);
+        self.cycle.state_changed = false;
+        crate::wtm_log!(&self.name, "{}", state_name(state));
+        self.publish_heartbeat()
+    }
+
     /// Marks the end of start-up: every buffer is allocated. From here on small requests are
     /// served by the fixed block pool ([`crate::alloc::enable_block_pool`]) and heartbeats
     /// report the heap and pool allocations counted from here; the state becomes `IDLE`
@@ -345,8 +373,12 @@ impl Harness {
             worst_cycle_ns: self.cycle.worst_cycle_ns,
             last_cycle_ns: self.cycle.last_cycle_ns,
             allocations_since_startup: self.allocations_since_startup(),
-            measurements_fused: self.cycle.measurements_fused,
-            measurements_rejected: self.cycle.measurements_rejected,
+            measurements_fused: self.cycle.measurements.fused,
+            measurements_rejected: self.cycle.measurements.rejected,
+            measurements_retried: self.cycle.measurements.retried,
+            measurements_duplicate: self.cycle.measurements.duplicate,
+            measurements_refused: self.cycle.measurements.refused,
+            next_measurement_seq: self.cycle.measurements.next_seq,
             loans_since_startup: self.loans_since_startup(),
             pool_allocations_since_startup: self.pool_allocations_since_startup(),
             pool_high_water: pool_high_water(),
@@ -385,7 +417,11 @@ impl Harness {
     /// `FileDescriptorBased`), but without the `WaitSet`'s heap allocation on every wake-up
     /// (iceoryx2 0.10 collects the triggered descriptors into a fresh `Vec`; measured in
     /// `tests/harness.rs`), so a loop whose callback allocates nothing reports 0 allocations.
-    /// No busy polling: with no event, the process wakes once per heartbeat period.
+    /// No busy polling: with no event, the process wakes once per heartbeat period. A cycle
+    /// that returns [`Flow::Pending`] is followed at once by another ([`Wake::Pending`], or
+    /// the wake-up of an event or the heartbeat that came meanwhile), the heartbeat published
+    /// in between when due: a process that works through a long queue a bounded share per
+    /// cycle heartbeats on time however long the queue.
     pub fn run<F>(&mut self, listeners: &[&Listener<IpcService>], mut f: F) -> Result<RunExit, RuntimeError>
     where
         F: FnMut(&mut Cycle, Wake) -> Flow,
@@ -402,13 +438,15 @@ impl Harness {
         }
         let period = self.heartbeat_period;
         let mut next_tick = Instant::now() + period;
+        let mut pending = false;
         let exit = loop {
             if signals::termination_requested() {
                 break RunExit::Terminated;
             }
             let now = Instant::now();
             if now < next_tick {
-                let wait = next_tick - now;
+                // With work pending, only look at the listeners (a zero timeout).
+                let wait = if pending { Duration::ZERO } else { next_tick - now };
                 let ts = libc::timespec {
                     tv_sec: wait.as_secs() as libc::time_t,
                     tv_nsec: wait.subsec_nanos() as libc::c_long,
@@ -425,6 +463,13 @@ impl Harness {
                 }
             }
             let mut stop = false;
+            let mut ran = false;
+            let mut more = false;
+            let note = |flow: Flow, stop: &mut bool, more: &mut bool| match flow {
+                Flow::Stop => *stop = true,
+                Flow::Pending => *more = true,
+                Flow::Continue => {}
+            };
             let now = Instant::now();
             if now >= next_tick {
                 next_tick += period;
@@ -432,17 +477,23 @@ impl Harness {
                     next_tick = now + period; // a long cycle: do not burst to catch up
                 }
                 let _ = self.publish_heartbeat();
-                stop |= self.one_cycle(&mut f, Wake::Heartbeat) == Flow::Stop;
+                note(self.one_cycle(&mut f, Wake::Heartbeat), &mut stop, &mut more);
+                ran = true;
             }
             for (i, (pfd, l)) in fds.iter_mut().zip(listeners).enumerate() {
                 if pfd.revents != 0 {
                     pfd.revents = 0;
                     let _ = l.try_wait(|_| {});
                     if !stop {
-                        stop |= self.one_cycle(&mut f, Wake::Event(i)) == Flow::Stop;
+                        note(self.one_cycle(&mut f, Wake::Event(i)), &mut stop, &mut more);
+                        ran = true;
                     }
                 }
             }
+            if pending && !ran && !stop {
+                note(self.one_cycle(&mut f, Wake::Pending), &mut stop, &mut more);
+            }
+            pending = more;
             if stop {
                 break RunExit::Stopped;
             }

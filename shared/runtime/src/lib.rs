@@ -24,7 +24,7 @@ pub mod test_process;
 
 pub use alloc::{AllocationProbe, CountingAllocator, ProbeScope, allocations, counting_installed};
 pub use args::CommonArgs;
-pub use harness::{Cycle, Flow, Harness, RunExit, RuntimeError, Wake};
+pub use harness::{Cycle, Flow, Harness, MeasurementFigures, RunExit, RuntimeError, Wake};
 
 /// The `main` of every process of the set: runs `run`, logs a fatal error with the process
 /// name and turns it into a failing exit code (the supervisor then restarts the process).

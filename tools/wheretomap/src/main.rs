@@ -156,15 +156,23 @@ enum Command {
         /// A stream of this many images (at --at, or at random points of the map).
         #[arg(long, value_name = "N")]
         count: Option<usize>,
-        /// Images per second of the stream.
+        /// Images per second of the stream (`inf`: as fast as map-fusion answers).
         #[arg(long, default_value_t = 5.0, value_name = "HZ")]
         rate: f64,
         /// Seed of the measurement noise (and of the stream's random points).
         #[arg(long = "inject-seed", default_value_t = 1, value_name = "S")]
         inject_seed: u64,
-        /// Longest wait for acknowledgements, seconds.
+        /// Longest wait without any answer while measurements are unanswered, seconds.
         #[arg(long, default_value_t = 30.0, value_name = "S")]
         timeout: f64,
+        /// Keep the stream's definition and progress in FILE (and FILE.progress), so that
+        /// `--resume` can continue it after this injector is stopped or killed.
+        #[arg(long, value_name = "FILE")]
+        state: Option<PathBuf>,
+        /// Continue the stream of --state FILE: the same seqs, positions and readings, from
+        /// the first one not answered (its options come from the file).
+        #[arg(long, requires = "state", conflicts_with_all = ["plan", "at", "count", "scenario", "camera"])]
+        resume: bool,
     },
     /// The processes of a running set: state, restarts, heartbeats, belief, measurements.
     Status {
@@ -321,33 +329,49 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", summary.text());
             Ok(())
         }
-        Command::Inject { domain, scenario, camera, plan, at, count, rate, inject_seed, timeout } => {
+        Command::Inject {
+            domain,
+            scenario,
+            camera,
+            plan,
+            at,
+            count,
+            rate,
+            inject_seed,
+            timeout,
+            state,
+            resume,
+        } => {
+            if rate.is_nan() || rate <= 0.0 {
+                return Err(format!(
+                    "--rate {rate}: must be above 0 images per second (inf: as fast as answered)"
+                ));
+            }
             let overrides = Overrides { seed: scenario.seed, camera, ..Overrides::default() };
+            let target = if plan {
+                InjectTarget::Plan
+            } else {
+                match (at, count) {
+                    (Some(p), None) => InjectTarget::At(p),
+                    (at, Some(n)) => InjectTarget::Stream { at, count: n, rate_hz: rate },
+                    (None, None) if resume => InjectTarget::Plan,
+                    (None, None) => {
+                        return Err("say where: --plan, --at X,Y,Z or --count N (or --resume)".into());
+                    }
+                }
+            };
             let report = run_inject(&InjectOptions {
                 domain,
                 scenario: scenario.scenario,
                 overrides,
-                target: if plan {
-                    InjectTarget::Plan
-                } else {
-                    match (at, count) {
-                        (Some(p), None) => InjectTarget::At(p),
-                        (at, Some(n)) => InjectTarget::Stream { at, count: n, rate_hz: rate },
-                        (None, None) => return Err("say where: --plan, --at X,Y,Z or --count N".into()),
-                    }
-                },
+                target,
                 seed: inject_seed,
                 timeout: Duration::from_secs_f64(timeout.max(0.1)),
+                state,
+                resume,
             })
             .map_err(|e| e.to_string())?;
-            println!(
-                "accepted {} measurement(s) {:?}, rejected {} {:?}, resends {}",
-                report.accepted.len(),
-                report.accepted,
-                report.rejected.len(),
-                report.rejected,
-                report.resends
-            );
+            println!("{}", report.line());
             Ok(())
         }
         Command::Status { domain, json } => {

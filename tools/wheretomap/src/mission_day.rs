@@ -248,17 +248,39 @@ impl PathWatch {
 }
 
 /// The launcher's own ports, connected before the processes start.
-/// (The watch's ports drop before the injector's node: fields drop in order.)
+/// (The watch's and the belief's ports drop before the injector's node: fields drop in order.)
 struct Observers {
     watch: PathWatch,
+    beliefs: wtm_ipc::BeliefSubscriber,
+    _belief_service: wtm_ipc::BeliefService,
     injector: Injector,
 }
 
 impl Observers {
     fn connect(domain: &str) -> Result<Self, LaunchError> {
         let injector = Injector::connect(domain)?;
-        Ok(Self { watch: PathWatch::connect(injector.node())?, injector })
+        let belief_service = wtm_ipc::open_belief_service(injector.node(), &wtm_ipc::BELIEF)?;
+        let beliefs = wtm_ipc::belief_subscriber(&belief_service, &wtm_ipc::BELIEF)?;
+        Ok(Self {
+            watch: PathWatch::connect(injector.node())?,
+            beliefs,
+            _belief_service: belief_service,
+            injector,
+        })
     }
+}
+
+/// `(belief seq, last decided measurement seq)` of the newest fused belief received since the
+/// last call, if any.
+fn latest_fused(beliefs: &wtm_ipc::BeliefSubscriber) -> Option<(u64, u64)> {
+    let mut last = None;
+    while let Ok(Some(s)) = beliefs.receive() {
+        let h = s.user_header();
+        if h.predicted == 0 && wtm_ipc::check_belief(&s).is_ok() {
+            last = Some((h.seq, h.source_measurement_seq));
+        }
+    }
+    last
 }
 
 fn status_text(s: &SetStatus) -> String {
@@ -396,11 +418,10 @@ fn day(
 ) -> Result<DayResult, LaunchError> {
     let grid = *setup.grid();
     let timeout = opts.phase_timeout;
-    let Observers { mut watch, mut injector } = observers;
+    let Observers { mut watch, beliefs, _belief_service, mut injector } = observers;
 
     // 1. The iteration across the processes, on the belief map-fusion starts from.
-    let (base, fused_before) =
-        wait_for(sup, "map-fusion's first belief", timeout, || Ok(injector.latest_belief_seq()))?;
+    let (base, _) = wait_for(sup, "map-fusion's first belief", timeout, || Ok(latest_fused(&beliefs)))?;
     let final_plan = wait_for(sup, "the rover-copter iteration", timeout, || {
         watch.poll()?;
         Ok(injector
@@ -448,9 +469,10 @@ fn day(
         },
     };
 
-    // 2. The flight: one image at each planned observation.
+    // 2. The flight: one image at each planned observation, numbered from the seq map-fusion
+    // expects.
     let t_inject = Instant::now();
-    let first_seq = fused_before + 1;
+    let first_seq = injector.query_next_seq(timeout)?;
     let requests: Vec<ImageRequest> = observations
         .iter()
         .enumerate()
@@ -467,7 +489,7 @@ fn day(
             &requests,
             opts.inject_seed,
             Pacing { interval: Duration::ZERO, resend_after: Duration::from_secs(3), timeout },
-            || {
+            |_| {
                 if step_err.is_none() {
                     step_err =
                         sup.step(Duration::ZERO).err().map(LaunchError::from).or_else(|| watch.poll().err());
@@ -480,24 +502,21 @@ fn day(
         r
     };
     let inject_ms = t_inject.elapsed().as_secs_f64() * 1e3;
-    let last_seq = requests.last().map_or(first_seq - 1, |r| r.seq);
+    // The belief to wait for includes the last image fused (a rejected one publishes none).
+    let last_fused = report.accepted.iter().copied().max().unwrap_or(first_seq - 1);
 
-    // 3. The fused belief, and rover-nav's path on it.
+    // 3. The fused belief (a fresh subscriber: its history sample is the current belief),
+    // and rover-nav's path on it.
+    drop(beliefs);
     let t_replan = Instant::now();
-    let config = wtm_ipc::config_for_domain(sup.domain())?;
-    let reader = wtm_ipc::create_node(
-        &config,
-        &format!("day-{}", std::process::id()),
-        iceoryx2::prelude::SignalHandlingMode::Disabled,
-    )?;
-    let belief_service = wtm_ipc::open_belief_service(&reader, &wtm_ipc::BELIEF)?;
-    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &wtm_ipc::BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&_belief_service, &wtm_ipc::BELIEF)?;
     let (fused_seq, fingerprint) = wait_for(sup, "fusing the measurements", timeout, || {
         watch.poll()?;
         let mut found = None;
         while let Ok(Some(s)) = belief_sub.receive() {
             let h = *s.user_header();
-            if h.predicted == 0 && h.source_measurement_seq == last_seq && wtm_ipc::check_belief(&s).is_ok() {
+            if h.predicted == 0 && h.source_measurement_seq >= last_fused && wtm_ipc::check_belief(&s).is_ok()
+            {
                 let digest = wtm_belief::fingerprint(wtm_ipc::cells_as_belief(s.payload()));
                 found = Some((h.seq, wtm_belief::fingerprint_hex(&digest)));
             }
@@ -511,8 +530,7 @@ fn day(
     let replan_ms = t_replan.elapsed().as_secs_f64() * 1e3;
     let status = sup.status();
     drop(belief_sub);
-    drop(belief_service);
-    drop(reader);
+    drop(_belief_service);
     drop(watch);
     let resends = injector.resends;
     drop(injector);

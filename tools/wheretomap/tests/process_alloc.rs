@@ -206,7 +206,7 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
                 resend_after: Duration::from_secs(5),
                 timeout: Duration::from_secs(60),
             },
-            || {},
+            |_| {},
         )
         .expect("measurements acknowledged");
     assert_eq!(report.accepted, vec![1, 2, 3], "{report:?}");

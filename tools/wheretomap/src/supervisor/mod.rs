@@ -4,7 +4,9 @@
 //! earlier run left in it (iceoryx2's dead-node API, then [`wtm_ipc::remove_domain_resources`];
 //! never by deleting files), creates every service of the set (so processes only open them and
 //! they survive process restarts), and spawns the processes with `--domain`. [`Supervisor::step`]
-//! watches heartbeats and exits: a missed heartbeat deadline means hung (SIGKILL); a crashed,
+//! watches heartbeats and exits: a missed heartbeat deadline means hung (SIGKILL; while a
+//! process's last heartbeat says it is starting or replaying, the start-up deadline applies
+//! instead); a crashed,
 //! exited or hung process is reaped, its dead node is cleaned through iceoryx2, and it is
 //! restarted with exponential backoff until its restart limit. Every state change is logged to
 //! stderr (`[<monotonic s>] supervisor[pid]: ...`) and published as
@@ -43,13 +45,13 @@ use wtm_ipc::{
     BELIEF, BeliefService, COPTER_PLAN, CopterMeasurement, CopterPlan, EventService, HEARTBEAT, Heartbeat,
     IpcError, IpcNode, IpcService, MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF,
     ROVER_PATH, RoverPath, SUPERVISOR_STATUS, SupervisedProcess, SupervisorStatus, TypedPublisher,
-    TypedService, TypedSubscriber,
+    TypedService, TypedSubscriber, process_state,
 };
 
 pub use config::{ProcessSpec, RestartPolicy, SupervisorOptions};
 pub use status::{
-    BeliefStatus, ExitInfo, HeartbeatFigures, ProcState, ProcessStatus, SetStatus, StatusError, StatusReport,
-    read_status, read_status_with,
+    BeliefStatus, ExitInfo, HeartbeatFigures, MeasurementStatus, ProcState, ProcessStatus, SetStatus,
+    StatusError, StatusReport, read_status, read_status_with,
 };
 
 const WHO: &str = "supervisor";
@@ -746,8 +748,14 @@ impl Supervisor {
             }
             // deadlines
             let p = &self.procs[i];
+            // A process that says it is still starting (map-fusion replaying its journal)
+            // has the start-up deadline; once it is idle or busy, the heartbeat deadline.
+            let starting = p
+                .heartbeat
+                .is_some_and(|h| matches!(h.state, process_state::STARTING | process_state::REPLAYING));
+            let deadline = if starting { p.spec.startup_deadline } else { p.spec.heartbeat_deadline };
             let silent = match (p.state, p.last_heartbeat_at) {
-                (ProcState::Running, Some(t)) if now - t > p.spec.heartbeat_deadline => Some(now - t),
+                (ProcState::Running, Some(t)) if now - t > deadline => Some(now - t),
                 (ProcState::Starting, _) if now - p.spawned_at > p.spec.startup_deadline => {
                     Some(now - p.spawned_at)
                 }

@@ -127,10 +127,18 @@ pub struct HeartbeatFigures {
     pub pool_allocations_since_startup: u64,
     /// The most pool blocks the process held at once.
     pub pool_high_water: u64,
-    /// Measurements fused (map-fusion).
+    /// Seqs decided as fused (map-fusion).
     pub measurements_fused: u64,
-    /// Measurements rejected (map-fusion).
+    /// Seqs decided as rejected for their contents (map-fusion).
     pub measurements_rejected: u64,
+    /// RETRY answers of this instance: sequence gaps (resent later) and journal failures.
+    pub measurements_retried: u64,
+    /// ALREADY_FUSED answers of this instance (resends recognised).
+    pub measurements_duplicate: u64,
+    /// REJECTED answers of this instance that decided no seq.
+    pub measurements_refused: u64,
+    /// The seq map-fusion expects next (0 elsewhere).
+    pub next_measurement_seq: u64,
 }
 
 impl From<&Heartbeat> for HeartbeatFigures {
@@ -146,6 +154,10 @@ impl From<&Heartbeat> for HeartbeatFigures {
             pool_high_water: h.pool_high_water,
             measurements_fused: h.measurements_fused,
             measurements_rejected: h.measurements_rejected,
+            measurements_retried: h.measurements_retried,
+            measurements_duplicate: h.measurements_duplicate,
+            measurements_refused: h.measurements_refused,
+            next_measurement_seq: h.next_measurement_seq,
         }
     }
 }
@@ -210,8 +222,44 @@ pub struct BeliefStatus {
     pub height: u32,
     /// True for a predicted belief.
     pub predicted: bool,
-    /// SHA-256 fingerprint of the cells (MODEL.md), lower-case hex.
+    /// The belief fingerprint (`wtm_belief::fingerprint`: SHA-256 over the 12-byte cells in
+    /// index order), lower-case hex.
     pub fingerprint: String,
+}
+
+/// map-fusion's measurement figures, from its heartbeat.
+#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
+pub struct MeasurementStatus {
+    /// map-fusion is replaying its journal (or still starting): the figures are not known yet.
+    pub replaying: bool,
+    /// Seqs decided as fused, over the journal's life.
+    pub fused: u64,
+    /// Seqs decided as rejected for their contents, over the journal's life.
+    pub rejected: u64,
+    /// This instance: RETRY answers (sequence gaps, resent later; journal failures).
+    pub retried: u64,
+    /// This instance: resends recognised (ALREADY_FUSED).
+    pub duplicate: u64,
+    /// This instance: refusals that decided no seq (wrong version, reused seq, a resent
+    /// rejected measurement).
+    pub refused: u64,
+    /// The seq map-fusion expects next.
+    pub next_seq: u64,
+}
+
+impl MeasurementStatus {
+    /// From map-fusion's heartbeat figures.
+    pub fn from_heartbeat(h: &HeartbeatFigures) -> Self {
+        Self {
+            replaying: matches!(h.state, "replaying" | "starting"),
+            fused: h.measurements_fused,
+            rejected: h.measurements_rejected,
+            retried: h.measurements_retried,
+            duplicate: h.measurements_duplicate,
+            refused: h.measurements_refused,
+            next_seq: h.next_measurement_seq,
+        }
+    }
 }
 
 /// What `wheretomap status` prints ([`read_status`]); `serde_json::to_string_pretty` for `--json`.
@@ -233,10 +281,13 @@ pub struct StatusReport {
     pub processes: Vec<ProcessStatus>,
     /// The latest belief (None when no belief was published / none arrived in time).
     pub belief: Option<BeliefStatus>,
-    /// Measurements fused, from map-fusion's heartbeat (None without map-fusion).
+    /// Seqs decided as fused, from map-fusion's heartbeat (None without map-fusion, and
+    /// while it replays its journal).
     pub measurements_fused: Option<u64>,
-    /// Measurements rejected, from map-fusion's heartbeat.
+    /// Seqs decided as rejected, from map-fusion's heartbeat (None as above).
     pub measurements_rejected: Option<u64>,
+    /// All of map-fusion's measurement figures (None without a heartbeat from it).
+    pub measurements: Option<MeasurementStatus>,
 }
 
 fn fmt_ms(v: Option<u64>) -> String {
@@ -321,9 +372,17 @@ impl fmt::Display for StatusReport {
             )?,
             None => writeln!(f, "belief: none")?,
         }
-        match (self.measurements_fused, self.measurements_rejected) {
-            (Some(a), Some(r)) => writeln!(f, "measurements fused {a}, rejected {r}"),
-            _ => writeln!(f, "measurements: no map-fusion heartbeat"),
+        match &self.measurements {
+            Some(m) if m.replaying => {
+                writeln!(f, "measurements: replaying (map-fusion is rebuilding the belief)")
+            }
+            Some(m) => writeln!(
+                f,
+                "measurements fused {}, rejected {} (invalid contents); next seq {}; this map-fusion: \
+                 resends recognised {}, retries asked {} (sequence gaps, resent later), refused {}",
+                m.fused, m.rejected, m.next_seq, m.duplicate, m.retried, m.refused
+            ),
+            None => writeln!(f, "measurements: no map-fusion heartbeat"),
         }
     }
 }
@@ -414,7 +473,12 @@ pub fn read_status_with(domain: &str, timeout: Duration) -> Result<StatusReport,
     }
     let count = (status.count as usize).min(status.processes.len());
     let processes: Vec<ProcessStatus> = status.processes[..count].iter().map(process_from_wire).collect();
-    let fusion = processes.iter().find(|p| p.name == "map-fusion").and_then(|p| p.heartbeat);
+    let measurements = processes
+        .iter()
+        .find(|p| p.name == "map-fusion")
+        .and_then(|p| p.heartbeat.as_ref())
+        .map(MeasurementStatus::from_heartbeat);
+    let known = measurements.filter(|m| !m.replaying);
     let belief = read_belief(&node, timeout)?;
     Ok(StatusReport {
         domain: domain.into(),
@@ -425,8 +489,9 @@ pub fn read_status_with(domain: &str, timeout: Duration) -> Result<StatusReport,
         total_restarts: status.total_restarts,
         processes,
         belief,
-        measurements_fused: fusion.map(|h| h.measurements_fused),
-        measurements_rejected: fusion.map(|h| h.measurements_rejected),
+        measurements_fused: known.map(|m| m.fused),
+        measurements_rejected: known.map(|m| m.rejected),
+        measurements,
     })
 }
 
