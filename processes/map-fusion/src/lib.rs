@@ -262,6 +262,8 @@ pub struct Fusion {
     duplicate: u64,
     refused: u64,
     failure: Option<String>,
+    /// No snapshot before this many decisions (set after a failed one).
+    snapshot_retry_at: u64,
 }
 
 impl core::fmt::Debug for Fusion {
@@ -309,6 +311,7 @@ impl Fusion {
             duplicate: 0,
             refused: 0,
             failure: None,
+            snapshot_retry_at: 0,
             setup,
         };
         Ok((fusion, recovery))
@@ -472,9 +475,26 @@ impl Fusion {
         }
     }
 
+    /// Whether a journal snapshot is due (`snapshot_every` records since the last one; after
+    /// a failed snapshot, not before `snapshot_every` more decisions).
+    pub fn snapshot_due(&self) -> bool {
+        self.journal.records_since_snapshot() >= self.journal.options().snapshot_every
+            && self.last_decided() >= self.snapshot_retry_at
+    }
+
     /// Writes a journal snapshot if one is due (see [`Journal::maybe_snapshot`]). A failure
-    /// loses nothing (the log still holds every record).
+    /// loses nothing (the log still holds every record); the next try waits for
+    /// `snapshot_every` more decisions.
     pub fn maybe_snapshot(&mut self) -> Result<bool, JournalError> {
-        self.journal.maybe_snapshot(&self.belief).map(|s| s.is_some())
+        if !self.snapshot_due() {
+            return Ok(false);
+        }
+        match self.journal.maybe_snapshot(&self.belief) {
+            Ok(s) => Ok(s.is_some()),
+            Err(e) => {
+                self.snapshot_retry_at = self.last_decided() + self.journal.options().snapshot_every;
+                Err(e)
+            }
+        }
     }
 }

@@ -12,8 +12,10 @@
 //! * a copter plan that continues the rover-copter iteration is answered with the predicted
 //!   belief (the current belief with the plan's predictive update), flagged as predicted.
 //!
-//! Each wake-up handles at most [`MAX_PER_CYCLE`] measurements and asks the harness to come
-//! back at once for the rest, so the heartbeat goes out on time however long the queue.
+//! A wake-up handles measurements until it has worked [`CYCLE_BUDGET`] or handled
+//! [`MAX_PER_CYCLE`], and a journal snapshot takes a wake-up of its own; then it asks the
+//! harness to come back at once for the rest. So the heartbeat goes out between any two
+//! measurements once a budget is spent, however long the queue and however slow the disk.
 //! Every buffer is allocated before the loop starts; the loop allocates nothing of its own.
 
 use std::process::ExitCode;
@@ -34,9 +36,13 @@ wtm_runtime::install_counting_allocator!();
 
 const NAME: &str = "map-fusion";
 
-/// Measurements handled per wake-up (each is a journal write with `fdatasync`, a fusion and a
-/// belief publish: a few milliseconds); more waiting means another cycle at once.
+/// Most measurements handled per wake-up (each is a journal write with `fdatasync`, a fusion
+/// and a belief publish: a few milliseconds); more waiting means another cycle at once.
 const MAX_PER_CYCLE: usize = 8;
+
+/// A wake-up takes no further measurement once it has worked this long (a loaded disk can
+/// make one `fdatasync` take hundreds of milliseconds).
+const CYCLE_BUDGET: std::time::Duration = std::time::Duration::from_millis(50);
 
 fn main() -> ExitCode {
     wtm_runtime::process_main(NAME, run)
@@ -159,10 +165,23 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 &plan_sub,
             ]);
         }
+        // A snapshot due takes this wake-up of its own.
+        let cycle_start = std::time::Instant::now();
+        if f.snapshot_due() {
+            if let Err(e) = f.maybe_snapshot() {
+                wtm_log!(NAME, "snapshot failed (the log still holds every record): {e}");
+            }
+            return Flow::Pending;
+        }
         // Samples can arrive without a notification (a sample sent while a restarted peer was
         // still connecting), so every wake-up, the heartbeat's too, looks at both inputs.
         let mut handled = 0;
+        let mut more = false;
         while handled < MAX_PER_CYCLE {
+            if handled > 0 && (cycle_start.elapsed() >= CYCLE_BUDGET || f.snapshot_due()) {
+                more = true;
+                break;
+            }
             let Ok(Some(sample)) = measurement_sub.receive() else { break };
             handled += 1;
             cycle.set_state(process_state::BUSY);
@@ -176,11 +195,6 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     wtm_log!(NAME, "cannot publish belief {seq}: {e}");
                 }
                 let _ = belief_notify.notify();
-            }
-            if answer.decided
-                && let Err(e) = f.maybe_snapshot()
-            {
-                wtm_log!(NAME, "snapshot failed (the log still holds every record): {e}");
             }
             if answer.status == AckStatus::Rejected {
                 let position = answer.position.map(|p| format!(", reading {p}")).unwrap_or_default();
@@ -245,7 +259,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             }
         }
         cycle.set_state(process_state::IDLE);
-        if handled == MAX_PER_CYCLE && measurement_sub.has_samples().unwrap_or(false) {
+        let waiting = measurement_sub.has_samples().unwrap_or(false);
+        if f.snapshot_due() || ((more || handled == MAX_PER_CYCLE) && waiting) {
             Flow::Pending
         } else {
             Flow::Continue

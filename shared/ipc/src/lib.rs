@@ -447,12 +447,32 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
     Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed, stale_node_files_removed })
 }
 
+/// Whether `file` (a name in a node's tag directory) is a tag file of the domain with file
+/// prefix `prefix`: `<prefix>node.details`, `<prefix><hex>.service_tag` or
+/// `<prefix><digits>.port_tag`. Exact, so a domain whose name extends this one's (`a` and
+/// `a_b`) is not matched.
+fn is_tag_file_of(file: &str, prefix: &str) -> bool {
+    let Some(rest) = file.strip_prefix(prefix) else {
+        return false;
+    };
+    if rest == "node.details" {
+        return true;
+    }
+    let stem_is = |suffix: &str, ok: fn(u8) -> bool| {
+        rest.strip_suffix(suffix).is_some_and(|stem| !stem.is_empty() && stem.bytes().all(ok))
+    };
+    stem_is(".service_tag", |b| b.is_ascii_hexdigit()) || stem_is(".port_tag", |b| b.is_ascii_digit())
+}
+
 /// Step 4 of [`remove_domain_resources`] (only called with no live node left): in
 /// iceoryx2's node directory, removes the domain's node-monitor files (`<prefix><node
-/// id>.node_monitor*`) and, for each such node id, the directory `<node id>/` if every file
-/// in it carries the domain's prefix (the directory name has none, so a directory holding
-/// another domain's file is left alone). Returns the files removed. Errors (a file gone
-/// meanwhile, no such directory) only mean less removed.
+/// id>.node_monitor*`) and every node directory `<node id>/` all of whose files are the
+/// domain's tag files (the directory name has no prefix, so a directory holding another
+/// domain's file is left alone). A node killed while it was being created can leave either
+/// part without the other: monitor files and a directory without `node.details`, or a
+/// directory with `node.details` and no monitor file (which `Node::list` does not see at
+/// all). Returns the files removed. Errors (a file gone meanwhile, no such directory) only
+/// mean less removed.
 fn remove_stale_node_files(config: &Config) -> usize {
     let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
     let prefix = config.global.prefix.to_string();
@@ -461,9 +481,15 @@ fn remove_stale_node_files(config: &Config) -> usize {
         return 0;
     };
     let mut removed = 0;
-    let mut ids = Vec::new();
+    let mut node_dirs = Vec::new();
     for e in entries.flatten() {
         let name = e.file_name().to_string_lossy().into_owned();
+        if e.path().is_dir() {
+            if !name.is_empty() && name.bytes().all(|b| b.is_ascii_digit()) {
+                node_dirs.push(e.path());
+            }
+            continue;
+        }
         let Some(rest) = name.strip_prefix(&prefix) else { continue };
         let Some((id, _)) = rest.split_once(&suffix) else { continue };
         if id.is_empty() || !id.bytes().all(|b| b.is_ascii_digit()) {
@@ -472,15 +498,14 @@ fn remove_stale_node_files(config: &Config) -> usize {
         if std::fs::remove_file(e.path()).is_ok() {
             removed += 1;
         }
-        ids.push(id.to_string());
     }
-    ids.sort();
-    ids.dedup();
-    for id in ids {
-        let node_dir = dir.join(&id);
+    for node_dir in node_dirs {
         let Ok(files) = std::fs::read_dir(&node_dir) else { continue };
         let files: Vec<_> = files.flatten().collect();
-        if files.iter().all(|f| f.file_name().to_string_lossy().starts_with(&prefix) && f.path().is_file()) {
+        let ours = files
+            .iter()
+            .all(|f| f.path().is_file() && is_tag_file_of(&f.file_name().to_string_lossy(), &prefix));
+        if !files.is_empty() && ours {
             for f in &files {
                 if std::fs::remove_file(f.path()).is_ok() {
                     removed += 1;
@@ -556,7 +581,19 @@ pub fn restrict_global_mgmt(config: &Config) -> Result<usize, IpcError> {
 
 #[cfg(test)]
 mod global_mgmt_name_tests {
-    use super::is_global_mgmt_of;
+    use super::{is_global_mgmt_of, is_tag_file_of};
+
+    #[test]
+    fn matches_only_this_domains_tag_files() {
+        assert!(is_tag_file_of("d_1_node.details", "d_1_"));
+        assert!(is_tag_file_of("d_1_9bf92c2b992ee0d44e8f903579ec69f1d6629699.service_tag", "d_1_"));
+        assert!(is_tag_file_of("d_1_1234567.port_tag", "d_1_"));
+        // Another domain whose name extends this one's.
+        assert!(!is_tag_file_of("d_1_x_node.details", "d_1_"));
+        assert!(!is_tag_file_of("d_1_x_1234.port_tag", "d_1_"));
+        assert!(!is_tag_file_of("d_2_node.details", "d_1_"));
+        assert!(!is_tag_file_of("d_1_.port_tag", "d_1_"));
+    }
 
     #[test]
     fn matches_only_this_domains_segment() {

@@ -124,3 +124,32 @@ fn half_created_node_files_are_removed() {
     assert!(common::domain_files(&other_prefix).is_empty());
     assert!(!dir.join(&other_id).exists(), "the other node's tag directory is gone");
 }
+
+/// The other half: a node killed after it wrote its details into its directory but before
+/// its monitor files existed leaves the directory alone (`Node::list` does not see it); it is
+/// removed too, and a directory with another domain's file in it is not.
+#[test]
+fn a_node_directory_without_monitor_files_is_removed() {
+    let domain = unique_domain_name();
+    let config = config_for_domain(&domain).expect("config");
+    let dir = std::path::PathBuf::from(config.global.node_dir().to_string());
+    std::fs::create_dir_all(&dir).expect("node dir");
+    let prefix = format!("{domain}_");
+    let nanos =
+        std::time::SystemTime::now().duration_since(std::time::UNIX_EPOCH).map_or(0, |d| d.as_nanos());
+    let (ours, mixed) = (
+        format!("7{:010}{nanos:020}", std::process::id()),
+        format!("6{:010}{nanos:020}", std::process::id()),
+    );
+    for id in [&ours, &mixed] {
+        std::fs::create_dir_all(dir.join(id)).expect("tag dir");
+        std::fs::write(dir.join(id).join(format!("{prefix}node.details")), b"details").expect("details");
+    }
+    let foreign = dir.join(&mixed).join(format!("{prefix}x_node.details"));
+    std::fs::write(&foreign, b"another domain's").expect("foreign");
+    let cleanup = remove_domain_resources(&config).expect("no live node");
+    assert!(cleanup.stale_node_files_removed >= 1, "{cleanup:?}");
+    assert!(!dir.join(&ours).exists(), "the orphan directory is gone");
+    assert!(foreign.exists(), "a directory holding another domain's file is left alone");
+    let _ = std::fs::remove_dir_all(dir.join(&mixed));
+}

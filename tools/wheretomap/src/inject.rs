@@ -207,7 +207,8 @@ pub struct SendWindow {
     /// The seq everything unanswered was last resent from (after a READY or a gap answer):
     /// gap answers naming it again answer sends that were ahead of that resend.
     resent_from: Option<u64>,
-    /// A send reached no map-fusion, or it announced a journal failure: hold until READY.
+    /// A send reached no map-fusion, or it announced a journal failure: hold (send nothing
+    /// but queries) until READY.
     holding: bool,
     last_probe: Option<Instant>,
     resends: u64,
@@ -302,7 +303,8 @@ impl SendWindow {
         self.next_new
     }
 
-    /// Sends beyond the first of each measurement.
+    /// Deliveries beyond the first of each measurement (a send that reached no subscriber is
+    /// not one).
     pub fn resends(&self) -> u64 {
         self.resends
     }
@@ -350,14 +352,15 @@ impl SendWindow {
 
     fn in_flight(&self) -> usize {
         (self.first_open..self.next_new)
-            .filter(|&k| self.outcome[k].is_none() && !self.queue.contains(&k))
+            .filter(|&k| self.outcome[k].is_none() && !self.queue.contains(&k) && self.sends[k] > 0)
             .count()
     }
 
     /// The measurement to send now, if any: the first queued resend, else (when `new_allowed`,
     /// the stream's pacing) the next new one, as long as fewer than the window are unanswered.
-    /// While holding (no map-fusion), only a probe every [`PROBE_INTERVAL`].
-    pub fn next_send(&mut self, now: Instant, new_allowed: bool) -> Option<usize> {
+    /// Nothing while holding: then [`SendWindow::wants_probe`] says when to ask (a seq-0 query)
+    /// whether a map-fusion is there.
+    pub fn next_send(&mut self, new_allowed: bool) -> Option<usize> {
         while let Some(&k) = self.queue.first() {
             if self.outcome[k].is_some() {
                 self.queue.remove(&k);
@@ -365,13 +368,7 @@ impl SendWindow {
                 break;
             }
         }
-        if self.holding {
-            let due = self.last_probe.is_none_or(|t| now.duration_since(t) >= PROBE_INTERVAL);
-            let first =
-                self.queue.first().copied().or_else(|| (self.next_new < self.len).then_some(self.next_new));
-            return if due { first } else { None };
-        }
-        if self.in_flight() >= self.window {
+        if self.holding || self.in_flight() >= self.window {
             return None;
         }
         if let Some(&k) = self.queue.first() {
@@ -380,24 +377,35 @@ impl SendWindow {
         (new_allowed && self.next_new < self.len).then_some(self.next_new)
     }
 
-    /// Records that measurement `k` was sent and reached `reached` subscribers.
+    /// While holding, whether to send a query (seq 0) now: every [`PROBE_INTERVAL`]. A
+    /// map-fusion that gets it answers READY, which ends the hold.
+    pub fn wants_probe(&self, now: Instant) -> bool {
+        self.holding && self.last_probe.is_none_or(|t| now.duration_since(t) >= PROBE_INTERVAL)
+    }
+
+    /// Records that a query was sent.
+    pub fn on_probe_sent(&mut self, now: Instant) {
+        self.last_probe = Some(now);
+    }
+
+    /// Records that measurement `k` was sent and reached `reached` subscribers. A send that
+    /// reached none went nowhere: it is not counted, and the stream holds (no measurement goes
+    /// out) until a map-fusion announces itself.
     pub fn on_sent(&mut self, k: usize, reached: usize, now: Instant) {
-        self.sent_at[k] = Some(now);
-        self.sends[k] += 1;
-        if self.sends[k] > 1 {
-            self.resends += 1;
-        }
         if k == self.next_new {
             self.next_new += 1;
         }
         self.queue.remove(&k);
         if reached == 0 {
-            // It went nowhere: no map-fusion is connected. Keep it for when one is.
             self.holding = true;
             self.last_probe = Some(now);
             self.queue.insert(k);
-        } else {
-            self.holding = false;
+            return;
+        }
+        self.sent_at[k] = Some(now);
+        self.sends[k] += 1;
+        if self.sends[k] > 1 {
+            self.resends += 1;
         }
     }
 
@@ -409,7 +417,9 @@ impl SendWindow {
                 self.queue.insert(k);
             }
         }
-        self.resent_from = Some(self.seq_of(from));
+        if from < self.len {
+            self.resent_from = Some(self.seq_of(from));
+        }
     }
 
     fn advance(&mut self) {
@@ -655,6 +665,17 @@ impl Injector {
         Ok(reached)
     }
 
+    /// Sends a query (a measurement with seq 0; only its version is read).
+    fn send_query(&self) -> Result<usize, InjectError> {
+        let mut sample = wtm_ipc::loan_zeroed(&self.publisher)?;
+        let q = sample.payload_mut();
+        q.version = CopterMeasurement::VERSION;
+        q.seq = 0;
+        let reached = sample.send().map_err(|e| wtm_ipc::IpcError::Send { source: e })?;
+        self.notifier.notify().map_err(|source| wtm_ipc::IpcError::Notify { source })?;
+        Ok(reached)
+    }
+
     /// Asks map-fusion which seq it expects next (a seq-0 query, answered READY), waiting up
     /// to `timeout`; any READY counts (a map-fusion that just started sends one unasked).
     pub fn query_next_seq(&mut self, timeout: Duration) -> Result<u64, InjectError> {
@@ -676,12 +697,7 @@ impl Injector {
                 ));
             }
             if last_query.is_none_or(|t| now.duration_since(t) >= PROBE_INTERVAL) {
-                let mut sample = wtm_ipc::loan_zeroed(&self.publisher)?;
-                let q = sample.payload_mut();
-                q.version = CopterMeasurement::VERSION;
-                q.seq = 0;
-                sample.send().map_err(|e| wtm_ipc::IpcError::Send { source: e })?;
-                self.notifier.notify().map_err(|source| wtm_ipc::IpcError::Notify { source })?;
+                self.send_query()?;
                 last_query = Some(now);
             }
             let _ = self.ack_listener.timed_wait(|_| {}, Duration::from_millis(20));
@@ -743,11 +759,15 @@ impl Injector {
                 });
             }
             window.on_tick(now, resend_after);
+            if window.wants_probe(now) {
+                self.send_query()?;
+                window.on_probe_sent(now);
+            }
             let scheduled = |k: usize| started + interval.saturating_mul(k.saturating_sub(resumed_at) as u32);
             loop {
                 let now = Instant::now();
                 let new_allowed = window.next_new() < requests.len() && now >= scheduled(window.next_new());
-                let Some(k) = window.next_send(now, new_allowed) else { break };
+                let Some(k) = window.next_send(new_allowed) else { break };
                 let reached = self.send_one(setup, &requests[k], seed)?;
                 window.on_sent(k, reached, Instant::now());
                 if reached == 0 {
@@ -1025,7 +1045,7 @@ mod tests {
     /// Sends whatever the window allows now, each reaching one subscriber; returns the seqs.
     fn pump(w: &mut SendWindow, now: Instant) -> Vec<u64> {
         let mut sent = Vec::new();
-        while let Some(k) = w.next_send(now, true) {
+        while let Some(k) = w.next_send(true) {
             w.on_sent(k, 1, now);
             sent.push(w.seq_of(k));
         }
@@ -1053,11 +1073,12 @@ mod tests {
         let mut w = SendWindow::new(1, 10, 4);
         assert_eq!(pump(&mut w, now), [1, 2, 3, 4]);
         w.on_ack(&ack(AckStatus::Fused, 1, AckReason::Ok, 2)).expect("ack");
-        // map-fusion dies with 2..=4 unanswered: the window is full, nothing more goes out.
+        assert_eq!(pump(&mut w, now), [5]);
+        // map-fusion dies with 2..=5 unanswered: the window is full, nothing more goes out.
         assert!(pump(&mut w, now).is_empty());
         w.on_ack(&ack(AckStatus::Ready, 0, AckReason::Ok, 2)).expect("ready");
         assert_eq!(pump(&mut w, now), [2, 3, 4, 5]);
-        assert_eq!(w.resends(), 3);
+        assert_eq!(w.resends(), 4);
         // A gap answer for something its predecessor's leftovers (none here) or our sends
         // before the READY caused, naming the seq just resent from: nothing more.
         w.on_ack(&ack(AckStatus::Retry, 3, AckReason::SeqGap, 2)).expect("old gap");
@@ -1067,7 +1088,7 @@ mod tests {
             w.on_ack(&ack(AckStatus::Fused, s, AckReason::Ok, s + 1)).expect("ack");
         }
         assert_eq!(pump(&mut w, now), [6, 7, 8, 9]);
-        assert_eq!(w.resends(), 3);
+        assert_eq!(w.resends(), 4);
     }
 
     /// Gap answers: the first one resends from the missing seq; the others, for sends that
@@ -1093,23 +1114,34 @@ mod tests {
         assert_eq!(pump(&mut w, now), [9, 10]);
     }
 
-    /// A send that reaches no map-fusion holds the stream (no sends into the void), probes
-    /// every PROBE_INTERVAL, and READY resumes it.
+    /// A send that reaches no map-fusion holds the stream (no sends into the void, and that
+    /// send is not counted), asks with a query every PROBE_INTERVAL, and READY resumes it with
+    /// what is unanswered, in order.
     #[test]
     fn no_map_fusion_holds_the_stream() {
         let t0 = Instant::now();
-        let mut w = SendWindow::new(1, 10, 4);
-        let k = w.next_send(t0, true).expect("first");
+        let mut w = SendWindow::new(1, 10, 3);
+        let first_two: Vec<u64> = (0..2)
+            .map(|_| {
+                let k = w.next_send(true).expect("a send");
+                w.on_sent(k, 1, t0);
+                w.seq_of(k)
+            })
+            .collect();
+        assert_eq!(first_two, [1, 2]);
+        let k = w.next_send(true).expect("third");
         w.on_sent(k, 0, t0);
         assert!(w.holding());
-        assert_eq!(w.next_send(t0 + Duration::from_millis(50), true), None);
-        let probe = w.next_send(t0 + PROBE_INTERVAL, true).expect("a probe");
-        assert_eq!(w.seq_of(probe), 1);
-        w.on_sent(probe, 1, t0 + PROBE_INTERVAL);
+        assert_eq!(w.next_send(true), None, "nothing while holding");
+        assert!(!w.wants_probe(t0 + Duration::from_millis(50)));
+        assert!(w.wants_probe(t0 + PROBE_INTERVAL));
+        w.on_probe_sent(t0 + PROBE_INTERVAL);
+        assert!(!w.wants_probe(t0 + PROBE_INTERVAL));
+        // 1 and 2 went to the map-fusion that died; its successor announces itself.
+        w.on_ack(&ack(AckStatus::Ready, 0, AckReason::Ok, 1)).expect("ready");
         assert!(!w.holding());
-        w.on_ack(&ack(AckStatus::Fused, 1, AckReason::Ok, 2)).expect("ack");
-        assert_eq!(pump(&mut w, t0 + PROBE_INTERVAL), [2, 3, 4, 5]);
-        assert_eq!(w.resends(), 1);
+        assert_eq!(pump(&mut w, t0 + PROBE_INTERVAL), [1, 2, 3]);
+        assert_eq!(w.resends(), 2, "1 and 2 again; 3 reached nobody before");
     }
 
     #[test]

@@ -1,204 +1,125 @@
-//! Chaos: a few hundred seeded measurements are streamed into the set while random processes
-//! of it are killed (SIGKILL) many times at random moments. Afterwards the fused belief's
-//! fingerprint and the rover path on it equal those of a fault-free run with the same
-//! measurements: nothing was lost, nothing applied twice, nothing corrupted.
+//! Chaos: 500 seeded measurements are streamed into the set while its processes are killed
+//! (SIGKILL) more than 100 times at random moments. Afterwards the fused belief's
+//! fingerprint and the rover path on it equal those of a fault-free run of the same stream
+//! (nothing lost, nothing applied twice, nothing corrupted), the injector needed fewer than 3
+//! resends per kill, no process was killed as hung, and the stream's time against the
+//! fault-free one is printed (bounded only generously: the target, 2x, is for the 2-core
+//! machine without other load).
 
 mod common;
+mod stream_common;
 mod supervisor_common;
 
-use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
 use rand::{Rng, SeedableRng};
-use wheretomap::supervisor::{StatusReport, domain_shm_files, read_status_with};
-use wtm_ipc::{ROVER_PATH, RoverPath};
+use stream_common::*;
+use wheretomap::supervisor::domain_shm_files;
 
-const MEASUREMENTS: usize = 240;
+const MEASUREMENTS: u64 = 500;
+const RATE_HZ: u64 = 25;
+const KILLS: usize = 110;
 
 struct Outcome {
     fingerprint: String,
     path: Vec<u32>,
     restarts: u64,
     kills: usize,
-    resends: String,
-}
-
-/// Records every rover path planned on a fused belief, from a thread that polls the rover
-/// path service (its buffer is small: a reader that looks only at the end would miss it).
-/// Rover paths planned on fused beliefs: (belief seq, cells).
-type SeenPaths = std::sync::Arc<std::sync::Mutex<Vec<(u64, Vec<u32>)>>>;
-
-struct PathWatcher {
-    paths: SeenPaths,
-    stop: std::sync::Arc<std::sync::atomic::AtomicBool>,
-    thread: Option<std::thread::JoinHandle<()>>,
-}
-
-impl PathWatcher {
-    fn start(domain: &str) -> Self {
-        let paths = std::sync::Arc::new(std::sync::Mutex::new(Vec::new()));
-        let stop = std::sync::Arc::new(std::sync::atomic::AtomicBool::new(false));
-        let (p, s, d) = (paths.clone(), stop.clone(), domain.to_string());
-        let (ready_tx, ready_rx) = std::sync::mpsc::channel();
-        let thread = std::thread::spawn(move || {
-            let config = wtm_ipc::config_for_domain(&d).expect("domain");
-            let node = wtm_ipc::create_node(
-                &config,
-                "chaos-reader",
-                iceoryx2::prelude::SignalHandlingMode::Disabled,
-            )
-            .expect("node");
-            let service = wtm_ipc::open_service::<RoverPath>(&node, &ROVER_PATH).expect("service");
-            let sub = wtm_ipc::create_subscriber(&service, &ROVER_PATH).expect("subscriber");
-            let _ = ready_tx.send(());
-            while !s.load(std::sync::atomic::Ordering::Relaxed) {
-                while let Ok(Some(sample)) = sub.receive() {
-                    let r: &RoverPath = sample.payload();
-                    if let (0, Ok(mut v)) = (r.predicted, p.lock()) {
-                        v.push((r.belief_seq, r.path().to_vec()));
-                    }
-                }
-                std::thread::sleep(Duration::from_millis(2));
-            }
-        });
-        let _ = ready_rx.recv_timeout(Duration::from_secs(10));
-        Self { paths, stop, thread: Some(thread) }
-    }
-
-    /// The last path planned on fused belief `seq`.
-    fn find(&self, seq: u64) -> Option<Vec<u32>> {
-        self.paths.lock().ok()?.iter().rev().find(|(s, _)| *s == seq).map(|(_, p)| p.clone())
-    }
-
-    fn stop(mut self) {
-        self.stop.store(true, std::sync::atomic::Ordering::Relaxed);
-        if let Some(t) = self.thread.take() {
-            let _ = t.join();
-        }
-    }
-}
-
-fn status(domain: &str) -> Option<StatusReport> {
-    read_status_with(domain, Duration::from_secs(1)).ok()
-}
-
-/// The newest fused belief `(seq, last measurement, fingerprint, restarts)` while every
-/// process is running.
-fn settled(domain: &str) -> Option<(u64, u64, String, u64)> {
-    let s = status(domain)?;
-    let b = s.belief.as_ref().filter(|b| !b.predicted)?;
-    s.processes
-        .iter()
-        .all(|p| p.state.as_str() == "running")
-        .then(|| (b.seq, b.source_measurement_seq, b.fingerprint.clone(), s.total_restarts))
+    map_fusion_kills: usize,
+    resends: u64,
+    stream: Duration,
+    missed: Vec<String>,
 }
 
 fn run(tag: &str, kills: bool) -> Outcome {
-    ensure_process_binaries();
-    let domain = domain(tag);
-    let mut child = Command::new(wheretomap())
-        .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
-        .stdout(Stdio::null())
-        .stderr(Stdio::piped())
-        .spawn()
-        .expect("launch --serve");
-    let lines = lines_of(child.stderr.take().expect("stderr piped"));
-    let mut set = Launcher::new(child, &domain);
-    // `launch --serve` runs the mission day first (its images are fused), then serves. The
-    // stream starts only once the day is over: the day waits for rover-nav's path on the
-    // belief its own images made, and a process killed before planning on it comes back
-    // planning on a newer one (of the stream), so a day still running when the stream started
-    // waited until the final SIGTERM and failed there.
-    let mut log = Vec::new();
-    let served = wait_line(&lines, "serving in domain", Duration::from_secs(60), &mut log, || {});
-    assert!(served, "the mission day did not finish:\n{}", log.join("\n"));
-    let until = Instant::now() + Duration::from_secs(60);
-    let already = loop {
-        if let Some((_, fused, _, _)) = settled(&domain).filter(|s| s.1 > 0) {
-            break fused;
-        }
-        assert!(Instant::now() < until, "the set did not start");
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let last = already + MEASUREMENTS as u64;
-    let watcher = PathWatcher::start(&domain);
-    let injector = Command::new(wheretomap())
-        .args(["inject", "--domain", &domain, "--scenario", &small(), "--count", &MEASUREMENTS.to_string()])
-        .args(["--rate", "60", "--inject-seed", "5", "--timeout", "240"])
-        .stdout(Stdio::piped())
-        .stderr(Stdio::inherit())
-        .spawn()
-        .expect("inject");
-    let mut killed = 0;
+    let set = Set::start(tag, tolerant_restarts);
+    let first = set.status().and_then(|s| s.measurements.map(|m| m.next_seq)).expect("next seq");
+    assert_eq!(first, 1, "a fresh domain starts at seq 1");
+    let paths = PathWatch::start(set.domain());
+    let started = Instant::now();
+    let mut injector = inject_command(
+        set.domain(),
+        &[
+            "--scenario",
+            &common::small(),
+            "--count",
+            &MEASUREMENTS.to_string(),
+            "--rate",
+            &RATE_HZ.to_string(),
+        ],
+    )
+    .args(["--inject-seed", "5", "--timeout", "120"])
+    .spawn()
+    .expect("inject");
+    let (mut killed, mut map_fusion_kills) = (0, 0);
     if kills {
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(11);
         let names = ["map-fusion", "rover-nav", "copter-sched"];
-        for _ in 0..16 {
-            std::thread::sleep(Duration::from_millis(rng.random_range(150..700)));
-            let victim = names[rng.random_range(0..names.len())];
-            if let Some(pid) = status(&domain)
-                .and_then(|s| s.processes.iter().find(|p| p.name == victim).and_then(|p| p.pid))
-            {
+        // The instance killed last of each: the supervisor may list it as running until it
+        // reaps it, and killing it again is not another kill.
+        let mut last = [0u32; 3];
+        while killed < KILLS && injector.try_wait().expect("wait").is_none() {
+            std::thread::sleep(Duration::from_millis(rng.random_range(60..200)));
+            let v = rng.random_range(0..names.len());
+            let victim = names[v];
+            if let Some(pid) = set.pid(victim).filter(|&p| p != last[v]) {
+                last[v] = pid;
                 // SAFETY: kill(2) of a process of our own set.
                 unsafe { libc::kill(pid as i32, libc::SIGKILL) };
                 killed += 1;
+                map_fusion_kills += usize::from(victim == "map-fusion");
             }
         }
     }
     let out = injector.wait_with_output().expect("inject ends");
-    let inject_text = String::from_utf8_lossy(&out.stdout).to_string();
-    assert!(out.status.success(), "inject failed: {inject_text}");
-    assert!(inject_text.contains(&format!("accepted {MEASUREMENTS} ")), "{inject_text}");
-
-    // Wait for the fused belief with every measurement, and rover-nav's path on it.
-    let until = Instant::now() + Duration::from_secs(120);
-    let (fingerprint, seq, restarts) = loop {
-        if let Some((seq, _, fingerprint, restarts)) = settled(&domain).filter(|s| s.1 == last) {
-            break (fingerprint, seq, restarts);
-        }
-        assert!(
-            Instant::now() < until,
-            "the set never fused all {last} measurements; status: {}",
-            status(&domain).map_or("unavailable".to_string(), |s| s.to_string())
-        );
-        std::thread::sleep(Duration::from_millis(100));
-    };
-    let until = Instant::now() + Duration::from_secs(120);
-    let path = loop {
-        if let Some(p) = watcher.find(seq) {
-            break p;
-        }
-        assert!(
-            Instant::now() < until,
-            "no rover path on the final belief {seq}; paths seen on fused beliefs {:?}",
-            watcher.paths.lock().map(|v| v.iter().map(|(s, _)| *s).collect::<Vec<_>>()).unwrap_or_default()
-        );
-        std::thread::sleep(Duration::from_millis(50));
-    };
-    watcher.stop();
-    assert!(set.stop(), "the launcher did not exit 0 on SIGTERM");
-    assert!(domain_shm_files(&domain).is_empty());
-    // A process killed while creating its node leaves node files iceoryx2 cannot clean;
-    // the launcher's shutdown removes them (`wtm_ipc::remove_domain_resources`, step 4).
+    let stream = started.elapsed();
+    assert!(out.status.success(), "inject failed: {}", String::from_utf8_lossy(&out.stderr));
+    let (accepted, _, rejected, resends) = inject_figures(&out);
+    assert_eq!((accepted, rejected), (MEASUREMENTS, 0), "{}", String::from_utf8_lossy(&out.stdout));
+    let (seq, fingerprint, restarts) = settle(&set, MEASUREMENTS, Duration::from_secs(120));
+    let path = paths.wait(seq, Duration::from_secs(120));
+    paths.stop();
+    let domain = set.domain().to_string();
+    let events = set.stop();
+    assert!(domain_shm_files(&domain).is_empty(), "shared memory left");
     let left = supervisor_common::domain_files(&format!("{domain}_"));
     assert!(left.is_empty(), "files of the domain left: {left:?}");
-    drop(set); // removes the journal
-    Outcome { fingerprint, path, restarts, kills: killed, resends: inject_text }
+    Outcome {
+        fingerprint,
+        path,
+        restarts,
+        kills: killed,
+        map_fusion_kills,
+        resends,
+        stream,
+        missed: missed_deadlines(&events),
+    }
 }
 
 #[test]
 fn chaos_run_ends_where_the_fault_free_run_does() {
     let clean = run("clean", false);
     let chaos = run("chaos", true);
+    let ratio = chaos.stream.as_secs_f64() / clean.stream.as_secs_f64();
     eprintln!(
-        "chaos: {} kills, {} restarts; injector: {}",
+        "chaos: {} kills ({} of map-fusion), {} restarts, {} resends ({:.2} per kill); stream {:.1} s \
+         against {:.1} s fault-free ({ratio:.2}x); fault-free resends {}",
         chaos.kills,
+        chaos.map_fusion_kills,
         chaos.restarts,
-        chaos.resends.trim()
+        chaos.resends,
+        chaos.resends as f64 / chaos.kills.max(1) as f64,
+        chaos.stream.as_secs_f64(),
+        clean.stream.as_secs_f64(),
+        clean.resends,
     );
     assert_eq!(chaos.fingerprint, clean.fingerprint, "the fused belief differs from the fault-free run");
     assert_eq!(chaos.path, clean.path, "the rover path on the final belief differs");
-    assert!(chaos.kills >= 8, "the test must actually kill processes ({} kills)", chaos.kills);
+    assert!(chaos.kills >= 100, "the test must kill more than 100 times ({} kills)", chaos.kills);
     assert!(chaos.restarts + 1 >= chaos.kills as u64, "every killed process is restarted");
+    assert!(chaos.resends < 3 * chaos.kills as u64, "{} resends for {} kills", chaos.resends, chaos.kills);
+    assert_eq!(clean.resends, 0, "no resend without a fault");
+    assert!(chaos.missed.is_empty() && clean.missed.is_empty(), "killed as hung: {:?}", chaos.missed);
+    // Generous: the target (2x) is for an otherwise idle 2-core machine.
+    assert!(ratio < 4.0, "the chaos stream took {ratio:.2}x the fault-free one");
 }

@@ -213,6 +213,66 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
     let acks = injector.received_acks.len() as u64;
     quiesce(&mut seen, &mut figures, &mut fused_seq);
 
+    let after_work = figures;
+    // Idle: nothing comes or goes for 3 s. Nothing may be allocated or loaned.
+    let observe_for =
+        |d: Duration, seen: &mut Seen, figures: &mut [(u64, u64, u64); 3], fused_seq: &mut u64| {
+            let until = Instant::now() + d;
+            while Instant::now() < until {
+                observe(seen, figures, fused_seq);
+                std::thread::sleep(Duration::from_millis(20));
+            }
+        };
+    let before_idle = figures;
+    observe_for(Duration::from_secs(3), &mut seen, &mut figures, &mut fused_seq);
+    let after_idle = figures;
+    // `wheretomap status`, twice: its node subscribes to map-fusion's belief (and listens to
+    // its event) and goes again. map-fusion sets the connection up at its next heartbeat and
+    // tears it down at the one after the reader left, in idle time: that allocates.
+    let mut per_call = Vec::new();
+    for _ in 0..2 {
+        let before = figures;
+        read_status_with(&domain, Duration::from_secs(2)).expect("status");
+        quiesce(&mut seen, &mut figures, &mut fused_seq);
+        per_call.push(
+            (0..3)
+                .map(|k| (figures[k].0 - before[k].0, figures[k].2 - before[k].2, figures[k].1 - before[k].1))
+                .collect::<Vec<_>>(),
+        );
+    }
+    let before_idle_again = figures;
+    observe_for(Duration::from_secs(3), &mut seen, &mut figures, &mut fused_seq);
+    let idle_delta = |a: &[(u64, u64, u64); 3], b: &[(u64, u64, u64); 3]| -> Vec<(u64, u64, u64)> {
+        (0..3).map(|k| (b[k].0 - a[k].0, b[k].2 - a[k].2, b[k].1 - a[k].1)).collect()
+    };
+    let idle = idle_delta(&before_idle, &after_idle);
+    let idle_again = idle_delta(&before_idle_again, &figures);
+    eprintln!(
+        "(heap, pool, loans) per process [map-fusion, rover-nav, copter-sched]: 3 s idle {idle:?}; \
+         per status call {per_call:?}; 3 s idle after {idle_again:?}"
+    );
+    for (k, name) in ["map-fusion", "rover-nav", "copter-sched"].iter().enumerate() {
+        assert_eq!(idle[k], (0, 0, 0), "{name} allocated or loaned while idle");
+        assert_eq!(idle_again[k], (0, 0, 0), "{name} allocated or loaned while idle after the status calls");
+        for call in &per_call {
+            assert_eq!(call[k].2, 0, "{name} loaned a sample for a status call");
+            if k > 0 {
+                assert_eq!(call[k], (0, 0, 0), "{name}: a status call does not connect to it");
+            }
+        }
+    }
+    // A bounded one-off per reader, not a leak: the figure varies a little from call to call
+    // (iceoryx2 reuses some of what an earlier connection left), and idle time after it is 0.
+    for call in &per_call {
+        assert!(
+            call[0].0 + call[0].1 <= 400,
+            "map-fusion's connection set-up and tear-down for one reader: {:?}",
+            call[0]
+        );
+    }
+    // The working cycles' figures, for the checks below.
+    let figures = after_work;
+
     // The heartbeats as `wheretomap status` reads them (its own node connects now, so this
     // reading is taken after the delta's figures; the belief service has room for its
     // reader once ours are gone).
