@@ -21,9 +21,16 @@ of each cell interleaved (``mean``, ``var``, ``corr_sd``), little-endian IEEE-75
 exactly the bytes of the shared-memory slice on a little-endian machine, so it is hashed
 straight out of shared memory without a copy into Python objects.
 
+With ``--next-seq`` it first asks map-fusion which measurement seq it expects next, as a
+new copter would (docs/ipc-layout.md, "Measurement sequence"): it sends a ``CopterMeasurement``
+with ``seq = 0`` on ``wheretomap/measurements`` and reads the READY answer on
+``wheretomap/measurement_ack``; the JSON then has ``"next_seq"``. ``--describe`` prints the
+client's layouts and QoS as JSON and exits (the Rust tests compare them with the code).
+
 Usage::
 
-    python3 tools/belief_client.py --domain NAME [--timeout 20] [--settle 0.5]
+    python3 tools/belief_client.py --domain NAME [--timeout 20] [--settle 0.5] [--next-seq]
+    python3 tools/belief_client.py --describe
 
 A late subscriber receives a service's history sample only when the publisher next updates
 its connections: map-fusion does so on every heartbeat (100 ms), so the current belief arrives
@@ -127,11 +134,70 @@ class RoverPath(ctypes.Structure):
         return "wheretomap::plan::RoverPath::v2"
 
 
+#: ``wtm_ipc::MAX_CELLS_PER_MEASUREMENT``: capacity of ``CopterMeasurement.cells``.
+MAX_CELLS_PER_MEASUREMENT = 16384
+
+
+class MeasuredCell(ctypes.Structure):
+    """One reading, ``wheretomap::measurement::MeasuredCell::v1`` (12 B, align 4)."""
+
+    _fields_ = [("index", ctypes.c_uint32), ("reading", ctypes.c_float), ("noise_var", ctypes.c_float)]
+
+    @staticmethod
+    def type_name() -> str:
+        return "wheretomap::measurement::MeasuredCell::v1"
+
+
+class CopterMeasurement(ctypes.Structure):
+    """A copter image's readings, ``wheretomap::measurement::CopterMeasurement::v1``
+    (196,648 B, align 8). ``seq = 0`` is a query for the next seq."""
+
+    VERSION = 1
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("camera_id", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("x_m", ctypes.c_float),
+        ("y_m", ctypes.c_float),
+        ("z_m", ctypes.c_float),
+        ("yaw_rad", ctypes.c_float),
+        ("noise_var", ctypes.c_float),
+        ("cell_count", ctypes.c_uint32),
+        ("cells", MeasuredCell * MAX_CELLS_PER_MEASUREMENT),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "wheretomap::measurement::CopterMeasurement::v1"
+
+
+class MeasurementAck(ctypes.Structure):
+    """map-fusion's answer, ``wheretomap::measurement::MeasurementAck::v2`` (32 B, align 8)."""
+
+    VERSION = 2
+    #: ``AckStatus`` READY: map-fusion (re)started or answers a query; ``next_seq`` is current.
+    READY = 5
+    _fields_ = [
+        ("version", ctypes.c_uint32),
+        ("status", ctypes.c_uint32),
+        ("seq", ctypes.c_uint64),
+        ("reason", ctypes.c_uint32),
+        ("_reserved", ctypes.c_uint32),
+        ("next_seq", ctypes.c_uint64),
+    ]
+
+    @staticmethod
+    def type_name() -> str:
+        return "wheretomap::measurement::MeasurementAck::v2"
+
+
 # The compile-time asserts of payload.rs, repeated: a mismatch would only show up as an
 # "incompatible type" error when the service is opened.
 assert ctypes.sizeof(Cell) == 12 and ctypes.alignment(Cell) == 4
 assert ctypes.sizeof(BeliefHeader) == 56 and ctypes.alignment(BeliefHeader) == 8
 assert ctypes.sizeof(RoverPath) == 32864 and ctypes.alignment(RoverPath) == 8
+assert ctypes.sizeof(CopterMeasurement) == 196648 and ctypes.alignment(CopterMeasurement) == 8
+assert ctypes.sizeof(MeasurementAck) == 32 and ctypes.alignment(MeasurementAck) == 8
 assert sys.byteorder == "little", "the fingerprint hashes the raw little-endian f32 bytes"
 
 # ---------------------------------------------------------------------------------------------
@@ -153,6 +219,26 @@ ROVER_PATH = {
     "name": "wheretomap/rover_path",
     "history_size": 1,
     "subscriber_max_buffer_size": 16,
+    "subscriber_max_borrowed_samples": 1,
+    "max_publishers": 2,
+    "max_subscribers": 4,
+    "max_nodes": 16,
+    "enable_safe_overflow": True,
+}
+MEASUREMENTS = {
+    "name": "wheretomap/measurements",
+    "history_size": 0,
+    "subscriber_max_buffer_size": 16,
+    "subscriber_max_borrowed_samples": 1,
+    "max_publishers": 2,
+    "max_subscribers": 2,
+    "max_nodes": 16,
+    "enable_safe_overflow": False,
+}
+MEASUREMENT_ACK = {
+    "name": "wheretomap/measurement_ack",
+    "history_size": 0,
+    "subscriber_max_buffer_size": 64,
     "subscriber_max_borrowed_samples": 1,
     "max_publishers": 2,
     "max_subscribers": 4,
@@ -232,6 +318,63 @@ def wait_for_domain(domain: str, config, deadline: float) -> None:
         time.sleep(0.1)
 
 
+def describe() -> dict:
+    """The client's payload layouts and QoS, for comparison with the Rust code."""
+
+    def layout(t) -> dict:
+        return {
+            "type_name": t.type_name(),
+            "size": ctypes.sizeof(t),
+            "align": ctypes.alignment(t),
+            "fields": [[name, getattr(t, name).offset, getattr(t, name).size] for name, _ in t._fields_],
+        }
+
+    types = [Cell, BeliefHeader, RoverPath, MeasuredCell, CopterMeasurement, MeasurementAck]
+    return {
+        "types": {t.__name__: layout(t) for t in types},
+        "qos": {q["name"]: q for q in (BELIEF, ROVER_PATH, MEASUREMENTS, MEASUREMENT_ACK)},
+        "event_qos": EVENT_QOS,
+    }
+
+
+def ask_next_seq(node, deadline: float) -> int:
+    """Asks map-fusion for the seq it expects next: a ``CopterMeasurement`` with ``seq = 0``
+    (only ``version`` is read), answered READY with ``next_seq``. Zeroes the loaned sample in
+    place (196 KB) rather than building it in Python."""
+    m_service = retry_open(
+        MEASUREMENTS["name"], deadline, lambda: open_pubsub(node, MEASUREMENTS, CopterMeasurement)
+    )
+    a_service = retry_open(
+        MEASUREMENT_ACK["name"], deadline, lambda: open_pubsub(node, MEASUREMENT_ACK, MeasurementAck)
+    )
+    m_event = retry_open(MEASUREMENTS["name"] + " (event)", deadline, lambda: open_event(node, MEASUREMENTS["name"]))
+    acks = a_service.subscriber_builder().create()
+    publisher = m_service.publisher_builder().create()
+    notifier = m_event.notifier_builder().create()
+    last_query = 0.0
+    while True:
+        while (sample := acks.receive()) is not None:
+            ack = sample.payload().contents
+            ready = ack.version == MeasurementAck.VERSION and ack.status == MeasurementAck.READY
+            next_seq = ack.next_seq
+            sample.delete()
+            if ready:
+                return next_seq
+        now = time.monotonic()
+        if now >= deadline:
+            raise ClientError("map-fusion did not answer the next-seq query (READY)")
+        if now - last_query >= 0.2:
+            uninit = publisher.loan_uninit()
+            ctypes.memset(uninit.payload_ptr, 0, ctypes.sizeof(CopterMeasurement))
+            query = CopterMeasurement.from_address(uninit.payload_ptr)
+            query.version = CopterMeasurement.VERSION
+            query.seq = 0
+            uninit.assume_init().send()
+            notifier.notify()
+            last_query = now
+        time.sleep(0.02)
+
+
 def read_belief(sample) -> dict:
     """Checks a belief sample and returns its header fields and fingerprint, read in place."""
     h = sample.user_header().contents
@@ -292,7 +435,7 @@ def read_path(sample) -> dict:
     }
 
 
-def run(domain: str, timeout: float, settle: float, ready: bool) -> dict:
+def run(domain: str, timeout: float, settle: float, ready: bool, next_seq: bool = False) -> dict:
     """Connects, waits for the newest belief and a rover path, returns the JSON object."""
     deadline = time.monotonic() + timeout
     config = config_for_domain(domain)
@@ -304,6 +447,7 @@ def run(domain: str, timeout: float, settle: float, ready: bool) -> dict:
         .config(config)
         .create(iox2.ServiceType.Ipc)
     )
+    asked = {"next_seq": ask_next_seq(node, deadline)} if next_seq else {}
     belief_service = retry_open(
         BELIEF["name"], deadline, lambda: open_pubsub(node, BELIEF, iox2.Slice[Cell], BeliefHeader)
     )
@@ -366,13 +510,13 @@ def run(domain: str, timeout: float, settle: float, ready: bool) -> dict:
 
     for g in guards:
         g.delete()
-    return {"domain": domain, **belief, **path}
+    return {"domain": domain, **asked, **belief, **path}
 
 
 def main(argv: list[str] | None = None) -> int:
     """Command line entry point."""
     parser = argparse.ArgumentParser(description=__doc__.split("\n\n")[0])
-    parser.add_argument("--domain", required=True, help="iceoryx2 domain of the running set")
+    parser.add_argument("--domain", help="iceoryx2 domain of the running set")
     parser.add_argument("--timeout", type=float, default=20.0, help="longest wait, seconds (default 20)")
     parser.add_argument(
         "--settle",
@@ -381,11 +525,18 @@ def main(argv: list[str] | None = None) -> int:
         help="report once nothing new arrived for this long, seconds (default 0.5)",
     )
     parser.add_argument("--ready", action="store_true", help="print 'ready' on stderr once subscribed")
+    parser.add_argument("--next-seq", action="store_true", help="first ask map-fusion for the next measurement seq")
+    parser.add_argument("--describe", action="store_true", help="print the layouts and QoS as JSON and exit")
     args = parser.parse_args(argv)
+    if args.describe:
+        print(json.dumps(describe()))
+        return 0
+    if args.domain is None:
+        parser.error("--domain is required")
     if not (args.timeout > 0 and args.settle >= 0):
         parser.error("--timeout must be > 0 and --settle >= 0")
     try:
-        out = run(args.domain, args.timeout, args.settle, args.ready)
+        out = run(args.domain, args.timeout, args.settle, args.ready, args.next_seq)
     except ClientError as e:
         print(f"belief_client: {e}", file=sys.stderr)
         return 1

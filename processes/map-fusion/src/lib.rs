@@ -24,7 +24,8 @@
 //!
 //! A journal that fails to make a decision durable answers RETRY `NOT_DURABLE` and marks the
 //! state failed ([`Fusion::failure`]): the process must exit and restart (recovery then
-//! rebuilds everything that was made durable).
+//! rebuilds everything that was made durable). [`Fusion::handle_deferred`] and
+//! [`Fusion::commit`] decide a group of measurements with one `fdatasync`.
 
 #![deny(missing_docs)]
 
@@ -214,6 +215,10 @@ impl Answer {
     pub fn fused(&self) -> bool {
         self.status == AckStatus::Fused
     }
+    /// The answer to a measurement whose decision could not be made durable.
+    pub fn not_durable() -> Self {
+        Self::new(AckStatus::Retry, AckReason::NotDurable)
+    }
 }
 
 /// Why map-fusion's state could not be opened.
@@ -384,12 +389,25 @@ impl Fusion {
     fn not_durable(&mut self, e: JournalError) -> Answer {
         self.failure = Some(e.to_string());
         self.retried += 1;
-        Answer::new(AckStatus::Retry, AckReason::NotDurable)
+        Answer::not_durable()
     }
 
-    /// Decides what becomes of one measurement (the rules of the crate docs). The belief
-    /// changes only on FUSED; every decision is durable before this returns. Allocation-free.
+    /// Decides what becomes of one measurement (the rules of the crate docs) and makes the
+    /// decision durable before it returns. The belief changes only on FUSED. Allocation-free.
     pub fn handle(&mut self, m: &CopterMeasurement) -> Answer {
+        let answer = self.handle_deferred(m);
+        if answer.decided && !self.commit() {
+            return Answer::not_durable();
+        }
+        answer
+    }
+
+    /// [`Fusion::handle`] without making the decision durable: a group of measurements then
+    /// costs one `fdatasync` ([`Fusion::commit`]). Answer none of them before the commit
+    /// succeeded; if it fails, answer every deciding one RETRY `NOT_DURABLE` (the process then
+    /// exits, and its restart recovers what reached the disk). A FUSED answer has already
+    /// changed [`Fusion::belief`]: publish it only after the commit.
+    pub fn handle_deferred(&mut self, m: &CopterMeasurement) -> Answer {
         if !m.is_current_version() {
             self.refused += 1;
             return Answer::new(AckStatus::Rejected, AckReason::BadVersion);
@@ -431,7 +449,7 @@ impl Fusion {
                 camera_id: m.camera_id,
                 pose: [m.x_m, m.y_m, m.z_m, m.yaw_rad],
             };
-            return match self.journal.append_rejection(&record) {
+            return match self.journal.append_rejection_deferred(&record) {
                 Ok(_) => {
                     self.digests.insert(m.seq, 0, false);
                     self.next_seq += 1;
@@ -463,15 +481,30 @@ impl Fusion {
                 }
             };
         }
-        // Durable first, then fused: an acknowledged measurement survives any crash.
-        match self.journal.append_and_fuse(&record, &mut self.belief) {
+        // Journaled, then fused; answered only once the commit made it durable, so an answered
+        // measurement survives any crash.
+        match self.journal.append_deferred(&record) {
             Ok(()) => {
+                // Cannot fail: the journal validated the same readings against the same grid.
+                let _ = wtm_belief::fuse_readings(&mut self.belief, readings);
                 self.digests.insert(m.seq, crc, true);
                 self.next_seq += 1;
                 self.fused += 1;
                 Answer { status: AckStatus::Fused, reason: AckReason::Ok, position: None, decided: true }
             }
             Err(e) => self.not_durable(e),
+        }
+    }
+
+    /// Makes the decisions since the last commit durable (one `fdatasync`). `false`: the
+    /// journal failed, [`Fusion::failure`] says why, and the process must exit.
+    pub fn commit(&mut self) -> bool {
+        match self.journal.commit() {
+            Ok(()) => true,
+            Err(e) => {
+                self.failure = Some(e.to_string());
+                false
+            }
         }
     }
 

@@ -174,7 +174,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             return Flow::Pending;
         }
         // Samples can arrive without a notification (a sample sent while a restarted peer was
-        // still connecting), so every wake-up, the heartbeat's too, looks at both inputs.
+        // still connecting), so every wake-up, the heartbeat's too, looks at both inputs. The
+        // measurements of one wake-up are decided as a group: one fdatasync makes all their
+        // decisions durable, then one belief is published and each is answered.
+        let mut batch = [(0u64, None::<map_fusion::Answer>); MAX_PER_CYCLE];
         let mut handled = 0;
         let mut more = false;
         while handled < MAX_PER_CYCLE {
@@ -183,19 +186,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 break;
             }
             let Ok(Some(sample)) = measurement_sub.receive() else { break };
-            handled += 1;
             cycle.set_state(process_state::BUSY);
             let m: &CopterMeasurement = sample.payload();
-            let answer = f.handle(m);
-            if answer.fused() {
-                seq += 1;
-                fused_seq = seq;
-                let h = header(f.setup(), seq, f.last_decided(), false, 0);
-                if let Err(e) = publish(&belief_pub, &h, f.belief()) {
-                    wtm_log!(NAME, "cannot publish belief {seq}: {e}");
-                }
-                let _ = belief_notify.notify();
-            }
+            let answer = f.handle_deferred(m);
             if answer.status == AckStatus::Rejected {
                 let position = answer.position.map(|p| format!(", reading {p}")).unwrap_or_default();
                 wtm_log!(
@@ -207,13 +200,38 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     if answer.decided { "; its seq is decided" } else { "" }
                 );
             }
-            send_ack(&ack_pub, f.ack(m.seq, &answer));
+            batch[handled] = (m.seq, Some(answer));
+            handled += 1;
+            if f.failure().is_some() {
+                break;
+            }
+        }
+        let decided = batch[..handled].iter().any(|(_, a)| a.is_some_and(|a| a.decided));
+        let durable = !decided || f.commit();
+        let fused = batch[..handled].iter().any(|(_, a)| a.is_some_and(|a| a.fused()));
+        if durable && fused {
+            seq += 1;
+            fused_seq = seq;
+            let h = header(f.setup(), seq, f.last_decided(), false, 0);
+            if let Err(e) = publish(&belief_pub, &h, f.belief()) {
+                wtm_log!(NAME, "cannot publish belief {seq}: {e}");
+            }
+            let _ = belief_notify.notify();
+        }
+        for (m_seq, answer) in &batch[..handled] {
+            let Some(mut answer) = *answer else { continue };
+            if !durable && answer.decided {
+                answer = map_fusion::Answer::not_durable();
+            }
+            send_ack(&ack_pub, f.ack(*m_seq, &answer));
+        }
+        if handled > 0 {
             let _ = ack_notify.notify();
             cycle.set_measurements(f.figures());
-            if let Some(failure) = f.failure() {
-                wtm_log!(NAME, "journal failed ({failure}); exiting so that a restart recovers");
-                return Flow::Stop;
-            }
+        }
+        if let Some(failure) = f.failure() {
+            wtm_log!(NAME, "journal failed ({failure}); exiting so that a restart recovers");
+            return Flow::Stop;
         }
         while let Ok(Some(sample)) = plan_sub.receive() {
             let plan: &CopterPlan = sample.payload();

@@ -276,3 +276,26 @@ fn the_documented_figures_are_these() {
         assert!(doc.contains(&row), "the camera id table lacks the row `{row}`");
     }
 }
+
+/// A group of measurements decided with one commit: each answer as if decided alone, the
+/// belief and the journal as after the measurements one by one.
+#[test]
+fn a_group_is_decided_with_one_commit() {
+    let (one, group) = (Dir::new("one"), Dir::new("group"));
+    let (mut a, mut b) = (one.open(), group.open());
+    let ms: Vec<_> = (1..=4).map(|s| measurement(&a, s, (8.0 + 6.0 * s as f32, 20.0, 5.0), 0.0)).collect();
+    let mut bad = measurement(&a, 5, (20.0, 20.0, 5.0), 0.0);
+    bad.camera_id = 9;
+    let singles: Vec<_> = ms.iter().chain([&bad]).map(|m| a.handle(m)).collect();
+    let grouped: Vec<_> = ms.iter().chain([&bad]).map(|m| b.handle_deferred(m)).collect();
+    assert!(b.journal().uncommitted());
+    assert!(b.commit());
+    assert_eq!(singles, grouped);
+    assert_eq!(fingerprint(&a), fingerprint(&b));
+    drop(b);
+    let b = group.open();
+    assert_eq!(fingerprint(&b), fingerprint(&a));
+    let (fa, fb) = (a.figures(), b.figures());
+    assert_eq!((fb.fused, fb.rejected, fb.next_seq), (fa.fused, fa.rejected, fa.next_seq));
+    assert_eq!((fa.fused, fa.rejected, fa.next_seq), (4, 1, 6));
+}

@@ -125,11 +125,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             // restarted copter-sched) gets the current path now rather than at the next plan.
             wtm_ipc::update_connections(&[&belief_sub, &predicted_sub, &path_pub, &path_notify]);
         }
-        // Fused beliefs first: a new one makes every older prediction stale.
+        // Fused beliefs first: a new one makes every older prediction stale. One solve per
+        // wake-up: after one on a fused belief, a waiting predicted belief is taken up in the
+        // next wake-up, right away but after the heartbeat if one is due (under a stream of
+        // measurements both wait at once, and two 800 x 800 solves in a row on a loaded CPU
+        // came near the heartbeat deadline).
         if let Some(s) = newest(&belief_sub, grid.cells()) {
             let h = s.user_header();
             fused_seen = (h.seq, h.source_measurement_seq);
             plan_on(&s, cycle);
+            return if predicted_sub.has_samples().unwrap_or(false) { Flow::Pending } else { Flow::Continue };
         }
         if let Some(s) = newest(&predicted_sub, grid.cells()) {
             let h = s.user_header();

@@ -200,6 +200,8 @@ pub struct Journal {
     segment_path: PathBuf,
     segment_base: u64,
     segment_len: u64,
+    /// The durable end of the segment (everything up to it was synced).
+    synced_len: u64,
     /// Bases of the live segments, ascending; the last is the current one.
     segments: Vec<u64>,
     /// Seqs of the valid snapshots, ascending.
@@ -554,6 +556,7 @@ impl Journal {
             segment_path,
             segment_base,
             segment_len,
+            synced_len: segment_len,
             segments,
             snapshots,
             records_since_snapshot: records_replayed,
@@ -585,6 +588,14 @@ impl Journal {
     /// every journaled record replays. Does not allocate. After a failed write or sync the
     /// journal is poisoned (see [`JournalError::Poisoned`]); do not acknowledge the measurement.
     pub fn append(&mut self, m: &JournalMeasurement<'_>) -> Result<(), JournalError> {
+        self.append_deferred(m)?;
+        self.commit()
+    }
+
+    /// [`Journal::append`] without the `fdatasync`: the record is written (`pwrite`) and
+    /// counts as the last seq, but it is durable only after the next [`Journal::commit`]. A
+    /// group of records then costs one `fdatasync`; answer none of them before the commit.
+    pub fn append_deferred(&mut self, m: &JournalMeasurement<'_>) -> Result<(), JournalError> {
         if let Some(reason) = &self.poisoned {
             return Err(JournalError::Poisoned { reason: reason.clone() });
         }
@@ -602,7 +613,7 @@ impl Journal {
             .map_err(|source| JournalError::InvalidMeasurement { seq: m.seq, source })?;
         let len = format::encode_record(&mut self.encode_buf, self.grid_cells, self.last_seq, m);
         let encoded = core::mem::take(&mut self.encode_buf);
-        let written = self.write_durably(&encoded[..len]);
+        let written = self.write(&encoded[..len]);
         self.encode_buf = encoded;
         written?;
         self.last_seq = m.seq;
@@ -617,6 +628,14 @@ impl Journal {
     /// nothing, a seq not above [`Journal::last_seq`]. Does not allocate. A failed write or
     /// sync poisons the journal, as for [`Journal::append`].
     pub fn append_rejection(&mut self, r: &JournalRejection) -> Result<u64, JournalError> {
+        let total = self.append_rejection_deferred(r)?;
+        self.commit()?;
+        Ok(total)
+    }
+
+    /// [`Journal::append_rejection`] without the `fdatasync` (see
+    /// [`Journal::append_deferred`]); the counter file is updated at the commit.
+    pub fn append_rejection_deferred(&mut self, r: &JournalRejection) -> Result<u64, JournalError> {
         if let Some(reason) = &self.poisoned {
             return Err(JournalError::Poisoned { reason: reason.clone() });
         }
@@ -625,31 +644,53 @@ impl Journal {
         }
         let total = self.rejected_total + 1;
         let record = format::encode_rejection(self.grid_cells, self.last_seq, r, total);
-        self.write_durably(&record)?;
+        self.write(&record)?;
         self.last_seq = r.seq;
         self.records_since_snapshot += 1;
         self.rejected_total = total;
-        // The record holds the count now; the counter file keeps it once the record's segment
-        // is deleted. Its failure loses nothing yet, so it does not fail the append.
-        let _ = self.rejected.store(total);
         Ok(total)
     }
 
-    /// Writes `bytes` at the segment's good end, `fdatasync`, and advances the end; on failure
-    /// truncates back and poisons the journal.
-    fn write_durably(&mut self, bytes: &[u8]) -> Result<(), JournalError> {
-        let written = self
-            .segment
-            .write_all_at(bytes, self.segment_len)
-            .map_err(|e| ("pwrite", e))
-            .and_then(|()| self.segment.sync_data().map_err(|e| ("fdatasync", e)));
-        if let Err((op, e)) = written {
-            // Try to cut the partial record off, then refuse to continue: after a failed
-            // fsync the state of the page cache is unknown. Recovery at the next open drops
-            // whatever partial record remains.
-            let _ = self.segment.set_len(self.segment_len);
-            self.poisoned = Some(format!("{op} of {} failed: {e}", self.segment_path.display()));
-            return Err(io_err(op, &self.segment_path, e));
+    /// Makes every record written since the last commit durable (one `fdatasync`); nothing to
+    /// do when there is none. Then the counter file takes the rejection count (its failure
+    /// loses nothing: the records hold it). A failed sync poisons the journal: the records
+    /// since the last commit may or may not be on disk, so answer none of them (recovery at
+    /// the next open keeps what did reach the disk).
+    pub fn commit(&mut self) -> Result<(), JournalError> {
+        if let Some(reason) = &self.poisoned {
+            return Err(JournalError::Poisoned { reason: reason.clone() });
+        }
+        if self.segment_len == self.synced_len {
+            return Ok(());
+        }
+        if let Err(e) = self.segment.sync_data() {
+            // After a failed fsync the state of the page cache is unknown: cut back to what
+            // was durable and refuse to go on.
+            let _ = self.segment.set_len(self.synced_len);
+            self.poisoned = Some(format!("fdatasync of {} failed: {e}", self.segment_path.display()));
+            return Err(io_err("fdatasync", &self.segment_path, e));
+        }
+        self.synced_len = self.segment_len;
+        if self.rejected.value() != self.rejected_total {
+            let _ = self.rejected.store(self.rejected_total);
+        }
+        Ok(())
+    }
+
+    /// Whether records were written since the last commit.
+    pub fn uncommitted(&self) -> bool {
+        self.segment_len != self.synced_len
+    }
+
+    /// Writes `bytes` at the segment's written end and advances it; on failure truncates back
+    /// to the durable end and poisons the journal.
+    fn write(&mut self, bytes: &[u8]) -> Result<(), JournalError> {
+        if let Err(e) = self.segment.write_all_at(bytes, self.segment_len) {
+            // Cut the partial record (and anything not yet durable) off, then refuse to
+            // continue. Recovery at the next open drops whatever partial record remains.
+            let _ = self.segment.set_len(self.synced_len);
+            self.poisoned = Some(format!("pwrite of {} failed: {e}", self.segment_path.display()));
+            return Err(io_err("pwrite", &self.segment_path, e));
         }
         self.segment_len += bytes.len() as u64;
         Ok(())
@@ -690,9 +731,8 @@ impl Journal {
     /// a fixed buffer: no allocation proportional to the belief. `cells` must be the belief
     /// after every appended record; it is checked to be a valid belief of the right size.
     pub fn snapshot(&mut self, cells: &[BeliefCell]) -> Result<SnapshotInfo, JournalError> {
-        if let Some(reason) = &self.poisoned {
-            return Err(JournalError::Poisoned { reason: reason.clone() });
-        }
+        // The snapshot covers every record written: they must be durable first.
+        self.commit()?;
         let started = Instant::now();
         if cells.len() != self.grid_cells as usize {
             return Err(JournalError::InvalidBelief(wtm_belief::BeliefError::SizeMismatch {
@@ -735,6 +775,7 @@ impl Journal {
             self.segment_path = path;
             self.segment_base = base;
             self.segment_len = 0;
+            self.synced_len = 0;
             self.segments.push(base);
         }
         self.records_since_snapshot = 0;

@@ -43,11 +43,14 @@
 //!
 //! # Durability protocol
 //!
-//! * **append**: the record is written at the segment's known good end with `pwrite`, then
+//! * **append**: the record is written at the segment's written end with `pwrite`, then
 //!   `fdatasync` (which also makes the new file size durable). Only then does `append` return.
-//!   If the write or the sync fails the journal truncates back to the good end and refuses
-//!   further appends ([`JournalError::Poisoned`]): after a failed fsync the page cache can no
-//!   longer be trusted, so the process must restart and recover.
+//!   [`Journal::append_deferred`] (and [`Journal::append_rejection_deferred`]) write without
+//!   the sync, and [`Journal::commit`] syncs a whole group at once: map-fusion decides the
+//!   measurements of one wake-up that way and answers them after the commit. If a write or a
+//!   sync fails the journal truncates back to the durable end and refuses further appends
+//!   ([`JournalError::Poisoned`]): after a failed fsync the page cache can no longer be
+//!   trusted, so the process must restart and recover.
 //! * **snapshot** (every `snapshot_every` records, [`Journal::maybe_snapshot`]): the cells are
 //!   streamed through a fixed 64 KiB buffer into `snapshot-<S>.tmp`, the header (with the
 //!   SHA-256) is written last, `fsync`, `rename` to `snapshot-<S>.bin`, `fsync` of the

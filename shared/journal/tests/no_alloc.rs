@@ -60,6 +60,14 @@ fn append_and_fuse_do_not_allocate() {
     }
     let digest = wtm_journal::measurement_crc(&ms[3].as_journal());
     assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "append_rejection allocated");
+    // Nor does a group of records with one commit.
+    let group: Vec<_> = (31..=34).map(|s| measurement(5, s, cells, 400)).collect();
+    let before = ALLOCATIONS.load(Ordering::Relaxed);
+    for m in &group {
+        j.append_deferred(&m.as_journal()).expect("append");
+    }
+    j.commit().expect("commit");
+    assert_eq!(ALLOCATIONS.load(Ordering::Relaxed) - before, 0, "a group commit allocated");
     assert_eq!(j.rejected(), 10);
     assert_ne!(digest, 0);
 }

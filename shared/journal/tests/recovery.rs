@@ -550,3 +550,34 @@ mod property {
         }
     }
 }
+
+/// A group of records with one commit: written in order, durable at the commit, reopened
+/// like records appended one by one; a snapshot commits what is written first.
+#[test]
+fn a_group_commit_keeps_every_record() {
+    let tmp = TempDir::new("group");
+    let p = prior(1000);
+    let (mut j, rec) =
+        Journal::open(tmp.journal(), &p, JournalOptions { snapshot_every: 100, max_readings: 64 })
+            .expect("open");
+    let mut live = rec.cells;
+    let ms: Vec<_> = (1..=5).map(|s| measurement(4, s, 1000, 50)).collect();
+    for m in &ms[..3] {
+        j.append_deferred(&m.as_journal()).expect("append");
+        wtm_belief::fuse_readings(&mut live, m.as_journal().readings).expect("fuse");
+    }
+    j.append_rejection_deferred(&rejection(4)).expect("rejection");
+    assert!(j.uncommitted());
+    j.commit().expect("commit");
+    assert!(!j.uncommitted());
+    j.commit().expect("a commit with nothing written does nothing");
+    j.append_deferred(&ms[4].as_journal()).expect("append");
+    wtm_belief::fuse_readings(&mut live, ms[4].as_journal().readings).expect("fuse");
+    j.snapshot(&live).expect("snapshot");
+    assert!(!j.uncommitted(), "the snapshot committed the record before it");
+    drop(j);
+    let (j, rec) = Journal::open(tmp.journal(), &p, JournalOptions { snapshot_every: 100, max_readings: 64 })
+        .expect("reopen");
+    assert_eq!((rec.last_seq, j.rejected()), (5, 1));
+    assert!(same_bits(&rec.cells, &live));
+}

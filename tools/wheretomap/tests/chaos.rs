@@ -39,14 +39,7 @@ fn run(tag: &str, kills: bool) -> Outcome {
     let started = Instant::now();
     let mut injector = inject_command(
         set.domain(),
-        &[
-            "--scenario",
-            &common::small(),
-            "--count",
-            &MEASUREMENTS.to_string(),
-            "--rate",
-            &RATE_HZ.to_string(),
-        ],
+        &["--scenario", &scenario(), "--count", &MEASUREMENTS.to_string(), "--rate", &RATE_HZ.to_string()],
     )
     .args(["--inject-seed", "5", "--timeout", "120"])
     .spawn()

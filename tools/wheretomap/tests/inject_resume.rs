@@ -13,7 +13,7 @@ use wheretomap::inject::StreamState;
 const COUNT: u64 = 150;
 
 fn stream_args(state: &str) -> Vec<String> {
-    ["--scenario", &common::small(), "--count", &COUNT.to_string(), "--rate", "40", "--inject-seed", "8"]
+    ["--scenario", &scenario(), "--count", &COUNT.to_string(), "--rate", "40", "--inject-seed", "8"]
         .iter()
         .map(|s| s.to_string())
         .chain(["--state".to_string(), state.to_string()])

@@ -15,10 +15,8 @@ const COUNT: u64 = 10_000;
 #[test]
 fn ten_thousand_at_the_maximum_rate_without_a_false_hang() {
     let set = Set::start("maxrate", |_| {});
-    let (out, took) = inject(
-        set.domain(),
-        &["--scenario", &common::small(), "--count", &COUNT.to_string(), "--rate", "inf"],
-    );
+    let (out, took) =
+        inject(set.domain(), &["--scenario", &scenario(), "--count", &COUNT.to_string(), "--rate", "inf"]);
     assert!(out.status.success(), "inject failed: {}", String::from_utf8_lossy(&out.stderr));
     let (accepted, already, rejected, resends) = inject_figures(&out);
     let (_, _, restarts) = settle(&set, COUNT, Duration::from_secs(120));

@@ -24,7 +24,10 @@ use common::*;
 use iceoryx2::prelude::*;
 use wheretomap::inject::{ImageRequest, camera_id, synthesize};
 use wheretomap::supervisor::domain_shm_files;
-use wtm_ipc::{BELIEF, CopterMeasurement, MEASUREMENTS, ROVER_PATH, RoverPath};
+use wtm_ipc::{
+    BELIEF, BeliefHeader, CopterMeasurement, IpcCell, MEASUREMENT_ACK, MEASUREMENTS, MeasuredCell,
+    MeasurementAck, ROVER_PATH, RoverPath, ServiceSpec,
+};
 use wtm_mission::{MissionSetup, Overrides};
 
 /// The iceoryx2 Python package the client needs.
@@ -129,6 +132,75 @@ fn rust_belief(node: &wtm_ipc::IpcNode, timeout: Duration) -> (u64, u64, u32, u3
     newest.expect("no belief from the service's history within the timeout")
 }
 
+macro_rules! rust_layout {
+    ($t:ty, $fields:ty, $value:expr; $($f:ident),* $(,)?) => {{
+        let v = $value;
+        serde_json::json!({
+            // SAFETY: type_name has no preconditions.
+            "type_name": unsafe { <$t as iceoryx2::prelude::ZeroCopySend>::type_name() },
+            "size": core::mem::size_of::<$t>(),
+            "align": core::mem::align_of::<$t>(),
+            "fields": [$([stringify!($f), core::mem::offset_of!($fields, $f), core::mem::size_of_val(&v.$f)]),*],
+        })
+    }};
+}
+
+fn qos_json(spec: &ServiceSpec) -> serde_json::Value {
+    let q = spec.qos;
+    serde_json::json!({
+        "name": spec.name,
+        "history_size": q.history_size,
+        "subscriber_max_buffer_size": q.subscriber_max_buffer_size,
+        "subscriber_max_borrowed_samples": q.subscriber_max_borrowed_samples,
+        "max_publishers": q.max_publishers,
+        "max_subscribers": q.max_subscribers,
+        "max_nodes": q.max_nodes,
+        "enable_safe_overflow": q.enable_safe_overflow,
+    })
+}
+
+/// The client's ctypes layouts and QoS (`--describe`) are the Rust ones: type names, sizes,
+/// alignments, every field's offset and size, every QoS number.
+#[test]
+fn python_client_layouts_and_qos_are_the_codes() {
+    if std::env::var("WTM_SKIP_PYTHON").is_ok_and(|v| v == "1") {
+        eprintln!("python_client: skipped (WTM_SKIP_PYTHON=1)");
+        return;
+    }
+    let python = venv_python().unwrap_or_else(|e| panic!("cannot provide {PYPI_PACKAGE}: {e}"));
+    let out = Command::new(&python)
+        .arg(root().join("tools/belief_client.py"))
+        .arg("--describe")
+        .output()
+        .expect("the client runs");
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    let py: serde_json::Value = serde_json::from_slice(&out.stdout).expect("JSON");
+    let rust = serde_json::json!({
+        "Cell": rust_layout!(IpcCell, wtm_belief::BeliefCell, wtm_belief::BeliefCell::default(); mean, var, corr_sd),
+        "BeliefHeader": rust_layout!(BeliefHeader, BeliefHeader, BeliefHeader::default(); version, predicted, seq,
+            source_measurement_seq, plan_seq, width, height, resolution_m, origin_x_m, origin_y_m, _reserved),
+        "RoverPath": rust_layout!(RoverPath, RoverPath, wtm_ipc::boxed_zeroed::<RoverPath>(); version, predicted, seq,
+            belief_seq, belief_plan_seq, mean_m, var, var_plan, j, j_plan, paper_j, surrogate_j, status, len, cells),
+        "MeasuredCell": rust_layout!(MeasuredCell, MeasuredCell, MeasuredCell::default(); index, reading, noise_var),
+        "CopterMeasurement": rust_layout!(CopterMeasurement, CopterMeasurement,
+            wtm_ipc::boxed_zeroed::<CopterMeasurement>(); version, camera_id, seq, x_m, y_m, z_m, yaw_rad, noise_var,
+            cell_count, cells),
+        "MeasurementAck": rust_layout!(MeasurementAck, MeasurementAck, MeasurementAck::default(); version, status, seq,
+            reason, _reserved, next_seq),
+    });
+    for (name, layout) in rust.as_object().expect("object") {
+        assert_eq!(&py["types"][name], layout, "the Python client's {name}");
+    }
+    for spec in [BELIEF, ROVER_PATH, MEASUREMENTS, MEASUREMENT_ACK] {
+        assert_eq!(py["qos"][spec.name], qos_json(&spec), "the Python client's QoS of {}", spec.name);
+    }
+    let e = wtm_ipc::EVENT_QOS;
+    assert_eq!(
+        py["event_qos"],
+        serde_json::json!({"max_notifiers": e.max_notifiers, "max_listeners": e.max_listeners, "max_nodes": e.max_nodes})
+    );
+}
+
 #[test]
 fn python_client_reads_the_belief_and_rover_path() {
     if std::env::var("WTM_SKIP_PYTHON").is_ok_and(|v| v == "1") {
@@ -207,7 +279,7 @@ fn python_client_reads_the_belief_and_rover_path() {
     let script = root().join("tools/belief_client.py");
     let mut client = Command::new(&python)
         .arg(&script)
-        .args(["--domain", &d, "--timeout", "30", "--settle", "1.5", "--ready"])
+        .args(["--domain", &d, "--timeout", "30", "--settle", "1.5", "--ready", "--next-seq"])
         .stdin(Stdio::null())
         .stdout(Stdio::piped())
         .stderr(Stdio::piped())
@@ -262,6 +334,7 @@ fn python_client_reads_the_belief_and_rover_path() {
     let path = path.expect("rover-nav published a path after the injection");
     let (seq, fused, width, height, fingerprint) = rust_belief(&node, Duration::from_secs(5));
     assert_eq!(fused, req.seq, "the injected measurement was fused");
+    assert_eq!(py["next_seq"].as_u64(), Some(req.seq), "the client asked map-fusion for the next seq");
     assert_eq!(py["belief_seq"], seq, "belief seq");
     assert_eq!(py["source_measurement_seq"], fused, "source measurement seq");
     assert_eq!((py["width"].as_u64(), py["height"].as_u64()), (Some(width.into()), Some(height.into())));

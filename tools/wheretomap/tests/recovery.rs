@@ -24,7 +24,7 @@ fn fusion_resumes_right_after_a_map_fusion_restart() {
     let started = Instant::now();
     let mut injector = inject_command(
         set.domain(),
-        &["--scenario", &common::small(), "--count", &COUNT.to_string(), "--rate", &RATE_HZ.to_string()],
+        &["--scenario", &scenario(), "--count", &COUNT.to_string(), "--rate", &RATE_HZ.to_string()],
     )
     .args(["--inject-seed", "3"])
     .spawn()

@@ -2,6 +2,9 @@
 //! Helpers of the measurement-stream tests: a supervised set on config/small.toml run on a
 //! thread of the test (no mission day), the `wheretomap inject` binary, and watchers that
 //! record every fused belief and every rover path with the time they arrived.
+//!
+//! `WTM_STREAM_SCENARIO=FILE` runs the set and the streams on another scenario (to measure
+//! the figures on the default 800 x 800 one: `WTM_STREAM_SCENARIO=config/jezero.toml`).
 
 use std::path::Path;
 use std::process::{Command, Output, Stdio};
@@ -17,6 +20,14 @@ use wheretomap::supervisor::{
 use wtm_ipc::{BELIEF, ROVER_PATH, RoverPath};
 
 use crate::common::{domain, ensure_process_binaries, remove_journal, root, small, wheretomap};
+
+/// The scenario of the stream tests: config/small.toml, or `WTM_STREAM_SCENARIO`.
+pub fn scenario() -> String {
+    match std::env::var("WTM_STREAM_SCENARIO") {
+        Ok(s) if !s.is_empty() => root().join(s).display().to_string(),
+        _ => small(),
+    }
+}
 
 /// A supervised set (the three processes of config/processes.toml on config/small.toml) on a
 /// thread of its own, which also keeps every supervisor event.
@@ -39,7 +50,7 @@ impl Set {
         let mut opts = SupervisorOptions::from_config_file(&root().join("config/processes.toml"))
             .expect("processes.toml");
         opts.domain = Some(domain.clone());
-        opts.scenario = Some(small().into());
+        opts.scenario = Some(scenario().into());
         opts.bin_dir = wheretomap().parent().map(Path::to_path_buf);
         opts.handle_signals = false;
         opts.quiet_children = true;
