@@ -3,15 +3,17 @@
 //! Every type:
 //! * is `#[repr(C)]` (or `#[repr(transparent)]` over a `#[repr(C)]` type), has no implicit
 //!   padding (explicit `_reserved` fields instead) and a compile-time size check;
-//! * implements [`ZeroCopySend`] with an explicit, versioned `type_name` (`wheretomap::...::v1`),
+//! * implements [`ZeroCopySend`] with an explicit, versioned `type_name` (`wheretomap::...::vN`),
 //!   which iceoryx2 stores in the service's static config and compares when a port opens
 //!   the service, so a client with a different layout cannot connect;
 //! * carries a `version` field equal to its `VERSION` constant (except [`IpcCell`]) so a reader
 //!   can reject a sample written by a different build, and a zero version (the all-zero
 //!   pattern a freshly zeroed sample has) is never valid.
 //!
-//! The byte-by-byte layouts are documented in `docs/ipc-layout.md`; `tests/layout.rs` checks
-//! that documentation against `offset_of!`.
+//! The byte-by-byte layouts, and the rules of the measurement sequence, are documented in
+//! `docs/ipc-layout.md`; `tests/layout_doc.rs` parses that document and checks every number
+//! in it against this code (`offset_of!`, `size_of`, the type names, versions, enum values
+//! and the services' QoS).
 
 use core::mem::{MaybeUninit, align_of, size_of};
 

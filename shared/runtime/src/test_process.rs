@@ -4,13 +4,15 @@
 //! ```text
 //! wtm-test-process --domain D [--name NAME] [--heartbeat-ms MS]
 //!                  [--crash-after N | --hang-after N | --exit-after N [--exit-code C]]
-//!                  [--startup-delay-ms MS] [--once MARKER_FILE]
+//!                  [--startup-delay-ms MS] [--replay-ms MS] [--once MARKER_FILE]
 //! ```
 //! * `--crash-after N`: `abort()` (SIGABRT) in cycle N (a heartbeat tick is a cycle);
 //! * `--hang-after N`: in cycle N stop heartbeating and sleep forever (ignores SIGTERM, so
 //!   only SIGKILL ends it);
 //! * `--exit-after N`: return from the loop in cycle N and exit with `--exit-code` (0);
 //! * `--startup-delay-ms MS`: sleep before `startup_complete()` (a slow start);
+//! * `--replay-ms MS`: announce `REPLAYING` (as map-fusion does before its journal replay),
+//!   then sleep MS without heartbeating before start-up completes;
 //! * `--once MARKER`: apply the fault only if `MARKER` does not exist, and create it right
 //!   before faulting, so the restarted process behaves.
 //!
@@ -49,6 +51,8 @@ pub struct TestProcessArgs {
     pub fault: Fault,
     /// Sleep before start-up completes.
     pub startup_delay: Duration,
+    /// Silence in the `REPLAYING` state before start-up completes.
+    pub replay: Duration,
     /// Marker file of `--once`.
     pub once: Option<PathBuf>,
 }
@@ -61,6 +65,7 @@ impl TestProcessArgs {
         let mut fault = Fault::None;
         let mut exit_code = 0u8;
         let mut startup_delay = Duration::ZERO;
+        let mut replay = Duration::ZERO;
         let mut once = None;
         let mut it = common.rest.clone().into_iter();
         while let Some(flag) = it.next() {
@@ -79,6 +84,7 @@ impl TestProcessArgs {
                 "--exit-after" => fault = Fault::Exit(num(value()?)?, 0),
                 "--exit-code" => exit_code = u8::try_from(num(value()?)?).unwrap_or(u8::MAX),
                 "--startup-delay-ms" => startup_delay = Duration::from_millis(num(value()?)?),
+                "--replay-ms" => replay = Duration::from_millis(num(value()?)?),
                 "--once" => once = Some(PathBuf::from(value()?)),
                 other => {
                     return Err(ArgsError::InvalidValue {
@@ -92,7 +98,7 @@ impl TestProcessArgs {
         if let Fault::Exit(n, _) = fault {
             fault = Fault::Exit(n, exit_code);
         }
-        Ok(Self { common, name, fault, startup_delay, once })
+        Ok(Self { common, name, fault, startup_delay, replay, once })
     }
 }
 
@@ -118,6 +124,10 @@ pub fn main() -> ExitCode {
 pub fn run(args: &TestProcessArgs) -> Result<ExitCode, crate::harness::RuntimeError> {
     let mut harness = Harness::new(&args.common, &args.name, 100)?;
     std::thread::sleep(args.startup_delay);
+    if !args.replay.is_zero() {
+        harness.announce_state(process_state::REPLAYING)?;
+        std::thread::sleep(args.replay);
+    }
     let armed = match &args.once {
         Some(marker) => !marker.exists(),
         None => true,

@@ -135,7 +135,7 @@ pub struct MissionDaySummary {
     pub rejected_measurements: usize,
     /// Resends the injector needed.
     pub resends: u64,
-    /// MODEL.md's fingerprint of the fused belief.
+    /// The fingerprint of the fused belief (`wtm_belief::fingerprint`).
     pub belief_sha256: String,
     /// `100 (J_initial - J_predicted) / J_initial`: what the plan promised.
     pub predicted_reduction_pct: f64,

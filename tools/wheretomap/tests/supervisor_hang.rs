@@ -1,5 +1,6 @@
 //! A process that stops heartbeating (hangs in its loop, or is stopped with SIGSTOP) is
-//! found by its missed heartbeat deadline, SIGKILLed and restarted.
+//! found by its missed heartbeat deadline, SIGKILLed and restarted; one that said it is
+//! replaying has its start-up deadline instead.
 
 mod supervisor_common;
 
@@ -52,6 +53,44 @@ fn sigstopped_process_is_detected_by_deadline_and_restarted() {
     assert!(
         events.iter().any(|(_, e)| matches!(e, SupervisorEvent::MissedDeadline { pid: p, .. } if *p == pid))
     );
+    sup.stop().expect("stop");
+    assert_domain_empty(&domain);
+}
+
+/// A process that announced REPLAYING and is silent for four times its heartbeat deadline
+/// (but well within its start-up deadline) is not killed; one silent beyond the start-up
+/// deadline is.
+#[test]
+fn a_replaying_process_has_the_startup_deadline() {
+    let domain = wtm_ipc::unique_domain_name();
+    // Heartbeat deadline 300 ms, start-up deadline 3 s (fast_spec).
+    let patient = fast_spec("replayer", &["--replay-ms", "1200"]);
+    let mut sup = Supervisor::start(fast_opts(&domain, vec![patient])).expect("start");
+    let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
+        s.processes[0].heartbeat.is_some_and(|h| h.state == "idle")
+    });
+    assert!(ok, "{}\n{events:?}", sup.status());
+    assert!(
+        !events.iter().any(|(_, e)| matches!(e, SupervisorEvent::MissedDeadline { .. })),
+        "killed while replaying: {events:?}"
+    );
+    assert_eq!(sup.status().processes[0].restarts, 0);
+    sup.stop().expect("stop");
+    assert_domain_empty(&domain);
+
+    let domain = wtm_ipc::unique_domain_name();
+    let stuck = fast_spec("stuck", &["--replay-ms", "60000"]);
+    let mut sup = Supervisor::start(fast_opts(&domain, vec![stuck])).expect("start");
+    let (ok, events) = run_until(&mut sup, Duration::from_secs(20), |s| s.processes[0].restarts >= 1);
+    assert!(ok, "{}\n{events:?}", sup.status());
+    let missed = events
+        .iter()
+        .find_map(|(_, e)| match e {
+            SupervisorEvent::MissedDeadline { silent_ms, .. } => Some(*silent_ms),
+            _ => None,
+        })
+        .expect("missed deadline");
+    assert!(missed >= 3000, "killed after {missed} ms of replay, before the start-up deadline");
     sup.stop().expect("stop");
     assert_domain_empty(&domain);
 }
