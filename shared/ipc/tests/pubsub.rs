@@ -86,9 +86,9 @@ fn belief_800x800_slice_with_header_round_trip() {
             shm as f64 / 1048576.0,
             BELIEF.qos.samples_per_publisher()
         );
-        // 10 samples * 5.12 MB plus management segments
-        assert!(shm >= (BELIEF.qos.samples_per_publisher() * n * 8) as u64);
-        assert!(shm < 64 << 20, "belief service uses {shm} bytes");
+        // 10 samples * 7.68 MB plus management segments
+        assert!(shm >= (BELIEF.qos.samples_per_publisher() * n * core::mem::size_of::<IpcCell>()) as u64);
+        assert!(shm < 96 << 20, "belief service uses {shm} bytes");
 
         // a second publish of a wrong length is refused without sending
         let bad = BeliefHeader { width: W + 1, ..header };
@@ -279,7 +279,17 @@ fn whole_set_shared_memory_footprint() {
             "whole set, one publisher each (+4 heartbeat publishers): {total} bytes = {:.1} MiB in /dev/shm",
             total as f64 / 1048576.0
         );
-        assert!(total < 96 << 20);
+        assert!(total < 144 << 20, "the whole set uses {total} bytes");
+        // docs/ipc-layout.md states this figure.
+        let doc = include_str!("../../../docs/ipc-layout.md");
+        let stated = doc
+            .split("**")
+            .filter_map(|p| p.split_once(" B ").map(|(n, _)| n))
+            .filter_map(|n| n.replace(',', "").parse::<u64>().ok())
+            .next()
+            .expect("docs/ipc-layout.md states the measured footprint as **N B = ...**");
+        let off = (total as f64 - stated as f64).abs() / stated as f64;
+        assert!(off < 0.01, "measured {total} B, docs/ipc-layout.md says {stated} B");
         drop((hps, events));
     }
 }
