@@ -253,7 +253,7 @@ pub enum IterationStep {
 /// The iteration's rule (steps 2-4 and when they stop), written once for [`Mission::run`]
 /// and for a process that receives rover paths one by one (copter-sched).
 ///
-/// Each rover path of an iteration asks [`IterationRule::next`] what to do: while fewer
+/// Each rover path of an iteration asks [`IterationRule::next_step`] what to do: while fewer
 /// than `cap` plans were made, plan the copter for it and [`record`](Self::record) the plan
 /// (a plan equal to the previous one converges); at the cap, the last plan stands.
 #[derive(Debug, Clone, Copy, PartialEq)]
@@ -269,8 +269,8 @@ pub struct IterationRule {
 pub enum NextPlan {
     /// Plan the copter's images for it, then [`IterationRule::record`] the plan.
     Plan,
-    /// The cap is reached: this plan (the last one) is final.
-    CapReached(CopterPlan),
+    /// The cap is reached: the last plan ([`IterationRule::last`]) is final.
+    CapReached,
     /// The iteration is over; nothing more to plan.
     Over,
 }
@@ -297,12 +297,12 @@ impl IterationRule {
     }
 
     /// What to do with the next rover path.
-    pub fn next(&mut self) -> NextPlan {
-        match (self.over, self.last) {
+    pub fn next_step(&mut self) -> NextPlan {
+        match (self.over, self.last.is_some()) {
             (true, _) => NextPlan::Over,
-            (false, Some(last)) if self.plans >= self.cap => {
+            (false, true) if self.plans >= self.cap => {
                 self.over = true;
-                NextPlan::CapReached(last)
+                NextPlan::CapReached
             }
             _ => NextPlan::Plan,
         }
@@ -408,7 +408,7 @@ impl Mission {
 
         let mut converged = false;
         let mut rule = IterationRule::new(settings.iteration_cap);
-        while rule.next() == NextPlan::Plan {
+        while rule.next_step() == NextPlan::Plan {
             // Step 2: the copter plan for the current rover path, on the prior.
             let t = Instant::now();
             let problem = CopterProblem {
@@ -505,22 +505,23 @@ mod tests {
     fn rule_continues_converges_and_caps() {
         let (a, b) = (plan_at(&[(1.0, 2.0, 5.0)]), plan_at(&[(3.0, 2.0, 5.0)]));
         let mut rule = IterationRule::new(5);
-        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.next_step(), NextPlan::Plan);
         assert_eq!(rule.record(a), IterationStep::Continue);
-        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.next_step(), NextPlan::Plan);
         assert_eq!(rule.record(b), IterationStep::Continue);
-        assert_eq!(rule.next(), NextPlan::Plan);
+        assert_eq!(rule.next_step(), NextPlan::Plan);
         assert_eq!(rule.record(b), IterationStep::Converged);
         assert!(rule.is_over());
-        assert_eq!(rule.next(), NextPlan::Over);
+        assert_eq!(rule.next_step(), NextPlan::Over);
         assert_eq!(rule.plans(), 2, "the converging plan is not a new one");
 
         let mut capped = IterationRule::new(2);
         assert_eq!(capped.record(a), IterationStep::Continue);
-        assert_eq!(capped.next(), NextPlan::Plan);
+        assert_eq!(capped.next_step(), NextPlan::Plan);
         assert_eq!(capped.record(b), IterationStep::Continue);
-        assert_eq!(capped.next(), NextPlan::CapReached(b), "at the cap the last plan stands");
-        assert_eq!(capped.next(), NextPlan::Over);
+        assert_eq!(capped.next_step(), NextPlan::CapReached);
+        assert_eq!(capped.last(), Some(&b), "at the cap the last plan stands");
+        assert_eq!(capped.next_step(), NextPlan::Over);
 
         // A different image count, or the same positions in another order, is a change.
         assert!(!same_images(&plan_at(&[(1.0, 2.0, 5.0)]), &plan_at(&[(1.0, 2.0, 5.0), (3.0, 2.0, 5.0)])));
