@@ -20,13 +20,9 @@ use core::mem::{MaybeUninit, align_of, size_of};
 use iceoryx2::prelude::ZeroCopySend;
 use wtm_belief::BeliefCell;
 
-/// Capacity of [`CopterMeasurement::cells`]: a 20 m x 20 m footprint at 0.2 m resolution is
-/// 10,000 cells; rounded up to the next power of two.
-pub const MAX_CELLS_PER_MEASUREMENT: usize = 16384;
-/// Capacity of [`RoverPath::cells`] (grid cell indices along the path).
-pub const MAX_PATH_CELLS: usize = 8192;
-/// Capacity of [`CopterPlan::observations`].
-pub const MAX_IMAGES: usize = 16;
+// The capacities of [`CopterMeasurement::cells`], [`RoverPath::cells`] and
+// [`CopterPlan::observations`], shared with the planners and the scenario reader.
+pub use wtm_common::{MAX_CELLS_PER_MEASUREMENT, MAX_IMAGES, MAX_PATH_CELLS};
 /// Capacity of [`CopterPlan::flight_path`]: take-off, one waypoint per image, landing.
 pub const MAX_FLIGHT_POINTS: usize = MAX_IMAGES + 2;
 

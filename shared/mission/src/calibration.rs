@@ -34,7 +34,7 @@ use wtm_planner::CostModel;
 use wtm_planner::copter::Observation;
 use wtm_scenario::{ScenarioError, TruthSampler};
 
-use crate::MissionSetup;
+use crate::{MissionSetup, ScenarioPlanning};
 
 /// The plan to calibrate, as `wheretomap plan` makes it.
 #[derive(Debug, Clone, PartialEq)]
@@ -119,9 +119,12 @@ pub enum CalibrationError {
          calibrate a scenario without it"
     )]
     TruthFromRaster,
-    /// The truth sampler or the independent-cells model could not be built.
+    /// The truth sampler could not be built.
     #[error("{0}")]
     Scenario(#[from] ScenarioError),
+    /// The independent-cells model could not be built.
+    #[error("{0}")]
+    Mission(#[from] Box<crate::MissionError>),
     /// A path is not 8-connected.
     #[error("the {which} rover path is not 8-connected at position {position}")]
     Path {
@@ -184,7 +187,7 @@ pub fn calibrate(
     let grid = *setup.grid();
     let prior = setup.site.prior.cells();
     let cost = &setup.cost;
-    let independent = setup.scenario.cost_model_with_correlation(0.0)?;
+    let independent = setup.scenario.cost_model_with_correlation(0.0).map_err(Box::new)?;
     let c_initial = coefficients(cost, setup, &plan.initial_path, "initial")?;
     let c_final = coefficients(cost, setup, &plan.final_path, "final")?;
     let trace = cost.trace_wp0();

@@ -7,11 +7,13 @@
 #![deny(missing_docs)]
 
 pub mod calibration;
+mod planning;
+
+pub use planning::ScenarioPlanning;
 
 use std::path::{Path, PathBuf};
 
 use wtm_belief::{BeliefCell, CameraModel, Grid, GridError};
-use wtm_planner::CostModel;
 use wtm_planner::copter::{
     CandidateLattice, CopterCapacities, CopterSolverKind, FlightConstraints, MAX_IMAGES, SolverOptions,
 };
@@ -19,6 +21,7 @@ use wtm_planner::iteration::{
     IterationError, IterationSettings, MAX_ITERATIONS, MissionCapacities, MissionInputs,
 };
 use wtm_planner::rover::RoverObjective;
+use wtm_planner::{CostModel, CostModelError};
 use wtm_scenario::{Scenario, ScenarioError, Site};
 
 /// The default scenario file, relative to the repository root.
@@ -65,6 +68,9 @@ pub enum MissionError {
         /// The grid's complaint.
         source: GridError,
     },
+    /// The cost model of `[model]` was refused by the planner.
+    #[error("[model]: {0}")]
+    CostModel(#[from] CostModelError),
     /// The planners refused the setup.
     #[error("{0}")]
     Iteration(#[from] IterationError),
@@ -195,10 +201,7 @@ impl MissionSetup {
             ..SolverOptions::default()
         };
         let settings = IterationSettings {
-            objective: objective.unwrap_or(match scenario.planner.rover_objective {
-                wtm_scenario::RoverObjective::Quantile => RoverObjective::Quantile,
-                wtm_scenario::RoverObjective::Surrogate => RoverObjective::Surrogate,
-            }),
+            objective: objective.unwrap_or(scenario.planner.rover_objective),
             solver: scenario.planner.solver,
             seed: scenario.site.seed,
             iteration_cap: scenario.planner.iteration_cap as usize,
@@ -301,17 +304,8 @@ fn check_fixed_capacities(
         return over(
             "capacities.max_images".into(),
             images as u64,
-            "wtm_planner::copter::MAX_IMAGES",
+            "wtm_common::MAX_IMAGES (the copter planner and CopterPlan.observations)",
             MAX_IMAGES,
-            "lower capacities.max_images",
-        );
-    }
-    if images > wtm_ipc::MAX_IMAGES {
-        return over(
-            "capacities.max_images".into(),
-            images as u64,
-            "wtm_ipc::MAX_IMAGES (CopterPlan.observations)",
-            wtm_ipc::MAX_IMAGES,
             "lower capacities.max_images",
         );
     }
@@ -323,15 +317,15 @@ fn check_fixed_capacities(
         source,
     })?;
     let cells = worst_case_footprint_cells(side, grid.resolution_m);
-    if cells > wtm_ipc::MAX_CELLS_PER_MEASUREMENT as u64 {
+    if cells > wtm_common::MAX_CELLS_PER_MEASUREMENT as u64 {
         return over(
             format!(
                 "the footprint of camera '{}' at copter.altitude_max_m = {z} m ({side:.2} m square on {} m cells: up to {cells} cells)",
                 camera.name, grid.resolution_m
             ),
             cells,
-            "wtm_ipc::MAX_CELLS_PER_MEASUREMENT (cells per measurement)",
-            wtm_ipc::MAX_CELLS_PER_MEASUREMENT,
+            "wtm_common::MAX_CELLS_PER_MEASUREMENT (cells per measurement)",
+            wtm_common::MAX_CELLS_PER_MEASUREMENT,
             "lower copter.altitude_max_m, narrow the camera's fov_deg or coarsen site.resolution_m",
         );
     }
@@ -339,12 +333,12 @@ fn check_fixed_capacities(
     // possible path (the Chebyshev distance, start included) must fit it.
     let ((sx, sy), (gx, gy)) = (grid.coords(rover_start), grid.coords(rover_goal));
     let shortest = sx.abs_diff(gx).max(sy.abs_diff(gy)) as u64 + 1;
-    if shortest > wtm_ipc::MAX_PATH_CELLS as u64 {
+    if shortest > wtm_common::MAX_PATH_CELLS as u64 {
         return over(
             "the shortest rover path from rover.start_m to rover.goal_m".into(),
             shortest,
-            "wtm_ipc::MAX_PATH_CELLS (RoverPath.cells)",
-            wtm_ipc::MAX_PATH_CELLS,
+            "wtm_common::MAX_PATH_CELLS (RoverPath.cells)",
+            wtm_common::MAX_PATH_CELLS,
             "move rover.start_m and rover.goal_m closer or coarsen site.resolution_m",
         );
     }

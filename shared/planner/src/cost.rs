@@ -39,13 +39,7 @@ pub fn is_diagonal(k: usize) -> bool {
     k % 2 == 1
 }
 
-/// Pairs of cells farther apart than this many correlation lengths are left out of `V`
-/// (`rho(5 l) = exp(-12.5) < 4e-6`), along each grid axis.
-pub const CORRELATION_REACH_LENGTHS: f64 = 5.0;
-
-/// The most cells the correlation may reach along an axis (`5 l / res`): beyond that the
-/// kernel's table and the exact variance's pair sums grow without bound.
-pub const MAX_CORRELATION_REACH: usize = 4096;
+pub use wtm_common::{CORRELATION_REACH_LENGTHS, MAX_CORRELATION_REACH};
 
 /// Why a cost model was refused.
 #[derive(Debug, Clone, PartialEq, thiserror::Error)]

@@ -100,9 +100,6 @@ pub enum ScenarioError {
         /// Which limit (`capacities.max_cells` or `the rover planner's limit`).
         limit_name: String,
     },
-    /// The cost model (sigma_unit, weight, p0, quantile_p) was refused by the planner.
-    #[error("[model]: {0}")]
-    CostModel(#[from] wtm_planner::CostModelError),
     /// A camera preset was refused.
     #[error("{key}: {source}")]
     Camera {

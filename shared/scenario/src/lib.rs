@@ -25,9 +25,10 @@ mod validate;
 pub use error::ScenarioError;
 pub use raster::{read_class_png, read_npy_f32, read_npy_u8, write_class_png, write_npy_f32, write_npy_u8};
 pub use schema::{
-    CameraConfig, Capacities, CopterConfig, Matrix6Spec, ModelConfig, PlannerConfig, RoverConfig,
-    RoverObjective, Scenario, SiteConfig, SiteSource, TerrainClass, TerrainConfig, TerrainRole,
+    CameraConfig, Capacities, CopterConfig, Matrix6Spec, ModelConfig, PlannerConfig, RoverConfig, Scenario,
+    SiteConfig, SiteSource, TerrainClass, TerrainConfig, TerrainRole,
 };
+pub use schema::{CopterSolverKind, RoverObjective};
 pub use site::{MAX_CLAMP_FRACTION, NO_CLASS, Site, TRUTH_FLOOR};
 pub use truth::{
     MAX_TRUTH_KERNEL_RADIUS, TRUTH_STREAM_BASE, TruthDraw, TruthSampler, expected_clamp_fraction, normal_cdf,
@@ -36,8 +37,6 @@ pub use truth::{
 use std::path::Path;
 
 use wtm_belief::{CameraModel, Grid};
-use wtm_planner::CostModel;
-use wtm_planner::copter::{CandidateLattice, FlightConstraints};
 
 impl Scenario {
     /// Parses and validates a scenario. `origin` names the text in error messages (a file
@@ -81,66 +80,32 @@ impl Scenario {
         Ok(Grid::new(self.site.width, self.site.height, self.site.resolution_m)?)
     }
 
-    /// The cost model of `[model]`: `CostModel::new(quantile_p, sigma_unit, weight, p0)`
-    /// with the belief's errors correlated over `correlation_m`, tabulated for the site's
-    /// resolution.
-    pub fn cost_model(&self) -> Result<CostModel, ScenarioError> {
-        self.cost_model_with_correlation(self.model.correlation_m)
-    }
-
-    /// The same cost model with another correlation length (`0`: the independent-cells
-    /// model, which calibration reports beside the declared one).
-    pub fn cost_model_with_correlation(&self, correlation_m: f64) -> Result<CostModel, ScenarioError> {
-        let m = &self.model;
-        Ok(CostModel::new(m.quantile_p, m.sigma_unit.matrix(), m.weight.matrix(), m.p0.matrix())?
-            .with_correlation(correlation_m, self.site.resolution_m)?)
-    }
-
     /// The correlation length the synthetic truth is drawn with: `site.truth_correlation_m`
     /// when set, else the model's.
     pub fn truth_correlation_m(&self) -> f64 {
         self.site.truth_correlation_m.unwrap_or(self.model.correlation_m)
     }
 
-    /// The copter's flight constraints for `max_images` images (1 ..= capacities.max_images,
-    /// and the hover time of that many images must leave flight time).
-    pub fn flight_constraints(&self, max_images: usize) -> Result<FlightConstraints, ScenarioError> {
+    /// Checks that a flight of `images` images fits this scenario: `1 ..=
+    /// capacities.max_images`, and the hover time of that many images leaves flight time.
+    pub fn check_images(&self, images: usize) -> Result<(), ScenarioError> {
         let c = &self.copter;
         let cap = self.capacities.max_images;
-        if max_images == 0 || max_images > cap {
+        if images == 0 || images > cap {
             return Err(ScenarioError::range(
                 "images",
-                max_images,
+                images,
                 &format!("must be within [1, capacities.max_images = {cap}]"),
             ));
         }
-        let hover = c.hover_s_per_image * max_images as f64;
+        let hover = c.hover_s_per_image * images as f64;
         if hover >= c.flight_budget_s {
             return Err(ScenarioError::Contradiction(format!(
-                "{max_images} images x copter.hover_s_per_image = {} s need {hover} s, not less than copter.flight_budget_s = {} s",
+                "{images} images x copter.hover_s_per_image = {} s need {hover} s, not less than copter.flight_budget_s = {} s",
                 c.hover_s_per_image, c.flight_budget_s
             )));
         }
-        Ok(FlightConstraints {
-            max_images,
-            flight_budget_s: c.flight_budget_s,
-            speed_mps: c.speed_mps,
-            hover_s_per_image: c.hover_s_per_image,
-            altitude_min_m: c.altitude_min_m,
-            altitude_max_m: c.altitude_max_m,
-            safety_distance_m: c.safety_distance_m,
-            start: c.start_m,
-            goal: c.goal_m,
-            rover_start: self.rover.start_m,
-        })
-    }
-
-    /// The copter candidate lattice of `[planner]`.
-    pub fn lattice(&self) -> CandidateLattice {
-        CandidateLattice {
-            spacing_m: self.planner.lattice_spacing_m,
-            altitudes_m: self.planner.altitudes_m.clone(),
-        }
+        Ok(())
     }
 
     /// The camera preset called `name`.

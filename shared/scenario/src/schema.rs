@@ -7,7 +7,7 @@ use std::path::PathBuf;
 
 use nalgebra::Matrix6;
 use serde::{Deserialize, Serialize};
-use wtm_planner::copter::CopterSolverKind;
+pub use wtm_common::{CopterSolverKind, RoverObjective};
 
 /// A whole scenario: the site, its terrain classes, the cost model, the two vehicles, the
 /// cameras, the planner settings and the capacities.
@@ -366,17 +366,6 @@ pub struct CameraConfig {
     pub gsd_ref_m: f64,
 }
 
-/// The rover planner's objective.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize, Default)]
-#[serde(rename_all = "lowercase")]
-pub enum RoverObjective {
-    /// The exact p-quantile path (convex-hull search over lambda).
-    #[default]
-    Quantile,
-    /// The paper's additive surrogate `d a (mu + z_p sqrt(var))`.
-    Surrogate,
-}
-
 /// `[planner]`.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
@@ -408,7 +397,7 @@ fn default_solver() -> CopterSolverKind {
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 #[serde(deny_unknown_fields)]
 pub struct Capacities {
-    /// Most cells a grid may have (at most `wtm_planner::rover::MAX_GRID_CELLS`, 2^30).
+    /// Most cells a grid may have (at most `wtm_common::MAX_GRID_CELLS`, 2^30).
     #[serde(default = "default_max_cells")]
     pub max_cells: u64,
     /// Most cells a rover path may have.

@@ -99,7 +99,7 @@ impl Scenario {
         };
         // The rover planner's limit (2^30 cells: its queue links keep two flag bits above
         // the cell index) is below the 32-bit cell index's.
-        let max_grid = wtm_planner::rover::MAX_GRID_CELLS as u64;
+        let max_grid = wtm_common::MAX_GRID_CELLS as u64;
         if cells > max_grid {
             return Err(too_large(max_grid, "the rover planner's limit"));
         }
@@ -330,8 +330,8 @@ impl Scenario {
         check_matrix("model.weight", &m.weight)?;
         check_matrix("model.p0", &m.p0)?;
         let l = non_negative("model.correlation_m", m.correlation_m)?;
-        let reach = wtm_planner::cost::CORRELATION_REACH_LENGTHS * l / self.site.resolution_m;
-        let max_reach = wtm_planner::cost::MAX_CORRELATION_REACH;
+        let reach = wtm_common::CORRELATION_REACH_LENGTHS * l / self.site.resolution_m;
+        let max_reach = wtm_common::MAX_CORRELATION_REACH;
         if reach > max_reach as f64 {
             return Err(ScenarioError::range(
                 "model.correlation_m",
@@ -357,7 +357,7 @@ impl Scenario {
         if m.weight.entries().iter().all(|(_, v)| *v == 0.0) {
             return Err(ScenarioError::range("model.weight", "0", "must not be all zero"));
         }
-        self.cost_model().map(|_| ())
+        Ok(())
     }
 
     fn validate_vehicles(&self) -> Result {
@@ -413,7 +413,7 @@ impl Scenario {
                 &format!("must be within [1, capacities.max_images = {cap}]"),
             ));
         }
-        self.flight_constraints(c.max_images)?;
+        self.check_images(c.max_images)?;
         let delta = c.safety_distance_m;
         let xy = |p: &[f64; 3]| [p[0], p[1]];
         let pairs = [

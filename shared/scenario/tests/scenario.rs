@@ -16,9 +16,8 @@ fn jezero_text() -> String {
 fn shipped_scenarios_load_and_validate() {
     for name in ["jezero.toml", "small.toml", "examples/byo_class_png.toml"] {
         let s = Scenario::load(&config(name)).unwrap_or_else(|e| panic!("{name}: {e}"));
-        s.cost_model().expect("cost model");
         s.default_camera().expect("camera");
-        s.flight_constraints(s.copter.max_images).expect("constraints");
+        s.check_images(s.copter.max_images).expect("a full flight fits");
     }
 }
 
@@ -32,22 +31,17 @@ fn jezero_is_the_papers_scenario() {
     assert_eq!(s.copter.goal_m, [120.0, 140.0, 2.0]);
     assert_eq!(s.model.quantile_p, 0.95);
     assert_eq!(s.copter.flight_budget_s, 90.0);
-    let fc = s.flight_constraints(3).expect("3 images fit");
-    assert!((fc.max_flight_length_m(3) - 225.0).abs() < 1e-9);
-    assert_eq!(fc.rover_start, [20.0, 20.0]);
+    s.check_images(3).expect("3 images fit");
     let (hi, lo) = (s.camera("high-res").expect("hi"), s.camera("low-res").expect("lo"));
     // 10 m altitude: a 20 m footprint; low-res: 4x the noise at the same altitude.
     assert!((hi.footprint_side_m(10.0).expect("ok") - 20.0).abs() < 1e-9);
     let ratio = lo.noise_var(10.0).expect("ok") / hi.noise_var(10.0).expect("ok");
     assert!((ratio - 4.0).abs() < 1e-9);
     assert_eq!(s.candidate_count(), 32 * 32 * 4);
-    let lattice = s.lattice();
-    assert_eq!(lattice.spacing_m, 5.0);
-    assert!(lattice.altitudes_m.iter().all(|z| (2.0..=10.0).contains(z)));
-    let cm = s.cost_model().expect("model");
-    assert!((cm.z_p() - 1.644_853_626_951_472).abs() < 1e-9);
+    assert_eq!(s.planner.lattice_spacing_m, 5.0);
+    assert!(s.planner.altitudes_m.iter().all(|z| (2.0..=10.0).contains(z)));
     assert!(matches!(s.camera("mid-res"), Err(ScenarioError::UnknownCamera { .. })));
-    assert!(s.flight_constraints(0).is_err() && s.flight_constraints(17).is_err());
+    assert!(s.check_images(0).is_err() && s.check_images(17).is_err());
     assert!(s.class("dunes").is_ok() && s.class("ice").is_err());
     assert_eq!(s.clone().with_seed(5).site.seed, 5);
 }

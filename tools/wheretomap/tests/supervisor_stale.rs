@@ -122,7 +122,7 @@ fn sweep_removes_a_killed_runs_domain_and_leaves_a_running_set_alone() {
     let live_domain = wtm_ipc::unique_domain_name();
     let mut running = spawn_child_supervisor(&live_domain);
     wait_running(&live_domain);
-    let live_files = domain_files(&format!("{live_domain}_")).len();
+    let live_files = domain_files(&format!("{live_domain}_"));
 
     let found = unique_domains_in_shm();
     assert!(found.contains(&(dead_domain.clone(), gone_pid)), "{dead_domain} not found in {found:?}");
@@ -149,7 +149,12 @@ fn sweep_removes_a_killed_runs_domain_and_leaves_a_running_set_alone() {
     );
     assert!(matches!(report[1].outcome, SweepOutcome::InUse { alive } if alive >= 3), "{}", report[1]);
     assert_eq!(report[2].outcome, SweepOutcome::CreatorAlive { pid: me }, "{}", report[2]);
-    assert_eq!(domain_files(&format!("{live_domain}_")).len(), live_files, "the running set's files changed");
+    // The sweep removed none of the running set's files (the set may have made new ones since:
+    // a port that connects late opens its own).
+    let after = domain_files(&format!("{live_domain}_"));
+    let removed: Vec<_> =
+        live_files.iter().filter(|(name, _)| !after.iter().any(|(n, _)| n == name)).collect();
+    assert!(removed.is_empty(), "the sweep removed files of the running set: {removed:?}");
 
     // The running set still runs, and stops cleanly.
     wait_running(&live_domain);

@@ -50,19 +50,7 @@ pub struct CandidateLattice {
     pub altitudes_m: Vec<f64>,
 }
 
-/// Which copter solver to run.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize, Deserialize)]
-#[serde(rename_all = "lowercase")]
-pub enum CopterSolverKind {
-    /// Branch and bound over the candidates: provably optimal on the lattice, for small n.
-    Exact,
-    /// Greedy by marginal value, then swap local search: for large n.
-    Greedy,
-    /// The paper's Algorithm 1: random TSP-ordered samples, the best feasible kept.
-    Sampling,
-    /// The paper's random-mapping baseline: images at random points of the rover path.
-    Random,
-}
+pub use wtm_common::CopterSolverKind;
 
 /// One planned image.
 #[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
@@ -79,9 +67,7 @@ pub struct Observation {
     pub noise_var: f64,
 }
 
-/// Hard upper bound on the images of one flight. Plans and tour tables are sized from it, so
-/// nothing grows at run time; 16 keeps the Held-Karp table at `2^16 x 16` entries.
-pub const MAX_IMAGES: usize = 16;
+pub use wtm_common::MAX_IMAGES;
 
 /// Fixed capacities of a [`CopterPlanner`](super::CopterPlanner), fixed when it is built.
 ///

@@ -55,11 +55,9 @@ use search::{HullBound, LeastBelief, Query, Record, Search, Weighting};
 /// the surrogate probe). Realistic maps need a handful; the cap bounds the worst case.
 pub const DEFAULT_MAX_HULL_PROBES: usize = 64;
 
-/// The most cells a rover planner's grid may have: 2^30. The search's queue links keep
-/// two flag bits above a 30-bit cell index (see the search's `CellRecord`); a grid that
-/// large would need 32 GiB of search state alone. `wtm_scenario` refuses larger grids
-/// when a scenario loads.
-pub const MAX_GRID_CELLS: usize = search::MAX_SEARCH_CELLS;
+pub use wtm_common::MAX_GRID_CELLS;
+// The search's queue links keep two flag bits above the cell index (its `CellRecord`).
+const _: () = assert!(MAX_GRID_CELLS == search::MAX_SEARCH_CELLS);
 
 /// When the quantile objective's hull search may stop.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, Default, serde::Serialize, serde::Deserialize)]
@@ -77,16 +75,7 @@ pub enum HullStop {
     Exact,
 }
 
-/// Which objective the rover planner minimises.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Hash, serde::Serialize, serde::Deserialize)]
-#[serde(rename_all = "snake_case")]
-pub enum RoverObjective {
-    /// The paper's additive surrogate `sum d_i a_i (mu_i + z_p sqrt(var_i))` (one Dijkstra).
-    Surrogate,
-    /// The exact p-quantile path: least `J = M + z_p sqrt(V)` (convex-hull search over
-    /// `lambda`).
-    Quantile,
-}
+pub use wtm_common::RoverObjective;
 
 /// A planned rover path, borrowed from the planner's path buffer.
 #[derive(Debug, Clone, Copy, PartialEq)]

@@ -19,7 +19,7 @@ use std::path::{Path, PathBuf};
 use std::time::Instant;
 
 use serde::Serialize;
-use wtm_mission::{MissionSetup, Overrides};
+use wtm_mission::{MissionSetup, Overrides, ScenarioPlanning};
 use wtm_planner::copter::{CopterPlanner, CopterProblem, CopterSolverKind, SolverOptions};
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::{RoverObjective, RoverPlanner};
