@@ -15,7 +15,7 @@ cpu=$(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2 | sed 's/^ *
 echo "a $(nproc)-core ${cpu:-machine}, $(date -u +%Y-%m-%d)" > "$out/machine.txt"
 for bench in rover flight copter ipc; do
     echo "== bench $bench"
-    target/release/wheretomap bench "$bench" "${quick[@]}" --json "$out/$bench.json"
+    target/release/wtm-bench "$bench" "${quick[@]}" --json "$out/$bench.json"
 done
 if [ ${#quick[@]} -eq 0 ]; then
     python3 tools/bench_table.py "$out"

@@ -59,7 +59,7 @@ pub const FOOTPRINT_SLACK_M: f64 = 1e-3;
 /// temp directory; returns `(top, dir)` for [`Journal::open_under`]:
 /// `$TMPDIR/wheretomap-<domain>` and its `journal` directory.
 pub fn default_journal_location(domain: &str) -> (PathBuf, PathBuf) {
-    let top = std::env::temp_dir().join(format!("wheretomap-{domain}"));
+    let top = wtm_ipc::domain_state_dir(domain);
     let dir = top.join("journal");
     (top, dir)
 }

@@ -210,6 +210,12 @@ pub fn config_for_domain(domain: &str) -> Result<Config, IpcError> {
     Ok(config)
 }
 
+/// The directory that keeps a domain's state on disk (map-fusion's journal): in the temp
+/// directory, `wheretomap-<domain>`. A set started again in the same domain continues from it.
+pub fn domain_state_dir(domain: &str) -> std::path::PathBuf {
+    std::env::temp_dir().join(format!("wheretomap-{domain}"))
+}
+
 /// A domain name unique on this machine for this process: `wtm_<pid>_<nanos>_<counter>`.
 pub fn unique_domain_name() -> String {
     static COUNTER: AtomicU64 = AtomicU64::new(0);

@@ -2,12 +2,10 @@
 //! can call it without a shell.
 #![deny(missing_docs)]
 
-pub mod bench;
 pub mod calibrate;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;
 pub mod render;
 pub mod report;
-pub mod supervisor;
 pub mod tables;

@@ -11,16 +11,15 @@ use std::process::ExitCode;
 use clap::{Parser, Subcommand, ValueEnum};
 use std::time::Duration;
 
-use wheretomap::bench::BenchCommand;
 use wheretomap::calibrate::run_calibrate;
 use wheretomap::inject::{InjectOptions, InjectTarget, run_inject};
-use wheretomap::mission_day::{LaunchOptions, run_mission_day};
+use wheretomap::mission_day::{LaunchOptions, run_mission_day, supervisor_options};
 use wheretomap::plan::{PlanOutputs, run_plan};
-use wheretomap::supervisor::read_status;
 use wheretomap::tables::run_tables;
-use wtm_mission::Overrides;
+use wtm_mission::{MissionSetup, Overrides};
 use wtm_planner::copter::CopterSolverKind;
 use wtm_planner::rover::RoverObjective;
+use wtm_supervisor::read_status;
 
 #[derive(Parser)]
 #[command(name = "wheretomap", version, about = "Iterative rover-copter path planning for Mars exploration")]
@@ -140,6 +139,20 @@ enum Command {
         #[arg(long, default_value_t = 120.0, value_name = "S")]
         timeout: f64,
     },
+    /// Start the bare supervised process set (no mission day) and keep it running until
+    /// Ctrl-C: measurements come from `inject` or the deployment's own copter.
+    Serve {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        #[command(flatten)]
+        mission: MissionArgs,
+        /// iceoryx2 domain (default: a fresh unique one, printed at start).
+        #[arg(long, value_name = "NAME")]
+        domain: Option<String>,
+        /// Process-set configuration (default config/processes.toml, else the built-in one).
+        #[arg(long, value_name = "FILE")]
+        processes: Option<PathBuf>,
+    },
     /// Inject synthetic copter measurements into a running set.
     Inject {
         /// The set's iceoryx2 domain.
@@ -201,10 +214,14 @@ enum Command {
         #[arg(long)]
         json: bool,
     },
-    /// Benchmarks that print their figures (never asserted).
+    /// Benchmarks that print their figures (never asserted): runs `wtm-bench` (the
+    /// benchmarks' own binary, beside this one) with these arguments, e.g. `bench rover
+    /// --quick`; `bench --help` lists them.
+    #[command(disable_help_flag = true)]
     Bench {
-        #[command(subcommand)]
-        which: BenchCommand,
+        /// `rover`, `flight`, `copter` or `ipc`, and their options.
+        #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
+        args: Vec<String>,
     },
     /// Check the plan's p-quantile against truths drawn from the model: the fraction of
     /// draws whose realised cost stays below J must be p.
@@ -356,6 +373,33 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", summary.text());
             Ok(())
         }
+        Command::Serve { scenario, mission, domain, processes } => {
+            let opts = LaunchOptions {
+                scenario: scenario.scenario,
+                overrides: Overrides {
+                    seed: scenario.seed,
+                    images: mission.images,
+                    camera: mission.camera,
+                    solver: mission.copter_solver.map(solver),
+                    objective: mission.rover_objective.map(objective),
+                    ..Overrides::default()
+                },
+                domain,
+                processes,
+                log: true,
+                ..LaunchOptions::default()
+            };
+            // The scenario is checked here, so a bad one is one clear error, not three
+            // processes failing to start.
+            MissionSetup::load_or_default(opts.scenario.as_deref(), &opts.overrides)
+                .map_err(|e| e.to_string())?;
+            let sup = supervisor_options(&opts).map_err(|e| format!("supervisor: {e}"))?;
+            let started =
+                |domain: &str| eprintln!("wheretomap: serving in domain {domain}; stop with Ctrl-C");
+            let report = wtm_supervisor::serve(sup, started).map_err(|e| format!("supervisor: {e}"))?;
+            eprintln!("wheretomap: stopped ({:?})", report.reason);
+            Ok(())
+        }
         Command::Inject {
             domain,
             scenario,
@@ -411,7 +455,7 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Clean { domain, dry_run, json } => {
-            use wheretomap::supervisor::sweep;
+            use wtm_supervisor::sweep;
             for d in &domain {
                 wtm_ipc::validate_domain(d).map_err(|e| e.to_string())?;
             }
@@ -432,7 +476,17 @@ fn run(cli: Cli) -> Result<(), String> {
             }
             Ok(())
         }
-        Command::Bench { which } => wheretomap::bench::run(which),
+        Command::Bench { args } => {
+            let exe = std::env::current_exe().map_err(|e| format!("locating this executable: {e}"))?;
+            let bench = exe.with_file_name("wtm-bench");
+            let status = std::process::Command::new(&bench).args(&args).status().map_err(|e| {
+                format!(
+                    "cannot run {}: {e} (build it with `cargo build --release -p wtm-benches`)",
+                    bench.display()
+                )
+            })?;
+            if status.success() { Ok(()) } else { Err(format!("wtm-bench exited with {status}")) }
+        }
         Command::Calibrate { scenario, images, camera, copter_solver, rover_objective, runs, json } => {
             let overrides = Overrides {
                 seed: scenario.seed,

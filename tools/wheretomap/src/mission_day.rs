@@ -3,7 +3,7 @@
 //! copter's images (synthetic measurements from the hidden ground truth) at the planned
 //! points, wait for rover-nav's path on the fused belief, report, draw, shut down.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
@@ -15,11 +15,7 @@ use wtm_planner::copter::Observation;
 use crate::inject::{ImageRequest, InjectError, Injector, Pacing};
 use crate::render::{PlanPicture, RenderError, write_png};
 use crate::report::{CopterJson, CostJson, FinalJson, ObservationJson, RoverJson, path_metres};
-use crate::supervisor::{SetStatus, Supervisor, SupervisorError, SupervisorOptions};
-
-/// The process-set configuration built into the binary, used when `config/processes.toml`
-/// is not found in the working directory.
-pub const DEFAULT_PROCESSES_TOML: &str = include_str!("../../../config/processes.toml");
+use wtm_supervisor::{SetStatus, Supervisor, SupervisorError, SupervisorOptions};
 
 /// How to run the mission day.
 #[derive(Debug, Clone, Default)]
@@ -319,13 +315,7 @@ fn rover_json(grid: &wtm_belief::Grid, p: &ReceivedPath) -> RoverJson {
 /// The supervisor options: the process-set file, the scenario and the overrides for every
 /// process.
 pub fn supervisor_options(opts: &LaunchOptions) -> Result<SupervisorOptions, SupervisorError> {
-    let mut sup = match &opts.processes {
-        Some(p) => SupervisorOptions::from_config_file(p)?,
-        None if Path::new("config/processes.toml").is_file() => {
-            SupervisorOptions::from_config_file(Path::new("config/processes.toml"))?
-        }
-        None => SupervisorOptions::from_toml_str(DEFAULT_PROCESSES_TOML)?,
-    };
+    let mut sup = SupervisorOptions::load(opts.processes.as_deref())?;
     sup.domain = opts.domain.clone();
     sup.scenario = opts.scenario.clone();
     sup.seed = opts.overrides.seed;
@@ -369,7 +359,7 @@ pub fn run_mission_day(opts: &LaunchOptions) -> Result<MissionDaySummary, Launch
         // A fresh domain's journal is of no further use; a named domain keeps its journal, so
         // the next launch in it continues from the belief fused so far.
         Ok(_) if opts.domain.is_none() => {
-            let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
+            let _ = std::fs::remove_dir_all(wtm_ipc::domain_state_dir(&domain));
         }
         Ok(_) => {}
         Err(e) => eprintln!("wheretomap: shutdown: {e}"),

@@ -8,13 +8,12 @@
 
 mod common;
 mod stream_common;
-mod supervisor_common;
 
 use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
 use stream_common::*;
-use wheretomap::supervisor::domain_shm_files;
+use wtm_supervisor::domain_shm_files;
 
 const MEASUREMENTS: u64 = 500;
 const RATE_HZ: u64 = 25;
@@ -75,7 +74,7 @@ fn run(tag: &str, kills: bool) -> Outcome {
     let domain = set.domain().to_string();
     let events = set.stop();
     assert!(domain_shm_files(&domain).is_empty(), "shared memory left");
-    let left = supervisor_common::domain_files(&format!("{domain}_"));
+    let left = wtm_supervisor::domain_files(&format!("{domain}_"));
     assert!(left.is_empty(), "files of the domain left: {left:?}");
     Outcome {
         fingerprint,

@@ -149,6 +149,6 @@ fn a_path_that_arrives_before_its_belief_is_planned_on_when_the_belief_comes() {
     drop((plan_sub, plan_service, path_notify, path_pub, path_service, belief_pub, belief_service));
     drop(node);
     wtm_ipc::remove_domain_resources(&config).expect("the domain is free once the test's node is gone");
-    let left = wheretomap::supervisor::domain_shm_files(&domain);
+    let left = wtm_supervisor::domain_shm_files(&domain);
     assert!(left.is_empty(), "files of the test's domain left in /dev/shm: {left:?}");
 }

@@ -1,5 +1,5 @@
 //! Allocations of the three onboard processes after start-up, as their heartbeats report
-//! them (`allocations_since_startup`, read with `wheretomap::supervisor::read_status`), on
+//! them (`allocations_since_startup`, read with `wtm_supervisor::read_status`), on
 //! config/small.toml with a few injected measurements.
 //!
 //! iceoryx2 0.10 allocates once per *loan*, and the processes serve that from the fixed
@@ -28,12 +28,12 @@ use std::time::{Duration, Instant};
 use common::*;
 use iceoryx2::prelude::SignalHandlingMode;
 use wheretomap::inject::{ImageRequest, Injector, Pacing};
-use wheretomap::supervisor::{StatusReport, Supervisor, SupervisorOptions, read_status_with};
 use wtm_ipc::{
     BELIEF, COPTER_PLAN, CopterPlan, HEARTBEAT, Heartbeat, PREDICTED_BELIEF, ROVER_PATH, RoverPath,
     process_id,
 };
 use wtm_mission::{MissionSetup, Overrides};
+use wtm_supervisor::{StatusReport, Supervisor, SupervisorOptions, read_status_with};
 
 /// Runs the supervisor on its own thread (its iceoryx2 ports stay on that thread) until
 /// `stop` is set; returns once it has started (nothing else may open the domain before: the

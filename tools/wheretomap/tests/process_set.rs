@@ -10,7 +10,7 @@ use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
 use common::*;
-use wheretomap::supervisor::{domain_shm_files, read_status_with};
+use wtm_supervisor::{domain_shm_files, read_status_with};
 
 fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
     ensure_process_binaries();
@@ -145,10 +145,16 @@ struct Served {
 
 impl Served {
     fn start(tag: &str) -> Self {
+        Self::start_with(tag, wheretomap(), &["launch", "--serve", "--png", "/dev/null"])
+    }
+
+    /// `program args... --scenario small --domain <new>`.
+    fn start_with(tag: &str, program: std::path::PathBuf, args: &[&str]) -> Self {
         ensure_process_binaries();
         let domain = domain(tag);
-        let child = Command::new(wheretomap())
-            .args(["launch", "--serve", "--scenario", &small(), "--domain", &domain, "--png", "/dev/null"])
+        let child = Command::new(program)
+            .args(args)
+            .args(["--scenario", &small(), "--domain", &domain])
             .stdout(Stdio::null())
             .stderr(Stdio::null())
             .spawn()
@@ -160,7 +166,7 @@ impl Served {
         &self,
         what: &str,
         timeout: Duration,
-        mut ok: impl FnMut(&wheretomap::supervisor::StatusReport) -> bool,
+        mut ok: impl FnMut(&wtm_supervisor::StatusReport) -> bool,
     ) {
         let until = Instant::now() + timeout;
         loop {
@@ -194,7 +200,7 @@ fn inject(domain: &str, args: &[&str]) -> String {
 #[test]
 fn killed_process_is_restarted_and_the_set_carries_on() {
     let set = Served::start("kill");
-    let all_running = |s: &wheretomap::supervisor::StatusReport| {
+    let all_running = |s: &wtm_supervisor::StatusReport| {
         s.processes.len() == 3 && s.processes.iter().all(|p| p.state.as_str() == "running")
     };
     set.wait_status("the set to run", Duration::from_secs(60), |s| all_running(s) && s.belief.is_some());
@@ -249,4 +255,28 @@ fn killed_process_is_restarted_and_the_set_carries_on() {
         |s| s.measurements_fused.zip(s.measurements_rejected) == Some(counts),
     );
     set.stop();
+}
+
+/// The bare set, started by `wheretomap serve` and by `wtm-supervisor` (no mission day, no
+/// copter plan injected): it publishes the prior and plans on it, `inject` and `status` work
+/// against it, and SIGTERM stops it cleanly.
+#[test]
+fn bare_set_serves_inject_and_status() {
+    let starts: [(&str, std::path::PathBuf, &[&str]); 2] =
+        [("serve", wheretomap(), &["serve"]), ("wtmsup", wtm_supervisor(), &["--quiet"])];
+    for (tag, program, args) in starts {
+        let set = Served::start_with(tag, program, args);
+        set.wait_status(&format!("{tag}: the bare set to run"), Duration::from_secs(60), |s| {
+            s.processes.len() == 3
+                && s.processes.iter().all(|p| p.state.as_str() == "running")
+                && s.belief.is_some()
+        });
+        let out = inject(set.launcher.domain(), &["--at", "20,20,4"]);
+        assert!(out.contains("accepted 1"), "{tag}: {out}");
+        set.wait_status(&format!("{tag}: the measurement to be fused"), Duration::from_secs(30), |s| {
+            s.measurements_fused == Some(1)
+                && s.belief.as_ref().is_some_and(|b| b.source_measurement_seq == 1)
+        });
+        set.stop();
+    }
 }

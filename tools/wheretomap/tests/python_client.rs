@@ -23,12 +23,12 @@ use std::time::{Duration, Instant};
 use common::*;
 use iceoryx2::prelude::*;
 use wheretomap::inject::{ImageRequest, camera_id, synthesize};
-use wheretomap::supervisor::domain_shm_files;
 use wtm_ipc::{
     BELIEF, BeliefHeader, CopterMeasurement, IpcCell, MEASUREMENT_ACK, MEASUREMENTS, MeasuredCell,
     MeasurementAck, ROVER_PATH, RoverPath, ServiceSpec,
 };
 use wtm_mission::{MissionSetup, Overrides};
+use wtm_supervisor::domain_shm_files;
 
 /// The iceoryx2 Python package the client needs.
 const PYPI_PACKAGE: &str = "iceoryx2==0.10.0";

@@ -22,15 +22,30 @@ pub fn wheretomap() -> PathBuf {
     PathBuf::from(env!("CARGO_BIN_EXE_wheretomap"))
 }
 
+/// The `wtm-supervisor` binary (the bare set), beside the wheretomap binary.
+pub fn wtm_supervisor() -> PathBuf {
+    wheretomap().with_file_name("wtm-supervisor")
+}
+
 static BUILD: Once = Once::new();
 
-/// Makes sure the three process binaries beside the wheretomap binary are built from the
+/// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are built from the
 /// current sources (they belong to other packages, which `cargo test -p wheretomap` does not
 /// build; an up-to-date build is a no-op).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(root()).args(["build", "-p", "map-fusion", "-p", "rover-nav", "-p", "copter-sched"]);
+        cmd.current_dir(root()).args([
+            "build",
+            "-p",
+            "map-fusion",
+            "-p",
+            "rover-nav",
+            "-p",
+            "copter-sched",
+            "-p",
+            "supervisor",
+        ]);
         if !cfg!(debug_assertions) {
             cmd.arg("--release");
         }
@@ -50,7 +65,7 @@ pub fn domain(tag: &str) -> String {
 
 /// Removes map-fusion's journal of a test domain (named domains keep theirs on purpose).
 pub fn remove_journal(domain: &str) {
-    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
+    let _ = std::fs::remove_dir_all(wtm_ipc::domain_state_dir(domain));
 }
 
 /// A spawned `wheretomap launch` of a test domain: SIGTERM and reap on drop, and the

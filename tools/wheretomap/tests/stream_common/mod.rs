@@ -14,10 +14,8 @@ use std::thread::JoinHandle;
 use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::SignalHandlingMode;
-use wheretomap::supervisor::{
-    StatusReport, Supervisor, SupervisorEvent, SupervisorOptions, read_status_with,
-};
 use wtm_ipc::{BELIEF, ROVER_PATH, RoverPath};
+use wtm_supervisor::{StatusReport, Supervisor, SupervisorEvent, SupervisorOptions, read_status_with};
 
 use crate::common::{domain, ensure_process_binaries, remove_journal, root, small, wheretomap};
 

@@ -51,7 +51,7 @@ pub enum InstructionSource {
     #[default]
     Auto,
     /// Re-run each sweep size under `valgrind --tool=callgrind` in a child process of this
-    /// binary (`<self> bench rover --only-sweep-size N`).
+    /// binary (`<self> rover --only-sweep-size N`).
     Callgrind,
     /// No instruction counts.
     Off,
@@ -423,7 +423,7 @@ impl Drop for PerfCounter {
     }
 }
 
-/// Runs `<self> bench rover --only-sweep-size side` under callgrind, collecting only
+/// Runs `<self> rover --only-sweep-size side` under callgrind, collecting only
 /// inside [`callgrind_solve`]; returns its instruction total.
 fn callgrind_instructions(side: u32) -> Result<u64, BenchError> {
     let exe = std::env::current_exe().map_err(|e| BenchError::Callgrind(e.to_string()))?;
@@ -433,7 +433,7 @@ fn callgrind_instructions(side: u32) -> Result<u64, BenchError> {
         .arg(format!("--callgrind-out-file={}", out.display()))
         .arg("--toggle-collect=*callgrind_solve*")
         .arg(&exe)
-        .args(["bench", "rover", "--only-sweep-size", &side.to_string()])
+        .args(["rover", "--only-sweep-size", &side.to_string()])
         .stdout(std::process::Stdio::null())
         .stderr(std::process::Stdio::null())
         .status()

@@ -1,4 +1,4 @@
-//! The supervisor of the onboard process set (issue 3 item 6, issue 5 items 1, 3, 4).
+//! The supervisor of the onboard process set.
 //!
 //! [`Supervisor::start`] takes a domain (a fresh unique one by default), cleans what a dead
 //! earlier run left in it (iceoryx2's dead-node API, then [`wtm_ipc::remove_domain_resources`];
@@ -48,7 +48,7 @@ use wtm_ipc::{
     TypedService, TypedSubscriber, process_state,
 };
 
-pub use config::{ProcessSpec, RestartPolicy, SupervisorOptions};
+pub use config::{DEFAULT_PROCESSES_TOML, ProcessSpec, RestartPolicy, SupervisorOptions};
 pub use status::{
     BeliefStatus, ExitInfo, HeartbeatFigures, MeasurementStatus, ProcState, ProcessStatus, SetStatus,
     StatusError, StatusReport, read_status, read_status_with,
@@ -257,10 +257,24 @@ pub struct SupervisorReport {
 }
 
 /// Starts the set, supervises it until SIGINT/SIGTERM (or until every process has failed),
-/// stops it and cleans the domain. `wheretomap launch --serve` in one call.
-pub fn run_supervisor(mut opts: SupervisorOptions) -> Result<SupervisorReport, SupervisorError> {
+/// stops it and cleans the domain.
+pub fn run_supervisor(opts: SupervisorOptions) -> Result<SupervisorReport, SupervisorError> {
+    serve(opts, |_| {})
+}
+
+/// [`run_supervisor`], calling `started` with the domain's name once the set is started (so
+/// a caller can tell its clients where to connect). A fresh domain (no `opts.domain`) has its
+/// state on disk removed after the stop; a named domain keeps it, so the next set started in
+/// it continues from the belief fused so far.
+pub fn serve(
+    mut opts: SupervisorOptions,
+    started: impl FnOnce(&str),
+) -> Result<SupervisorReport, SupervisorError> {
     opts.handle_signals = true;
+    let fresh = opts.domain.is_none();
     let mut sup = Supervisor::start(opts)?;
+    let domain = sup.domain().to_string();
+    started(&domain);
     let reason = loop {
         let outcome = sup.step(Duration::from_millis(200))?;
         if outcome.termination_requested {
@@ -271,6 +285,9 @@ pub fn run_supervisor(mut opts: SupervisorOptions) -> Result<SupervisorReport, S
         }
     };
     let shutdown = sup.stop()?;
+    if fresh {
+        let _ = std::fs::remove_dir_all(wtm_ipc::domain_state_dir(&domain));
+    }
     Ok(SupervisorReport { reason, shutdown })
 }
 
@@ -984,4 +1001,30 @@ pub fn domain_shm_files(domain: &str) -> Vec<String> {
         .filter(|e| e.file_name().to_string_lossy().starts_with(&prefix))
         .map(|e| e.path().display().to_string())
         .collect()
+}
+
+/// (path, mode) of every file whose name starts with `prefix` under /dev/shm and
+/// /tmp/iceoryx2 (recursively; read-only listing, for reports and tests).
+pub fn domain_files(prefix: &str) -> Vec<(String, u32)> {
+    let mut out = Vec::new();
+    for root in ["/dev/shm", "/tmp/iceoryx2"] {
+        walk(std::path::Path::new(root), prefix, &mut out);
+    }
+    out
+}
+
+fn walk(dir: &std::path::Path, prefix: &str, out: &mut Vec<(String, u32)>) {
+    let Ok(rd) = std::fs::read_dir(dir) else { return };
+    for e in rd.flatten() {
+        let p = e.path();
+        if p.is_dir() {
+            walk(&p, prefix, out);
+        } else if e.file_name().to_string_lossy().starts_with(prefix) {
+            let mode = e
+                .metadata()
+                .map(|m| std::os::unix::fs::PermissionsExt::mode(&m.permissions()) & 0o777)
+                .unwrap_or(0);
+            out.push((p.display().to_string(), mode));
+        }
+    }
 }

@@ -12,7 +12,7 @@
 //!    the rover-copter iteration the new path starts is let run to its end, so every sample
 //!    meets an idle set.
 //! 2. **iceoryx2 delivery, full belief against 4 KiB** ([`Transport`]). A peer process (this
-//!    binary re-executed as the hidden `bench ipc-peer`) subscribes to two belief-typed
+//!    binary re-executed as the hidden `wtm-bench ipc-peer`) subscribes to two belief-typed
 //!    services of a private domain: one with the full 800 x 800 belief (7,680,000 B of
 //!    12-byte cells plus the 56 B header), one with 336 cells (4,032 B, the largest
 //!    16-cell-wide grid within 4 KiB). Each sample is loaned
@@ -55,9 +55,9 @@ use wtm_mission::{MissionError, MissionSetup, Overrides};
 use wtm_runtime::clock::monotonic_ns;
 
 use super::BenchError;
-use crate::inject::{ImageRequest, InjectError, camera_id, synthesize};
-use crate::mission_day::{LaunchOptions, supervisor_options};
-use crate::supervisor::{Supervisor, SupervisorError};
+use wheretomap::inject::{ImageRequest, InjectError, camera_id, synthesize};
+use wheretomap::mission_day::{LaunchOptions, supervisor_options};
+use wtm_supervisor::{Supervisor, SupervisorError};
 
 /// Side of the full belief of the transport figures (the default scenario's grid).
 pub const FULL_SIDE: u32 = 800;
@@ -503,7 +503,7 @@ fn end_to_end(opts: &IpcBenchOptions) -> Result<EndToEnd, IpcBenchError> {
     // Our ports are dropped inside `measure_end_to_end`, so the domain cleans completely;
     // map-fusion's measurement journal of this throw-away domain goes too.
     let stopped = sup.stop();
-    let _ = std::fs::remove_dir_all(std::env::temp_dir().join(format!("wheretomap-{domain}")));
+    let _ = std::fs::remove_dir_all(wtm_ipc::domain_state_dir(&domain));
     let (to_belief, to_path, cells_per_measurement) = result?;
     stopped?;
     Ok(EndToEnd {
@@ -858,7 +858,7 @@ fn transport(opts: &IpcBenchOptions) -> Result<Transport, IpcBenchError> {
     let listener = UnixListener::bind(&socket_path).map_err(io("binding the Unix socket"))?;
     let result = (|| {
         let child = Command::new(&exe)
-            .args(["bench", "ipc-peer", "--domain", domain.name(), "--socket"])
+            .args(["ipc-peer", "--domain", domain.name(), "--socket"])
             .arg(&socket_path)
             .stdin(Stdio::null())
             .stdout(Stdio::null())
@@ -954,10 +954,10 @@ fn transport(opts: &IpcBenchOptions) -> Result<Transport, IpcBenchError> {
 }
 
 // ---------------------------------------------------------------------------------------------
-// the peer process (`wheretomap bench ipc-peer`)
+// the peer process (`wtm-bench ipc-peer`)
 // ---------------------------------------------------------------------------------------------
 
-/// The peer of [`run_ipc_bench`]'s transport figures, run as `wheretomap bench ipc-peer
+/// The peer of [`run_ipc_bench`]'s transport figures, run as `wtm-bench ipc-peer
 /// --domain D --socket PATH` by the bench itself: subscribes to the bench services of domain
 /// `D`, connects to the bench's Unix socket at `PATH`, acknowledges readiness, then sleeps on
 /// the `wtm-bench/sent` event. For each notification it

@@ -1,7 +1,7 @@
 //! The rover bench in quick mode: the report is well-formed and both searches agree on the
 //! cost. No time is asserted.
 
-use wheretomap::bench::rover::{InstructionSource, RoverBenchOptions, run_rover_bench};
+use wtm_benches::rover::{InstructionSource, RoverBenchOptions, run_rover_bench};
 
 #[test]
 fn quick_rover_bench_is_well_formed() {

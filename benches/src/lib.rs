@@ -1,5 +1,6 @@
-//! Benchmarks of `wheretomap bench ...`: each runs in one process and prints its figures;
-//! none asserts a time.
+//! wheretomap's benchmarks (`wtm-bench`, also run as `wheretomap bench`): each runs in one
+//! process and prints its figures; none asserts a time.
+#![deny(missing_docs)]
 
 pub mod copter;
 pub mod flight;
@@ -21,7 +22,7 @@ pub enum InstructionsArg {
     Off,
 }
 
-/// `wheretomap bench ...`.
+/// `wtm-bench ...` (also `wheretomap bench ...`).
 #[derive(Debug, Subcommand)]
 pub enum BenchCommand {
     /// Our rover solve against pathfinding::dijkstra on the same 800 x 800 grid, the hull
@@ -131,8 +132,8 @@ pub fn run(cmd: BenchCommand) -> Result<(), String> {
     }
 }
 
-pub use crate::report::ReportError;
-use crate::report::write_json as write_report;
+pub use wheretomap::report::ReportError;
+use wheretomap::report::write_json as write_report;
 
 /// Why a benchmark could not run.
 #[derive(Debug, thiserror::Error)]

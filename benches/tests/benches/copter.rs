@@ -1,7 +1,7 @@
 //! The copter bench in quick mode (config/small.toml): the report is well-formed and the
 //! solvers' values are consistent with exact's optimality. No time is asserted.
 
-use wheretomap::bench::copter::{CopterBenchOptions, run_copter_bench};
+use wtm_benches::copter::{CopterBenchOptions, run_copter_bench};
 
 #[test]
 fn quick_copter_bench_is_well_formed() {

@@ -58,7 +58,7 @@ pub enum CopterBenchError {
     Copter(#[from] wtm_planner::copter::CopterError),
     /// Writing the `--json` report failed.
     #[error(transparent)]
-    Report(#[from] crate::report::ReportError),
+    Report(#[from] wheretomap::report::ReportError),
 }
 
 /// One solver at one n.
@@ -122,7 +122,7 @@ pub fn run_copter_bench(opts: &CopterBenchOptions) -> Result<CopterBenchReport, 
     let overrides = Overrides::default();
     let setup = if opts.quick {
         MissionSetup::from_toml(
-            include_str!("../../../../config/small.toml"),
+            include_str!("../../config/small.toml"),
             "config/small.toml",
             Path::new("."),
             &overrides,

@@ -1,12 +1,10 @@
 //! Shutdown leaves no iceoryx2 resource and no file of the domain; the domain's files are
 //! owner-only; the status reader sees the set.
 
-mod supervisor_common;
-
 use std::time::Duration;
 
-use supervisor_common::*;
-use wheretomap::supervisor::{ProcState, Supervisor, read_status_with};
+use crate::common::*;
+use wtm_supervisor::{ProcState, Supervisor, read_status_with};
 
 #[test]
 fn shutdown_leaves_nothing_and_files_are_owner_only() {
@@ -85,7 +83,7 @@ fn start_in_a_busy_domain_is_refused() {
 #[test]
 fn missing_binary_is_a_clear_error() {
     let domain = wtm_ipc::unique_domain_name();
-    let spec = wheretomap::supervisor::ProcessSpec::new("ghost", "/nonexistent/ghost-process");
+    let spec = wtm_supervisor::ProcessSpec::new("ghost", "/nonexistent/ghost-process");
     let err = Supervisor::start(fast_opts(&domain, vec![spec])).expect_err("must fail");
     assert!(err.to_string().contains("not found"), "{err}");
     assert_domain_empty(&domain);
@@ -94,9 +92,9 @@ fn missing_binary_is_a_clear_error() {
 #[test]
 fn shipped_process_set_config_parses() {
     let path = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/processes.toml");
-    let opts = wheretomap::supervisor::SupervisorOptions::from_config_file(&path).expect("config");
+    let opts = wtm_supervisor::SupervisorOptions::from_config_file(&path).expect("config");
     let names: Vec<_> = opts.processes.iter().map(|p| p.name.as_str()).collect();
     assert_eq!(names, ["map-fusion", "rover-nav", "copter-sched"]);
     assert!(opts.processes.iter().all(|p| p.heartbeat_deadline > p.heartbeat_period));
-    assert!(wheretomap::supervisor::SupervisorOptions::from_toml_str("[supervisor]\nbogus = 1").is_err());
+    assert!(wtm_supervisor::SupervisorOptions::from_toml_str("[supervisor]\nbogus = 1").is_err());
 }

@@ -1,12 +1,10 @@
 //! A crashed process is restarted with backoff and its heartbeats resume; a process that
 //! keeps crashing is given up after its restart limit.
 
-mod supervisor_common;
-
 use std::time::Duration;
 
-use supervisor_common::*;
-use wheretomap::supervisor::{ProcState, Supervisor, SupervisorEvent};
+use crate::common::*;
+use wtm_supervisor::{ProcState, Supervisor, SupervisorEvent};
 
 #[test]
 fn crashed_process_is_restarted_with_backoff_and_heartbeats_resume() {

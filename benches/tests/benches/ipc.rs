@@ -1,10 +1,8 @@
-//! `wheretomap bench ipc` in quick mode: it runs (the process set on config/small.toml, the
+//! `wtm-bench ipc` in quick mode: it runs (the process set on config/small.toml, the
 //! peer process, the socket) and its report is well-formed. No time is asserted.
 
-mod common;
-
-use common::*;
-use wheretomap::bench::ipc::{IpcBenchOptions, LatencyStats, run_ipc_bench};
+use crate::common::*;
+use wtm_benches::ipc::{IpcBenchOptions, LatencyStats, run_ipc_bench};
 
 fn well_formed(name: &str, s: &LatencyStats, samples: usize) {
     assert_eq!(s.samples, samples, "{name}: samples");
@@ -21,8 +19,8 @@ fn quick_ipc_bench_is_well_formed() {
         quick: true,
         json: Some(json.clone()),
         scenario: Some(root().join("config/small.toml")),
-        bin_dir: wheretomap().parent().map(std::path::Path::to_path_buf),
-        peer_exe: Some(wheretomap()),
+        bin_dir: bench_exe().parent().map(std::path::Path::to_path_buf),
+        peer_exe: Some(bench_exe()),
         log: false,
     };
     let report = run_ipc_bench(&opts).expect("bench runs");
@@ -32,7 +30,7 @@ fn quick_ipc_bench_is_well_formed() {
     assert_eq!(cell, 12);
     assert_eq!(e.belief_bytes, 56 + 200 * 200 * cell);
     assert!(e.cells_per_measurement > 0);
-    let n = wheretomap::bench::ipc::E2E_SAMPLES.0;
+    let n = wtm_benches::ipc::E2E_SAMPLES.0;
     well_formed("measurement_to_belief", &e.measurement_to_belief, n);
     well_formed("measurement_to_rover_path", &e.measurement_to_rover_path, n);
     assert!(
@@ -42,7 +40,7 @@ fn quick_ipc_bench_is_well_formed() {
 
     let t = &report.transport;
     assert_eq!((t.full_bytes, t.small_bytes), (56 + 800 * 800 * cell, 56 + 336 * cell));
-    let n = wheretomap::bench::ipc::TRANSPORT_SAMPLES.0;
+    let n = wtm_benches::ipc::TRANSPORT_SAMPLES.0;
     for (name, s) in [
         ("iceoryx2_small", &t.iceoryx2_small),
         ("iceoryx2_full", &t.iceoryx2_full),

@@ -3,14 +3,12 @@
 //! does `wheretomap clean`'s sweep without a new start, leaving a running set alone; a
 //! supervisor that gets SIGTERM stops its set and leaves nothing behind.
 
-mod supervisor_common;
-
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use supervisor_common::*;
-use wheretomap::supervisor::sweep::{SweepOutcome, sweep_domains, unique_domains_in_shm};
-use wheretomap::supervisor::{ProcState, StopReason, Supervisor, read_status_with, run_supervisor};
+use crate::common::*;
+use wtm_supervisor::sweep::{SweepOutcome, sweep_domains, unique_domains_in_shm};
+use wtm_supervisor::{ProcState, StopReason, Supervisor, read_status_with, run_supervisor};
 
 const CHILD_DOMAIN: &str = "WTM_SUPERVISOR_TEST_CHILD_DOMAIN";
 
@@ -28,7 +26,7 @@ fn child_supervisor() {
 
 fn spawn_child_supervisor(domain: &str) -> Child {
     Command::new(std::env::current_exe().expect("exe"))
-        .args(["--exact", "child_supervisor", "--nocapture", "--test-threads=1"])
+        .args(["--exact", "stale::child_supervisor", "--nocapture", "--test-threads=1"])
         .env(CHILD_DOMAIN, domain)
         .stdout(Stdio::null())
         .spawn()

@@ -1,7 +1,7 @@
 //! `wheretomap bench flight`: the instructions of one full rover-copter iteration, stage by
 //! stage, counted by valgrind's callgrind, and what they mean on flight computers.
 //!
-//! - **What runs:** a child process of this same binary (`bench flight --callgrind-child`)
+//! - **What runs:** a child process of this same binary (`wtm-bench flight --callgrind-child`)
 //!   under `valgrind --tool=callgrind` builds the mission of the default scenario
 //!   (config/jezero.toml built in, n = 3; `--quick`: config/small.toml) and runs one
 //!   [`Mission::run`] (the paper's Algorithm 2: rover path, copter plan, predictive update,
@@ -47,12 +47,12 @@ pub const IMAGES: usize = 3;
 /// The stages, in report order: name, the function callgrind attributes it to (demangled
 /// path, matched at the end of callgrind_annotate's function name).
 pub const STAGES: [(&str, &str); 6] = [
-    ("site build", "wheretomap::bench::flight::stage_site_build"),
+    ("site build", "wtm_benches::flight::stage_site_build"),
     ("rover solves", "wtm_planner::rover::RoverPlanner::plan"),
     ("hull search", "wtm_planner::rover::RoverPlanner::hull_search"),
     ("copter solve", "wtm_planner::copter::planner::CopterPlanner::plan"),
     ("predictive update", "wtm_planner::copter::predict::predict_belief"),
-    ("total iteration", "wheretomap::bench::flight::stage_iteration"),
+    ("total iteration", "wtm_benches::flight::stage_iteration"),
 ];
 
 /// Options of `wheretomap bench flight`.
@@ -102,7 +102,7 @@ pub enum FlightBenchError {
     Json(#[from] serde_json::Error),
     /// Writing the `--json` report failed.
     #[error(transparent)]
-    Report(#[from] crate::report::ReportError),
+    Report(#[from] wheretomap::report::ReportError),
 }
 
 /// One stage's instructions.
@@ -174,7 +174,7 @@ pub struct FlightBenchReport {
 pub fn stage_site_build(quick: bool) -> Result<MissionSetup, wtm_mission::MissionError> {
     let overrides = Overrides { images: Some(IMAGES), ..Overrides::default() };
     if quick {
-        let text = include_str!("../../../../config/small.toml");
+        let text = include_str!("../../config/small.toml");
         MissionSetup::from_toml(text, "config/small.toml", Path::new("."), &overrides)
     } else {
         MissionSetup::load_or_default(None, &overrides)
@@ -204,7 +204,7 @@ pub fn stage_iteration(
 /// The prefix of the child's summary line on stdout.
 const CHILD_LINE: &str = "flight-child: ";
 
-/// The callgrind child (`bench flight --callgrind-child`): builds the mission and runs one
+/// The callgrind child (`wtm-bench flight --callgrind-child`): builds the mission and runs one
 /// iteration, then prints its summary line. Nothing else is done, so the profile holds
 /// only the measured work and the process's start-up.
 pub fn run_callgrind_child(quick: bool) -> Result<(), FlightBenchError> {
@@ -283,11 +283,10 @@ pub fn run_flight_bench(opts: &FlightBenchOptions) -> Result<FlightBenchReport, 
     };
     let out_file = std::env::temp_dir().join(format!("wtm-bench-flight-{}.callgrind", std::process::id()));
     let mut cmd = Command::new("valgrind");
-    cmd.arg("--tool=callgrind").arg(format!("--callgrind-out-file={}", out_file.display())).arg(&exe).args([
-        "bench",
-        "flight",
-        "--callgrind-child",
-    ]);
+    cmd.arg("--tool=callgrind")
+        .arg(format!("--callgrind-out-file={}", out_file.display()))
+        .arg(&exe)
+        .args(["flight", "--callgrind-child"]);
     if opts.quick {
         cmd.arg("--quick");
     }
@@ -303,7 +302,7 @@ pub fn run_flight_bench(opts: &FlightBenchOptions) -> Result<FlightBenchReport, 
         let stderr = String::from_utf8_lossy(&child.stderr);
         let tail: Vec<&str> = stderr.lines().rev().take(8).collect();
         return Err(FlightBenchError::Callgrind(format!(
-            "child `{} bench flight --callgrind-child` exited with {}: {}",
+            "child `{} flight --callgrind-child` exited with {}: {}",
             exe.display(),
             child.status,
             tail.into_iter().rev().collect::<Vec<_>>().join(" | ")
@@ -362,7 +361,7 @@ pub fn run_flight_bench(opts: &FlightBenchOptions) -> Result<FlightBenchReport, 
         snapdragon_hz: SNAPDRAGON_HZ,
         snapdragon_ipc: SNAPDRAGON_IPC,
         method: format!(
-            "valgrind --tool=callgrind on `{} bench flight --callgrind-child{}`; callgrind_annotate --inclusive=yes per out-of-line stage function",
+            "valgrind --tool=callgrind on `{} flight --callgrind-child{}`; callgrind_annotate --inclusive=yes per out-of-line stage function",
             exe.file_name().map_or_else(|| exe.display().to_string(), |f| f.to_string_lossy().to_string()),
             if opts.quick { " --quick" } else { "" }
         ),
@@ -435,11 +434,11 @@ mod tests {
 Ir
 --------------------------------------------------------------------------------
 1,234,567,890 (100.0%)  PROGRAM TOTALS
-  987,654 (80.00%)  ???:wheretomap::bench::flight::stage_iteration [/x/wheretomap]
-  12,345 ( 1.00%)  shared/planner/src/copter/predict.rs:wtm_planner::copter::predict::predict_belief [/x/wheretomap]
+  987,654 (80.00%)  ???:wtm_benches::flight::stage_iteration [/x/wtm-bench]
+  12,345 ( 1.00%)  shared/planner/src/copter/predict.rs:wtm_planner::copter::predict::predict_belief [/x/wtm-bench]
 ";
         let p = parse_annotate(text);
-        assert_eq!(find_function(&p, "wheretomap::bench::flight::stage_iteration"), Some(987_654));
+        assert_eq!(find_function(&p, "wtm_benches::flight::stage_iteration"), Some(987_654));
         assert_eq!(find_function(&p, "wtm_planner::copter::predict::predict_belief"), Some(12_345));
         assert_eq!(find_function(&p, "wtm_planner::rover::RoverPlanner::plan"), None);
     }

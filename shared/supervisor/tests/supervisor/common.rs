@@ -2,12 +2,10 @@
 //! Helpers of the supervisor tests: fast options around `wtm-test-process`, event collection
 //! and read-only listings of a domain's files.
 
-use std::path::{Path, PathBuf};
+use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
-use wheretomap::supervisor::{
-    ProcessSpec, RestartPolicy, SetStatus, Supervisor, SupervisorEvent, SupervisorOptions,
-};
+use wtm_supervisor::{ProcessSpec, RestartPolicy, SetStatus, Supervisor, SupervisorEvent, SupervisorOptions};
 
 /// The test process binary.
 pub const TEST_PROCESS: &str = env!("CARGO_BIN_EXE_wtm-test-process");
@@ -85,29 +83,7 @@ pub struct StepSpan {
     pub end: Instant,
 }
 
-/// (path, mode) of every file whose name starts with `prefix` under /dev/shm and
-/// /tmp/iceoryx2 (recursively; read only).
-pub fn domain_files(prefix: &str) -> Vec<(String, u32)> {
-    let mut out = Vec::new();
-    for root in ["/dev/shm", "/tmp/iceoryx2"] {
-        walk(Path::new(root), prefix, &mut out);
-    }
-    out
-}
-
-fn walk(dir: &Path, prefix: &str, out: &mut Vec<(String, u32)>) {
-    use std::os::unix::fs::PermissionsExt;
-    let Ok(rd) = std::fs::read_dir(dir) else { return };
-    for e in rd.flatten() {
-        let p = e.path();
-        if p.is_dir() {
-            walk(&p, prefix, out);
-        } else if e.file_name().to_string_lossy().starts_with(prefix) {
-            let mode = e.metadata().map(|m| m.permissions().mode() & 0o777).unwrap_or(0);
-            out.push((p.display().to_string(), mode));
-        }
-    }
-}
+pub use wtm_supervisor::domain_files;
 
 /// Asserts the domain has no node, no service and no file left.
 pub fn assert_domain_empty(domain: &str) {

@@ -5,7 +5,7 @@
 use std::path::PathBuf;
 use std::process::{Command, Stdio};
 
-use wheretomap::bench::flight::{FlightBenchOptions, STAGES, run_flight_bench};
+use wtm_benches::flight::{FlightBenchOptions, STAGES, run_flight_bench};
 
 fn valgrind_installed() -> bool {
     Command::new("valgrind")
@@ -26,8 +26,8 @@ fn quick_flight_bench_is_well_formed() {
     let opts = FlightBenchOptions {
         quick: true,
         json: Some(json.clone()),
-        // The test binary is not wheretomap: callgrind runs the real binary's child mode.
-        exe: Some(PathBuf::from(env!("CARGO_BIN_EXE_wheretomap"))),
+        // The test binary is not wtm-bench: callgrind runs the real binary's child mode.
+        exe: Some(PathBuf::from(env!("CARGO_BIN_EXE_wtm-bench"))),
     };
     let report = run_flight_bench(&opts).expect("bench runs");
     assert_eq!(report.stages.len(), STAGES.len());

@@ -191,7 +191,22 @@ struct FileProcess {
     restart: Option<FileRestart>,
 }
 
+/// The process-set configuration built into the binaries (`config/processes.toml` of the
+/// repository), used when no file is given and none is in the working directory.
+pub const DEFAULT_PROCESSES_TOML: &str = include_str!("../../../config/processes.toml");
+
 impl SupervisorOptions {
+    /// The options of the process set: `file` if given, else `config/processes.toml` if the
+    /// working directory has one, else the built-in [`DEFAULT_PROCESSES_TOML`].
+    pub fn load(file: Option<&Path>) -> Result<Self, SupervisorError> {
+        let local = Path::new("config/processes.toml");
+        match file {
+            Some(path) => Self::from_config_file(path),
+            None if local.is_file() => Self::from_config_file(local),
+            None => Self::from_toml_str(DEFAULT_PROCESSES_TOML),
+        }
+    }
+
     /// Reads `config/processes.toml` (or another file of that form) and checks it.
     pub fn from_config_file(path: &Path) -> Result<Self, SupervisorError> {
         let text = std::fs::read_to_string(path)

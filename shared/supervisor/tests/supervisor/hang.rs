@@ -2,12 +2,10 @@
 //! found by its missed heartbeat deadline, SIGKILLed and restarted; one that said it is
 //! replaying has its start-up deadline instead.
 
-mod supervisor_common;
-
 use std::time::Duration;
 
-use supervisor_common::*;
-use wheretomap::supervisor::{ProcState, Supervisor, SupervisorEvent};
+use crate::common::*;
+use wtm_supervisor::{ProcState, Supervisor, SupervisorEvent};
 
 #[test]
 fn hung_process_is_detected_by_deadline_and_restarted() {
