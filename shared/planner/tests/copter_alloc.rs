@@ -4,7 +4,7 @@
 
 wtm_runtime::install_counting_allocator!();
 
-#[path = "copter_common.rs"]
+#[path = "copter_common/mod.rs"]
 mod common;
 
 use common::*;

@@ -1,11 +1,9 @@
 //! Timings for the README (printed; run with `--nocapture`): append latency including
 //! fdatasync, and snapshot / recovery time for an 800 x 800 belief.
 
-mod common;
-
 use std::time::Instant;
 
-use common::{TempDir, measurement, prior};
+use crate::common::{TempDir, measurement, prior};
 use wtm_journal::{Journal, JournalOptions};
 
 #[test]

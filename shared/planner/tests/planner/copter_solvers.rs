@@ -1,10 +1,7 @@
 //! The copter solvers against exhaustive enumeration, against each other, and the
 //! constraints of every plan they return.
 
-#[path = "copter_common.rs"]
-mod common;
-
-use common::*;
+use crate::common::*;
 use wtm_planner::copter::{CopterPlan, CopterPlanner, CopterSolverKind, PlanStatus, predict_belief};
 
 const SOLVERS: [CopterSolverKind; 4] =

@@ -1,12 +1,10 @@
 //! Round trips, crashes and damaged journals: recovery keeps every good record, reports what it
 //! drops and never loads garbage into the belief.
 
-mod common;
-
 use std::fs::OpenOptions;
 use std::io::Write;
 
-use common::{Meas, TempDir, flip_bit, measurement, prior, replay, same_bits, segments, snapshots};
+use crate::common::{Meas, TempDir, flip_bit, measurement, prior, replay, same_bits, segments, snapshots};
 use wtm_belief::{BeliefError, CellReading, fingerprint};
 use wtm_journal::format::{RECORD_HEADER_LEN, encode_record, record_len};
 use wtm_journal::{Journal, JournalError, JournalOptions, RecordProblem, SnapshotProblem};

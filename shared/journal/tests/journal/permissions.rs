@@ -1,11 +1,9 @@
 //! Access: owner-only files and directory whatever the umask, and refusal of directories
 //! others could have tampered with. Its own test binary, because it changes the process umask.
 
-mod common;
-
 use std::os::unix::fs::{MetadataExt, PermissionsExt};
 
-use common::{TempDir, measurement, prior};
+use crate::common::{TempDir, measurement, prior};
 use wtm_journal::{Journal, JournalError, JournalOptions};
 
 const CELLS: usize = 400;

@@ -1,10 +1,7 @@
 //! The shortest tour against brute force over all orders, Held-Karp against the order
 //! enumeration, and the leg safety test against sampled points.
 
-#[path = "copter_common.rs"]
-mod common;
-
-use common::*;
+use crate::common::*;
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use wtm_planner::copter::{KeepOut, TourMethod, TourSolver};

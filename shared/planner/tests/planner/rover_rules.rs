@@ -1,8 +1,6 @@
 //! The rover planner's rules: no corner cutting, every error, determinism.
 
-mod rover_support;
-
-use rover_support::{model, realistic_map};
+use crate::rover_support::{model, realistic_map};
 use wtm_belief::{BeliefCell, Grid};
 use wtm_planner::rover::{RoverError, RoverObjective, RoverPlanner};
 

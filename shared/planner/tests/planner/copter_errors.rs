@@ -1,9 +1,6 @@
 //! Every refusal of the copter planner, and the plans without images.
 
-#[path = "copter_common.rs"]
-mod common;
-
-use common::*;
+use crate::common::*;
 use wtm_planner::copter::{CopterCapacities, CopterError, CopterPlanner, CopterSolverKind, PlanStatus};
 
 fn refused(o: &Owned) -> CopterError {

@@ -1,9 +1,6 @@
 //! The predicted belief against a direct per-cell computation, and the observed cells.
 
-#[path = "copter_common.rs"]
-mod common;
-
-use common::*;
+use crate::common::*;
 use wtm_belief::{BeliefCell, Grid, predicted_variance};
 use wtm_planner::copter::{CopterError, Observation, for_each_observed_cell, predict_belief};
 

@@ -1,0 +1,8 @@
+//! The scenario reader's integration tests: validation of every key, the synthetic site, the
+//! rasters, and property tests of both. One test binary for all (the raster property test with
+//! the counting allocator is a binary of its own).
+
+mod prop_scenario;
+mod raster;
+mod scenario;
+mod site;
