@@ -9,25 +9,28 @@
 //!   again; an unchanged plan ends the iteration (`CONVERGED`), and after `iteration_cap`
 //!   plans the last one is re-announced as final (`CAP_REACHED`).
 //!
-//! The calls and their order are those of `wtm_planner::iteration::Mission::run`, so the
-//! final rover path and copter plan are the ones `wheretomap plan` finds.
+//! The decisions are `copter_sched::Schedule`'s, which applies the iteration rule of
+//! `wtm_planner::iteration` (the one `Mission::run` follows), so the final rover path and
+//! copter plan are the ones `wheretomap plan` finds.
 //!
 //! A path can arrive before the belief it was planned on: both are published with history,
 //! but each subscriber gets a publisher's history only when that publisher next updates its
 //! connections, so at start-up copter-sched's path subscriber may be served before its
 //! belief subscriber. Such a path is kept (copied into a slot allocated at start-up) and
 //! taken up again at every wake-up, the heartbeat's included, until its belief is here or
-//! a newer path replaces it. (Dropping it, as an earlier version did, stalled the whole
-//! iteration: rover-nav plans only on a new belief, so no other path came.)
+//! a newer path replaces it (rover-nav plans only on a new belief, so a dropped path would
+//! stall the iteration).
 
 use std::process::ExitCode;
 
+use copter_sched::{OnPath, PathMeta, Schedule};
 use wtm_ipc::{
     BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath,
     Versioned, cells_as_belief, iteration_state, plan_status, process_id, process_state,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
+use wtm_planner::iteration::IterationStep;
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
 
 wtm_runtime::install_counting_allocator!();
@@ -45,25 +48,6 @@ enum Handled {
     Done,
     /// Planned on a fused belief this process has not received yet: keep it.
     WaitForBelief,
-}
-
-/// The iteration in progress.
-struct Iteration {
-    /// Fused belief it runs on.
-    base_belief: u64,
-    /// Plans made so far.
-    count: u32,
-    /// The latest plan and its sequence.
-    last: Plan,
-    last_seq: u64,
-    /// Over (converged or capped): later paths of it are ignored.
-    done: bool,
-}
-
-fn same_images(a: &Plan, b: &Plan) -> bool {
-    a.status == b.status
-        && a.observations().len() == b.observations().len()
-        && a.observations().iter().zip(b.observations()).all(|(x, y)| (x.x, x.y, x.z) == (y.x, y.y, y.z))
 }
 
 fn write_plan(out: &mut CopterPlan, plan: &Plan) {
@@ -109,9 +93,8 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         wtm_ipc::create_notifier(&wtm_ipc::open_event(node, COPTER_PLAN.name)?, COPTER_PLAN.name)?;
 
     let mut planner = CopterPlanner::new(grid, setup.capacities.copter)?;
-    let cap = setup.settings.iteration_cap as u32;
+    let mut schedule = Schedule::new(setup.settings.iteration_cap);
     let mut belief: Option<BeliefSample> = None;
-    let mut iteration: Option<Iteration> = None;
     let mut seq = 0u64;
     // A path waiting for its belief (see the module docs).
     let mut pending = wtm_ipc::boxed_zeroed::<RoverPath>();
@@ -142,60 +125,54 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             if !path.is_current_version() || path.status != plan_status::OK {
                 return Handled::Done;
             }
-            let Some(b) = &belief else { return Handled::WaitForBelief };
-            let base = b.user_header().seq;
-            let (count, previous) = if path.predicted == 0 {
-                if path.belief_seq > base {
-                    return Handled::WaitForBelief; // its belief has not reached us yet
+            let meta = PathMeta {
+                predicted: path.predicted != 0,
+                belief_seq: path.belief_seq,
+                belief_plan_seq: path.belief_plan_seq,
+                usable: path.is_current_version() && path.status == plan_status::OK,
+            };
+            let held = belief.as_ref().map(|b| b.user_header().seq);
+            let (plan, state, made) = match schedule.on_path(&meta, held) {
+                OnPath::WaitForBelief => return Handled::WaitForBelief,
+                OnPath::Ignore => return Handled::Done,
+                OnPath::Final { iteration } => {
+                    let Some(plan) = schedule.last_plan().copied() else { return Handled::Done };
+                    seq += 1;
+                    (plan, iteration_state::CAP_REACHED, iteration)
                 }
-                if path.belief_seq != base {
-                    return Handled::Done; // planned on an older belief: a newer path is on its way
-                }
-                (0, None)
-            } else {
-                match &iteration {
-                    Some(it) if !it.done && it.base_belief == base && path.belief_plan_seq == it.last_seq => {
-                        (it.count, Some(it.last))
+                OnPath::Plan(made_for) => {
+                    let Some(b) = &belief else { return Handled::WaitForBelief };
+                    let problem = CopterProblem {
+                        grid: &grid,
+                        belief: cells_as_belief(b.payload()),
+                        texture: Some(&setup.site.texture),
+                        rover_path: path.path(),
+                        cost: &setup.cost,
+                        camera: &setup.camera,
+                        constraints: &setup.constraints,
+                        lattice: &setup.lattice,
+                        options: setup.options,
+                    };
+                    match planner.plan(&problem, setup.settings.solver, setup.settings.seed) {
+                        Ok(p) => {
+                            seq += 1;
+                            let announce = schedule.record(made_for, *p, seq);
+                            let state = match announce.step {
+                                IterationStep::Continue => iteration_state::CONTINUE,
+                                IterationStep::Converged => iteration_state::CONVERGED,
+                                IterationStep::CapReached => iteration_state::CAP_REACHED,
+                            };
+                            (*p, state, announce.iteration)
+                        }
+                        Err(e) => {
+                            wtm_log!(NAME, "no copter plan for rover path {}: {e}", path.seq);
+                            return Handled::Done;
+                        }
                     }
-                    _ => return Handled::Done, // answers a plan that is not the latest of a live iteration
                 }
             };
-            let (plan, state) = if count >= cap {
-                // The cap: the last plan stands, re-announced as final.
-                let Some(last) = previous else { return Handled::Done };
-                (last, iteration_state::CAP_REACHED)
-            } else {
-                let problem = CopterProblem {
-                    grid: &grid,
-                    belief: cells_as_belief(b.payload()),
-                    texture: Some(&setup.site.texture),
-                    rover_path: path.path(),
-                    cost: &setup.cost,
-                    camera: &setup.camera,
-                    constraints: &setup.constraints,
-                    lattice: &setup.lattice,
-                    options: setup.options,
-                };
-                match planner.plan(&problem, setup.settings.solver, setup.settings.seed) {
-                    Ok(p) => {
-                        let unchanged = previous.as_ref().is_some_and(|prev| same_images(prev, p));
-                        (*p, if unchanged { iteration_state::CONVERGED } else { iteration_state::CONTINUE })
-                    }
-                    Err(e) => {
-                        wtm_log!(NAME, "no copter plan for rover path {}: {e}", path.seq);
-                        return Handled::Done;
-                    }
-                }
-            };
-            seq += 1;
-            let made = if state == iteration_state::CAP_REACHED { count } else { count + 1 };
-            iteration = Some(Iteration {
-                base_belief: base,
-                count: made,
-                last: plan,
-                last_seq: seq,
-                done: state != iteration_state::CONTINUE,
-            });
+            // The fused belief the iteration runs on (held: a plan is made only then).
+            let Some(base) = held else { return Handled::Done };
             match wtm_ipc::loan_zeroed(&plan_pub) {
                 Ok(mut out) => {
                     let p: &mut CopterPlan = out.payload_mut();

@@ -496,7 +496,7 @@ mod tests {
             .iter()
             .map(|&(x, y, z)| Observation { x, y, z, footprint_side_m: 2.0 * z, noise_var: 0.1 })
             .collect();
-        CopterPlan::for_test(CopterSolverKind::Exact, &obs)
+        CopterPlan::with_observations(CopterSolverKind::Exact, &obs)
     }
 
     /// The rule without IPC: a changed plan continues, a repeated one converges, the cap

@@ -219,10 +219,9 @@ impl CopterPlan {
         }
     }
 
-    /// A planned plan of these images (flight path take-off and landing at the origin), for
-    /// tests of what is done with plans.
-    #[cfg(test)]
-    pub(crate) fn for_test(solver: CopterSolverKind, observations: &[Observation]) -> Self {
+    /// A planned plan of these images (at most [`MAX_IMAGES`]; no flight path, no costs):
+    /// for code that decides on plans without making them, and its tests.
+    pub fn with_observations(solver: CopterSolverKind, observations: &[Observation]) -> Self {
         let mut plan = Self::empty(solver);
         plan.status = PlanStatus::Planned;
         plan.n_observations = observations.len().min(MAX_IMAGES);

@@ -4,11 +4,11 @@
 
 #[path = "../copter_common/mod.rs"]
 mod common;
-#[path = "../rover_support/mod.rs"]
-mod rover_support;
 mod copter_errors;
 mod copter_predict;
 mod copter_solvers;
 mod copter_tour;
 mod rover_exhaustive;
 mod rover_rules;
+#[path = "../rover_support/mod.rs"]
+mod rover_support;

@@ -1,9 +1,9 @@
 //! The rover planner against exhaustive search on small grids: Bellman-Ford for the
 //! surrogate, enumeration of every simple path for the exact quantile.
 
+use crate::rover_support::{STEPS, direct_coefficient, direct_cost, model, move_allowed, random_cells};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use crate::rover_support::{STEPS, direct_coefficient, direct_cost, model, move_allowed, random_cells};
 use wtm_belief::{BeliefCell, Grid};
 use wtm_planner::CostModel;
 use wtm_planner::rover::{HullStop, RoverError, RoverObjective, RoverPlanner};
