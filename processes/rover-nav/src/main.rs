@@ -3,15 +3,17 @@
 //! It sleeps until map-fusion publishes a fused belief or a predicted belief, plans the rover
 //! path on it (the scenario's objective; the exact p-quantile path by default) straight out
 //! of shared memory, and publishes the path with its cost (M, the exact V and J, V_plan and
-//! J_plan, the paper's J) and the sequence of the belief it used. A predicted belief older than the newest fused one is stale and skipped.
+//! J_plan, the paper's J) and the sequence of the belief it used. A predicted belief older
+//! than the newest fused one is stale and skipped (`rover_nav::Freshness`).
 //!
 //! The planner and every buffer are allocated before the loop starts.
 
 use std::process::ExitCode;
 
+use rover_nav::{BeliefMeta, Freshness, PlannedOn, write_path};
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
-    plan_status, process_id, process_state,
+    process_id, process_state,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
@@ -64,8 +66,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let mut mask = vec![0u8; grid.cells()];
     landing_keep_out(&grid, &setup.site.passable, &setup.constraints, &mut mask)?;
     let mut seq = 0u64;
-    // Newest fused belief seen: (belief seq, measurement seq it includes).
-    let mut fused_seen = (0u64, 0u64);
+    let mut freshness = Freshness::default();
     harness.startup_complete();
 
     let mut plan_on = |sample: &BeliefSample, cycle: &mut wtm_runtime::Cycle| {
@@ -81,32 +82,13 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             setup.rover_goal,
             setup.settings.objective,
         );
+        if let Err(e) = &result {
+            wtm_log!(NAME, "no rover path on belief {}: {e}", h.seq);
+        }
+        let on = PlannedOn { predicted: h.predicted, belief_seq: h.seq, belief_plan_seq: h.plan_seq };
         match wtm_ipc::loan_zeroed(&path_pub) {
             Ok(mut out) => {
-                let p: &mut RoverPath = out.payload_mut();
-                p.version = RoverPath::VERSION;
-                p.predicted = h.predicted;
-                p.seq = seq;
-                p.belief_seq = h.seq;
-                p.belief_plan_seq = h.plan_seq;
-                match &result {
-                    Ok(sol) => {
-                        p.mean_m = sol.cost.mean;
-                        p.var = sol.cost.var;
-                        p.var_plan = sol.cost.var_plan;
-                        p.j = sol.cost.j;
-                        p.j_plan = sol.cost.j_plan;
-                        p.paper_j = sol.cost.paper_j;
-                        p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
-                        p.status = plan_status::OK;
-                        p.len = sol.path.len() as u32;
-                        p.cells[..sol.path.len()].copy_from_slice(sol.path);
-                    }
-                    Err(e) => {
-                        wtm_log!(NAME, "no rover path on belief {}: {e}", h.seq);
-                        p.status = plan_status::INFEASIBLE;
-                    }
-                }
+                write_path(out.payload_mut(), seq, on, result.as_ref().ok());
                 if let Err(e) = out.send() {
                     wtm_log!(NAME, "cannot publish rover path {seq}: {e:?}");
                 }
@@ -130,17 +112,20 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         // next wake-up, right away but after the heartbeat if one is due (under a stream of
         // measurements both wait at once, and two 800 x 800 solves in a row on a loaded CPU
         // came near the heartbeat deadline).
+        let meta = |s: &BeliefSample| BeliefMeta {
+            seq: s.user_header().seq,
+            source_measurement_seq: s.user_header().source_measurement_seq,
+        };
         if let Some(s) = newest(&belief_sub, grid.cells()) {
-            let h = s.user_header();
-            fused_seen = (h.seq, h.source_measurement_seq);
-            plan_on(&s, cycle);
-            return if predicted_sub.has_samples().unwrap_or(false) { Flow::Pending } else { Flow::Continue };
-        }
-        if let Some(s) = newest(&predicted_sub, grid.cells()) {
-            let h = s.user_header();
-            if h.source_measurement_seq >= fused_seen.1 && h.seq > fused_seen.0 {
+            if freshness.on_fused(meta(&s)) {
                 plan_on(&s, cycle);
             }
+            return if predicted_sub.has_samples().unwrap_or(false) { Flow::Pending } else { Flow::Continue };
+        }
+        if let Some(s) = newest(&predicted_sub, grid.cells())
+            && freshness.on_predicted(meta(&s))
+        {
+            plan_on(&s, cycle);
         }
         Flow::Continue
     })?;
