@@ -112,6 +112,7 @@ fn sequence_rules() {
     let a = f.handle(&bad);
     assert_eq!((a.status, a.reason, a.decided), (AckStatus::Rejected, AckReason::BadVersion, false));
     assert_eq!(f.next_seq(), 2);
+    assert_eq!(fingerprint(&f), after_1);
 
     let figures = f.figures();
     assert_eq!((figures.fused, figures.rejected, figures.duplicate), (1, 0, 1));

@@ -376,6 +376,8 @@ pub struct DomainCleanup {
     /// Files of half-created dead nodes that iceoryx2 could not clean, removed by hand (see
     /// [`remove_domain_resources`], step 4).
     pub stale_node_files_removed: usize,
+    /// Segments of half-created ports removed through iceoryx2's concept layer (step 5).
+    pub orphan_port_segments_removed: usize,
 }
 
 /// Shutdown cleanup of a domain, through iceoryx2 (but step 4). A clean shutdown needs nothing
@@ -391,7 +393,13 @@ pub struct DomainCleanup {
 ///    `Node::list` reports such a node as dead, and its `try_remove_stale_resources` fails
 ///    without the details, every time (seen after SIGKILLs in the chaos test). With no live
 ///    node left and no process of the domain starting (see below), every remaining node file
-///    with the domain's prefix is such a leftover.
+///    with the domain's prefix is such a leftover;
+/// 5. removes, through iceoryx2's concept layer (`iceoryx2-cal`'s `list_cfg` / `remove_cfg`,
+///    with the names and configuration iceoryx2 uses), the listener event segments, data
+///    segments and connections of the domain still left: a process killed while it was
+///    creating a port leaves its segment before the port is registered anywhere, so neither
+///    the dead-node cleanup nor the service removal finds it (a listener's `.event_mgmt`,
+///    seen once in a run of 110 kills).
 ///
 /// Call it after every process of the domain has exited (the supervisor, last thing before
 /// it exits; tests, at their end). After it the domain has no file in `/dev/shm` or under
@@ -444,7 +452,42 @@ pub fn remove_domain_resources(config: &Config) -> Result<DomainCleanup, IpcErro
     let global_mgmt_removed =
         unsafe { iceoryx2::testing::remove_global_mgmt_segment::<IpcService>(config) }.unwrap_or(false);
     let stale_node_files_removed = remove_stale_node_files(config);
-    Ok(DomainCleanup { dead_nodes_cleaned, services_removed, global_mgmt_removed, stale_node_files_removed })
+    let orphan_port_segments_removed = remove_orphan_port_segments(config);
+    Ok(DomainCleanup {
+        dead_nodes_cleaned,
+        services_removed,
+        global_mgmt_removed,
+        stale_node_files_removed,
+        orphan_port_segments_removed,
+    })
+}
+
+/// Step 5 of [`remove_domain_resources`] (only called with no live node left and every
+/// service removed): the port segments of the domain that are still there, listed and removed
+/// through iceoryx2's concept layer with the configurations iceoryx2 itself uses for them
+/// (`service::config_scheme`: the domain's prefix, the suffix of the kind, the root path).
+/// The listing matches the domain's prefix and the path hash after it exactly, so another
+/// domain's segments are never listed. Returns how many were removed.
+fn remove_orphan_port_segments(config: &Config) -> usize {
+    use iceoryx2::service::Service;
+    use iceoryx2_cal::named_concept::{NamedConceptConfiguration, NamedConceptMgmt};
+
+    fn sweep<C: NamedConceptMgmt>(cfg: &C::Configuration) -> usize {
+        let Ok(names) = C::list_cfg(cfg) else { return 0 };
+        // SAFETY: no live node of the domain is left (the caller checked), so no process uses
+        // these segments; they belong to ports that were never registered.
+        names.iter().filter(|n| unsafe { C::remove_cfg(n, cfg) }.unwrap_or(false)).count()
+    }
+    fn cfg<C: NamedConceptMgmt>(g: &iceoryx2::config::Global, suffix: &FileName) -> C::Configuration {
+        C::Configuration::default().prefix(&g.prefix).suffix(suffix).path_hint(g.root_path())
+    }
+    let g = &config.global;
+    type Event = <IpcService as Service>::Event;
+    type Data = <IpcService as Service>::SharedMemory;
+    type Connection = <IpcService as Service>::Connection;
+    sweep::<Event>(&cfg::<Event>(g, &g.service.event_connection_suffix))
+        + sweep::<Data>(&cfg::<Data>(g, &g.service.data_segment_suffix))
+        + sweep::<Connection>(&cfg::<Connection>(g, &g.service.connection_suffix))
 }
 
 /// Whether `file` (a name in a node's tag directory) is a tag file of the domain with file

@@ -181,7 +181,7 @@ pub fn camera_id(setup: &MissionSetup) -> u32 {
 pub enum Outcome {
     /// Fused (now, or already by an earlier send).
     Fused,
-    /// Refused for good; the reason's wire name.
+    /// Refused for good; the reason's wire value ([`AckReason`]).
     Rejected(u32),
 }
 
@@ -335,8 +335,7 @@ impl SendWindow {
         }
     }
 
-    /// Seqs with a final answer beyond `done_through` are few (answers come in order); the
-    /// whole stream's counts: (fused, rejected).
+    /// The final answers so far, over the whole stream: (fused, rejected).
     pub fn counts(&self) -> (u64, u64) {
         (self.fused, self.rejections.len() as u64)
     }

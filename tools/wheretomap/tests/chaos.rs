@@ -74,7 +74,8 @@ fn run(tag: &str, kills: bool) -> Outcome {
     paths.stop();
     let domain = set.domain().to_string();
     let events = set.stop();
-    assert!(domain_shm_files(&domain).is_empty(), "shared memory left");
+    let shm = domain_shm_files(&domain);
+    assert!(shm.is_empty(), "shared memory left: {shm:?}");
     let left = supervisor_common::domain_files(&format!("{domain}_"));
     assert!(left.is_empty(), "files of the domain left: {left:?}");
     Outcome {
