@@ -4,7 +4,7 @@ use crate::cost::{CostModel, PathCost};
 use serde::{Deserialize, Serialize};
 use wtm_belief::{BeliefCell, CameraModel, Grid};
 
-/// The copter's flight constraints (MODEL.md, "Copter planning").
+/// The copter's flight constraints (docs/model.md, "Copter planning").
 ///
 /// The flight path is take-off -> images (in shortest-tour order) -> landing, straight 3D
 /// legs. Its length may not exceed `l_max = speed (budget - hover * images)`. Every point of
@@ -231,6 +231,17 @@ impl CopterPlan {
             nodes_explored: 0,
             proven_optimal: false,
         }
+    }
+
+    /// A planned plan of these images (flight path take-off and landing at the origin), for
+    /// tests of what is done with plans.
+    #[cfg(test)]
+    pub(crate) fn for_test(solver: CopterSolverKind, observations: &[Observation]) -> Self {
+        let mut plan = Self::empty(solver);
+        plan.status = PlanStatus::Planned;
+        plan.n_observations = observations.len().min(MAX_IMAGES);
+        plan.observations[..plan.n_observations].copy_from_slice(&observations[..plan.n_observations]);
+        plan
     }
 
     /// The images, in flight order.
