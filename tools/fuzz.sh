@@ -1,30 +1,205 @@
 #!/usr/bin/env bash
-# Smoke run of every cargo-fuzz target (fuzz/): each builds with libFuzzer and runs a fixed
-# number of inputs from a fixed seed, starting from the checked-in seeds (fuzz/seeds/<target>,
-# read-only; new inputs go to a scratch corpus). A crash fails the run and leaves the input
-# in fuzz/artifacts/<target>/. `tools/test.sh` calls this last. Needs a nightly toolchain
-# with cargo-fuzz; without one it says so and succeeds (the proptest suites still run).
+# Runs the cargo-fuzz targets (fuzz/fuzz_targets/) on the stable toolchain.
 #
-# Longer runs: `cd fuzz && cargo +nightly fuzz run <target> -- -max_total_time=600`.
+#   tools/fuzz.sh [TARGET...]              smoke (tools/test.sh runs it): each target (default:
+#                                          all) a fixed number of inputs from a fixed seed
+#   tools/fuzz.sh --minutes N [TARGET...]  long run: N minutes per target, with
+#                                          AddressSanitizer where the toolchain has it
+#
+# Both print one line per target with the inputs executed, and fail if any target crashed:
+# the crashing input is in fuzz/artifacts/<target>/ (reproduce with `cargo fuzz run -s none
+# <target> <file>` from fuzz/; once fixed, copy it into fuzz/seeds/<target>/). Every run starts
+# from the checked-in seeds, fuzz/seeds/<target>/, which it only reads.
+#
+# cargo-fuzz comes from crates.io, pinned: one already on PATH at that version is used, else
+# it is installed once into target/fuzz-tools/ (`cargo install --locked`, about a minute).
+#
+# Smoke: built with `--sanitizer none` (fuzz/target/), whose build takes about 30% less CPU
+# than AddressSanitizer's and whose inputs run two to six times faster. New inputs go to a
+# scratch corpus that is deleted afterwards, so every smoke run starts from the seeds alone
+# and executes the same number of inputs from the same libFuzzer seed (the mutations still
+# differ a little between runs: std's HashMap, used by the code under test, hashes with a
+# random key per process, and the coverage a run sees steers its mutations).
+#
+# Long run: AddressSanitizer needs `-Zsanitizer=address`, which stable rustc accepts with
+# RUSTC_BOOTSTRAP=1 (as OSS-Fuzz does) on Linux x86_64 and aarch64, whose rust-std ships the
+# ASan runtime; elsewhere it runs without a sanitizer and says so. It builds into
+# fuzz/target/asan/ and keeps what it finds in fuzz/corpus/<target>/, so a later run goes on
+# from there; fuzz/corpus/<target>.runs logs each run's executions and prints the total.
+#
+# The journal and raster targets write files under TMPDIR, which points at a scratch
+# directory on /dev/shm (tmpfs) when there is one.
 set -euo pipefail
-cd "$(dirname "$0")/../fuzz"
-if ! cargo +nightly fuzz --version >/dev/null 2>&1; then
-    echo "fuzz smoke: skipped (no nightly toolchain with cargo-fuzz)"
-    exit 0
-fi
-scratch="$(mktemp -d)"
-trap 'rm -rf "$scratch"' EXIT
-for target in $(cargo +nightly fuzz list); do
-    case "$target" in
-        journal_open) runs=3000 ;;   # file I/O and fsync per input
-        raster_*) runs=20000 ;;      # a temp file per input
-        scenario_toml) runs=30000 ;; # seeds are whole scenario files
-        *) runs=100000 ;;
+
+CARGO_FUZZ_VERSION=0.13.2
+# Inputs per target in the smoke, about 5 s each on one core.
+smoke_runs() {
+    case "$1" in
+        belief_fusion) echo 500000 ;; # pure arithmetic
+        journal_open) echo 12000 ;;   # a journal directory written and reopened per input
+        raster_npy) echo 15000 ;;     # the .npy header is a Python literal, parsed by pest
+        raster_png) echo 80000 ;;
+        scenario_toml) echo 15000 ;;  # the seeds are whole scenario files
+        *) echo 20000 ;;
     esac
-    mkdir -p "$scratch/$target"
-    echo "fuzz smoke: $target, $runs runs"
-    cargo +nightly fuzz run "$target" "$scratch/$target" "seeds/$target" -- \
-        -runs="$runs" -seed=1 2>&1 | grep -E "^Done|panicked|ERROR|SUMMARY|^ +at fuzz_targets"
-    # grep keeps the result and any crash report, not libFuzzer's progress lines; with
-    # pipefail a crash (cargo's non-zero status) still fails the script.
+}
+
+# Seconds since $1 (an $EPOCHREALTIME), one decimal.
+since() {
+    awk -v a="$1" -v b="$EPOCHREALTIME" 'BEGIN { printf "%.1f", b - a }'
+}
+
+usage() {
+    sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'
+    exit 2
+}
+
+minutes=""
+targets=()
+while [ $# -gt 0 ]; do
+    case "$1" in
+        --minutes)
+            [ $# -ge 2 ] || usage
+            minutes="$2"
+            shift 2
+            ;;
+        --minutes=*)
+            minutes="${1#--minutes=}"
+            shift
+            ;;
+        -h | --help) usage ;;
+        -*) usage ;;
+        *)
+            targets+=("$1")
+            shift
+            ;;
+    esac
 done
+if [ -n "$minutes" ] && ! [[ "$minutes" =~ ^[1-9][0-9]*$ ]]; then
+    echo "fuzz: --minutes takes a whole number of minutes, got '$minutes'" >&2
+    exit 2
+fi
+
+root="$(cd "$(dirname "$0")/.." && pwd)"
+fuzz_dir="$root/fuzz"
+cd "$fuzz_dir"
+
+# cargo-fuzz: the pinned version from PATH, or installed once under target/.
+tools="$root/target/fuzz-tools"
+cargo_fuzz=""
+for candidate in "$(command -v cargo-fuzz || true)" "$tools/bin/cargo-fuzz"; do
+    if [ -n "$candidate" ] && [ -x "$candidate" ] &&
+        [ "$("$candidate" --version 2>/dev/null)" = "cargo-fuzz $CARGO_FUZZ_VERSION" ]; then
+        cargo_fuzz="$candidate"
+        break
+    fi
+done
+if [ -z "$cargo_fuzz" ]; then
+    echo "fuzz: installing cargo-fuzz $CARGO_FUZZ_VERSION from crates.io into target/fuzz-tools"
+    start=$EPOCHREALTIME
+    cargo install --quiet --locked cargo-fuzz --version "=$CARGO_FUZZ_VERSION" --root "$tools"
+    cargo_fuzz="$tools/bin/cargo-fuzz"
+    printf 'fuzz: installed cargo-fuzz in %.0f s\n' "$(since "$start")"
+fi
+
+if [ -n "$minutes" ]; then
+    mode=long
+    sanitizer=none
+    libdir="$(rustc --print target-libdir)"
+    case "$(uname -s)-$(uname -m)" in
+        Linux-x86_64 | Linux-aarch64)
+            if compgen -G "$libdir/librustc-*_rt.asan.a" >/dev/null; then
+                sanitizer=address
+            fi
+            ;;
+    esac
+    if [ "$sanitizer" = address ]; then
+        export RUSTC_BOOTSTRAP=1
+        build_args=(--sanitizer address --target-dir "$fuzz_dir/target/asan")
+    else
+        echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
+        build_args=(--sanitizer none)
+    fi
+else
+    mode=smoke
+    sanitizer=none
+    build_args=(--sanitizer none)
+fi
+
+all_targets=()
+while IFS= read -r t; do all_targets+=("$t"); done < <("$cargo_fuzz" fuzz list)
+if [ ${#targets[@]} -eq 0 ]; then
+    targets=("${all_targets[@]}")
+fi
+for t in "${targets[@]}"; do
+    if ! printf '%s\n' "${all_targets[@]}" | grep -qx "$t"; then
+        echo "fuzz: no target '$t' (targets: ${all_targets[*]})" >&2
+        exit 2
+    fi
+done
+
+if [ -d /dev/shm ] && [ -w /dev/shm ]; then
+    scratch="$(mktemp -d /dev/shm/wtm-fuzz.XXXXXX)"
+else
+    scratch="$(mktemp -d)"
+fi
+trap 'rm -rf "$scratch"' EXIT
+mkdir -p "$scratch/tmp"
+
+start=$EPOCHREALTIME
+"$cargo_fuzz" fuzz build "${build_args[@]}" >"$scratch/build.log" 2>&1 || {
+    cat "$scratch/build.log"
+    echo "fuzz $mode: the fuzz targets do not build"
+    exit 1
+}
+printf 'fuzz %s: built %d targets (sanitizer %s) in %.0f s\n' "$mode" ${#all_targets[@]} "$sanitizer" \
+    "$(since "$start")"
+
+failed=()
+for target in "${targets[@]}"; do
+    if [ "$mode" = smoke ]; then
+        corpus="$scratch/corpus-$target"
+        budget=(-runs="$(smoke_runs "$target")" -seed=1)
+    else
+        corpus="$fuzz_dir/corpus/$target"
+        budget=(-max_total_time=$((minutes * 60)))
+    fi
+    mkdir -p "$corpus" "$fuzz_dir/artifacts/$target"
+    log="$scratch/$target.log"
+    start=$EPOCHREALTIME
+    status=0
+    TMPDIR="$scratch/tmp" "$cargo_fuzz" fuzz run "${build_args[@]}" "$target" "$corpus" "seeds/$target" -- \
+        "${budget[@]}" -timeout=30 -print_final_stats=1 >"$log" 2>&1 || status=$?
+    seconds="$(since "$start")"
+    execs="$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)"
+    execs="${execs:-0}"
+    rate="$(awk -v n="$execs" -v s="$seconds" 'BEGIN { printf "%d", (s > 0 ? n / s : 0) }')"
+    if [ "$status" -eq 0 ]; then
+        # libFuzzer's last status line: "#N DONE cov: C ft: F corp: K/size ...".
+        cov="$(awk '/DONE/ { for (i = 1; i < NF; i++) { if ($i == "cov:") c = $(i + 1); if ($i == "corp:") k = $(i + 1) } }
+            END { split(k, a, "/"); printf "%s edges, %s inputs", c, a[1] }' "$log")"
+        outcome="coverage $cov, no crash"
+        result="no crash"
+    else
+        outcome="CRASH (exit $status), input in fuzz/artifacts/$target/"
+        result=crash
+        failed+=("$target")
+        # libFuzzer's report: from the panic or sanitizer error to cargo-fuzz's summary.
+        awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on' "$log" | head -n 80
+    fi
+    line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
+        "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
+    if [ "$mode" = long ]; then
+        runs_log="$fuzz_dir/corpus/$target.runs"
+        printf '%s\t%s\t%.0f\t%s\t%s\n' "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$execs" "$seconds" "$sanitizer" \
+            "$result" >>"$runs_log"
+        total="$(awk -F '\t' '{ s += $2 } END { printf "%d", s }' "$runs_log")"
+        line="$line; $total execs in total on fuzz/corpus/$target"
+    fi
+    echo "fuzz $mode: $line"
+done
+
+if [ ${#failed[@]} -gt 0 ]; then
+    echo "fuzz $mode: crashed: ${failed[*]}"
+    exit 1
+fi

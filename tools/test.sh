@@ -6,5 +6,5 @@ set -euo pipefail
 cd "$(dirname "$0")/.."
 cargo test --workspace --all-targets
 cargo test --workspace --all-targets --release
-# The fuzz targets' smoke run (tools/fuzz.sh: skipped with a message without nightly).
+# The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
 bash tools/fuzz.sh

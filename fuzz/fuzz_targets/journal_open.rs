@@ -1,7 +1,12 @@
-//! A damaged journal: the input patches the bytes of a valid journal (three records in a log
-//! segment, a snapshot and the rejected counter) and may truncate them; reopening must never
-//! panic or load garbage: it returns an error naming the problem, or a belief whose every
-//! cell is valid, with the records before the damage kept.
+//! A damaged journal: the input patches the bytes of one file of a valid journal (three
+//! records in log segments, a snapshot and the rejected counter) and may truncate it;
+//! reopening must never panic or load garbage. It returns an error naming the problem, or
+//! the belief exactly as it was after some record `k <= 3` (bit for bit, `k` its last seq),
+//! with the rejected count at most 1; an undamaged journal, or one whose counter alone is
+//! damaged, comes back with all three records.
+//!
+//! The journal lives under the temporary directory (`TMPDIR`): `tools/fuzz.sh` points it at
+//! a tmpfs, where the journal's file operations and fsyncs cost no disk I/O.
 #![no_main]
 
 use std::fs;
@@ -10,13 +15,25 @@ use std::path::{Path, PathBuf};
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
-use wtm_belief::{BeliefCell, CellReading, validate_cells};
-use wtm_journal::{Journal, JournalMeasurement, JournalOptions};
+use wtm_belief::{BeliefCell, CellReading, fuse_readings, validate_cells};
+use wtm_journal::{COUNTERS_FILE, Journal, JournalMeasurement, JournalOptions};
 
 const CELLS: usize = 64;
+const RECORDS: u64 = 3;
+const OPTIONS: JournalOptions = JournalOptions { snapshot_every: 2, max_readings: 16 };
 
 fn prior() -> Vec<BeliefCell> {
     (0..CELLS).map(|i| BeliefCell::prior(0.5 + i as f32 * 0.01, 0.3)).collect()
+}
+
+fn readings(seq: u64) -> Vec<CellReading> {
+    (0..4)
+        .map(|k| CellReading {
+            index: (seq as u32 * 7 + k * 5) % CELLS as u32,
+            value: 1.0 + k as f32,
+            noise_var: 0.1,
+        })
+        .collect()
 }
 
 fn fresh_dir(name: &str) -> PathBuf {
@@ -27,22 +44,22 @@ fn fresh_dir(name: &str) -> PathBuf {
     dir
 }
 
-/// The files of a valid journal: (name, bytes).
-fn template() -> &'static [(String, Vec<u8>)] {
-    static FILES: OnceLock<Vec<(String, Vec<u8>)>> = OnceLock::new();
-    FILES.get_or_init(|| {
+struct Template {
+    /// The files of a valid journal: (name, bytes), by name.
+    files: Vec<(String, Vec<u8>)>,
+    /// The belief after records 1..=k, for k = 0..=RECORDS.
+    states: Vec<Vec<BeliefCell>>,
+}
+
+fn template() -> &'static Template {
+    static TEMPLATE: OnceLock<Template> = OnceLock::new();
+    TEMPLATE.get_or_init(|| {
         let dir = fresh_dir("template");
-        let opts = JournalOptions { snapshot_every: 2, max_readings: 16 };
-        let (mut j, rec) = Journal::open(&dir, &prior(), opts).expect("open");
+        let (mut j, rec) = Journal::open(&dir, &prior(), OPTIONS).expect("open");
         let mut cells = rec.cells;
-        for seq in 1..=3u64 {
-            let readings: Vec<CellReading> = (0..4)
-                .map(|k| CellReading {
-                    index: (seq as u32 * 7 + k * 5) % CELLS as u32,
-                    value: 1.0 + k as f32,
-                    noise_var: 0.1,
-                })
-                .collect();
+        let mut states = vec![prior()];
+        for seq in 1..=RECORDS {
+            let readings = readings(seq);
             let m = JournalMeasurement {
                 seq,
                 camera_id: 1,
@@ -54,6 +71,10 @@ fn template() -> &'static [(String, Vec<u8>)] {
             };
             j.append_and_fuse(&m, &mut cells).expect("append");
             j.maybe_snapshot(&cells).expect("snapshot");
+            let mut state = states.last().expect("state").clone();
+            fuse_readings(&mut state, &readings).expect("fuse");
+            assert!(state == cells, "the journal's live belief differs from plain fusion");
+            states.push(state);
         }
         j.count_rejection().expect("count");
         drop(j);
@@ -67,7 +88,12 @@ fn template() -> &'static [(String, Vec<u8>)] {
             .collect();
         files.sort();
         let _ = fs::remove_dir_all(&dir);
-        files
+        assert!(
+            files.len() >= 3,
+            "template journal files: {:?}",
+            files.iter().map(|f| &f.0).collect::<Vec<_>>()
+        );
+        Template { files, states }
     })
 }
 
@@ -77,13 +103,22 @@ fn write_all(dir: &Path, files: &[(String, Vec<u8>)]) {
     }
 }
 
+fn same_bits(a: &[BeliefCell], b: &[BeliefCell]) -> bool {
+    a.len() == b.len()
+        && a.iter().zip(b).all(|(x, y)| {
+            x.mean.to_bits() == y.mean.to_bits()
+                && x.var.to_bits() == y.var.to_bits()
+                && x.corr_sd.to_bits() == y.corr_sd.to_bits()
+        })
+}
+
 fuzz_target!(|data: &[u8]| {
     // data: [file selector, truncate flag, then (offset u16, xor u8) patches]
-    let files = template();
-    if data.len() < 2 || files.is_empty() {
+    let t = template();
+    if data.len() < 2 {
         return;
     }
-    let mut damaged = files.to_vec();
+    let mut damaged = t.files.clone();
     let which = data[0] as usize % damaged.len();
     let bytes = &mut damaged[which].1;
     for p in data[2..].chunks_exact(3) {
@@ -97,15 +132,29 @@ fuzz_target!(|data: &[u8]| {
         let keep = (data[1] as usize >> 1) % bytes.len();
         bytes.truncate(keep);
     }
+    let intact = damaged[which].1 == t.files[which].1;
+    let counter_only = damaged[which].0 == COUNTERS_FILE;
     let dir = fresh_dir("case");
     write_all(&dir, &damaged);
-    if let Ok((j, rec)) =
-        Journal::open(&dir, &prior(), JournalOptions { snapshot_every: 2, max_readings: 16 })
-    {
-        assert!(validate_cells(&rec.cells).is_ok(), "a recovered belief holds an invalid cell");
-        assert!(rec.last_seq <= 3, "a record that was never written appeared: {}", rec.last_seq);
-        // The counter is checksummed, not signed: a patch can only make a slot invalid
-        // (CRC-32), so an undamaged or damaged counter reads 1 or 0 (or a stale slot's 0).
-        assert!(j.rejected() <= 1, "the rejected count grew: {}", j.rejected());
+    match Journal::open(&dir, &prior(), OPTIONS) {
+        Ok((j, rec)) => {
+            assert!(validate_cells(&rec.cells).is_ok(), "a recovered belief holds an invalid cell");
+            assert!(rec.last_seq <= RECORDS, "a record that was never written appeared: {}", rec.last_seq);
+            assert!(
+                same_bits(&rec.cells, &t.states[rec.last_seq as usize]),
+                "the recovered belief is not the belief after record {}",
+                rec.last_seq
+            );
+            // The counter is checksummed, not signed: a patch can only make a slot invalid
+            // (CRC-32), so an undamaged or damaged counter reads 1 or 0 (or a stale slot's 0).
+            assert!(j.rejected() <= 1, "the rejected count grew: {}", j.rejected());
+            if intact || counter_only {
+                assert_eq!(rec.last_seq, RECORDS, "records lost to damage elsewhere: {rec}");
+            }
+            if intact {
+                assert_eq!(j.rejected(), 1, "an intact counter lost its count");
+            }
+        }
+        Err(e) => assert!(!intact, "an intact journal does not open: {e}"),
     }
 });

@@ -1,5 +1,8 @@
 //! Any bytes as a user's `.npy` raster (float32 and uint8, on an 8 x 6 grid): a clear error
 //! or the right number of values (finite for float32), never a panic or a huge allocation.
+//!
+//! The input is written to a file under the temporary directory (`TMPDIR`, a tmpfs in
+//! `tools/fuzz.sh`), since the readers take a path.
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;

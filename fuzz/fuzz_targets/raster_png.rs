@@ -1,5 +1,8 @@
 //! Any bytes as a user's terrain-class PNG (8 x 6 grid, the classes of config/small.toml):
 //! a clear error or one known class per cell, never a panic.
+//!
+//! The input is written to a file under the temporary directory (`TMPDIR`, a tmpfs in
+//! `tools/fuzz.sh`), since the readers take a path.
 #![no_main]
 
 use std::sync::OnceLock;
