@@ -12,7 +12,7 @@
 # from the checked-in seeds, fuzz/seeds/<target>/, which it only reads.
 #
 # cargo-fuzz comes from crates.io, pinned: one already on PATH at that version is used, else
-# it is installed once into target/fuzz-tools/ (`cargo install --locked`, about a minute).
+# it is installed once into target/fuzz-tools/ (`cargo install --locked`, about 30 s of CPU).
 #
 # Smoke: built with `--sanitizer none` (fuzz/target/), whose build takes about 30% less CPU
 # than AddressSanitizer's and whose inputs run two to six times faster. New inputs go to a
@@ -97,7 +97,10 @@ done
 if [ -z "$cargo_fuzz" ]; then
     echo "fuzz: installing cargo-fuzz $CARGO_FUZZ_VERSION from crates.io into target/fuzz-tools"
     start=$EPOCHREALTIME
-    cargo install --quiet --locked cargo-fuzz --version "=$CARGO_FUZZ_VERSION" --root "$tools"
+    # --debug without debug info: a third of the release build's CPU time, and cargo-fuzz
+    # only starts cargo and the fuzzer.
+    CARGO_PROFILE_DEV_DEBUG=0 cargo install --quiet --locked --debug cargo-fuzz \
+        --version "=$CARGO_FUZZ_VERSION" --root "$tools"
     cargo_fuzz="$tools/bin/cargo-fuzz"
     printf 'fuzz: installed cargo-fuzz in %.0f s\n' "$(since "$start")"
 fi
