@@ -163,6 +163,10 @@ pub fn write_class_png(path: &Path, grid: &Grid, values: &[u8]) -> Result<()> {
 /// Longest `.npy` header accepted, bytes (NumPy itself refuses more than 10 000 by default).
 const MAX_NPY_HEADER: u64 = 1 << 16;
 
+/// Deepest nesting of brackets (`[`, `(`, `{`) accepted in an `.npy` header. A plain array's
+/// header nests 2 deep (`{'shape': (h, w)}`), a one-field record dtype with a sub-array 4.
+const MAX_NPY_HEADER_DEPTH: usize = 4;
+
 /// Checks the claims of an `.npy` header that npyz trusts, then rewinds the file.
 ///
 /// npyz allocates as many bytes as the header-length field says before reading them (a
@@ -171,7 +175,11 @@ const MAX_NPY_HEADER: u64 = 1 << 16;
 /// release). So: the header must fit in the file and in [`MAX_NPY_HEADER`], and the
 /// product of every integer written in it (shape and sub-array dimensions among them) must
 /// fit in 64 bits; a valid raster's header, at most `4 x (u32::MAX cells)`, always does.
-/// Anything else about the format is left to npyz. Found by tests/prop_raster.rs.
+/// Found by tests/prop_raster.rs. And the header may nest brackets at most
+/// [`MAX_NPY_HEADER_DEPTH`] deep: npyz's header parser (py_literal, a PEG grammar) parses
+/// each bracket's contents twice when the first alternative fails, so its time doubles per
+/// level (a 300-byte header with 14 nested `[` took seconds, 30 would take days; found by
+/// the raster_npy fuzz target). Anything else about the format is left to npyz.
 fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
     use std::io::{Read, Seek};
     let io = |e| ScenarioError::io(path, e);
@@ -199,6 +207,22 @@ fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
         file.seek(std::io::SeekFrom::Start(start)).map_err(io)?;
         let mut header = Vec::with_capacity(header_len as usize);
         file.by_ref().take(header_len).read_to_end(&mut header).map_err(io)?;
+        let mut depth = 0usize;
+        for &b in &header {
+            match b {
+                b'[' | b'(' | b'{' => depth += 1,
+                b']' | b')' | b'}' => depth = depth.saturating_sub(1),
+                _ => {}
+            }
+            if depth > MAX_NPY_HEADER_DEPTH {
+                return Err(ScenarioError::format(
+                    path,
+                    format!(
+                        "not a readable .npy file: the header nests brackets more than {MAX_NPY_HEADER_DEPTH} deep (a plain array's header nests 2)"
+                    ),
+                ));
+            }
+        }
         let mut product = 1u64;
         for digits in header.split(|b| !b.is_ascii_digit()).filter(|d| !d.is_empty()) {
             let value = std::str::from_utf8(digits).ok().and_then(|d| d.parse::<u64>().ok());
