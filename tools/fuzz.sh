@@ -184,11 +184,13 @@ for target in "${targets[@]}"; do
         outcome="coverage $cov, no crash"
         result="no crash"
     else
-        outcome="CRASH (exit $status), input in fuzz/artifacts/$target/"
+        outcome="CRASH (exit $status, report above), input in fuzz/artifacts/$target/"
         result=crash
         failed+=("$target")
-        # libFuzzer's report: from the panic or sanitizer error to cargo-fuzz's summary.
-        awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on' "$log" | head -n 80
+        # libFuzzer's report (a panic, sanitizer error, timeout or out-of-memory) up to the
+        # end of cargo-fuzz's summary, which names the input and how to reproduce it.
+        awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on { print } /^Error: Fuzz target exited/ { exit }' \
+            "$log" | head -n 150
     fi
     line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
         "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
