@@ -163,9 +163,10 @@ pub fn write_class_png(path: &Path, grid: &Grid, values: &[u8]) -> Result<()> {
 /// Longest `.npy` header accepted, bytes (NumPy itself refuses more than 10 000 by default).
 const MAX_NPY_HEADER: u64 = 1 << 16;
 
-/// Deepest nesting of brackets (`[`, `(`, `{`) accepted in an `.npy` header. A plain array's
-/// header nests 2 deep (`{'shape': (h, w)}`), a one-field record dtype with a sub-array 4.
-const MAX_NPY_HEADER_DEPTH: usize = 4;
+/// Deepest nesting of brackets (`[`, `(`, `{`) accepted in an `.npy` header: a plain array's
+/// header nests 2 deep (`{'shape': (h, w)}`); only structured dtypes, which no raster has,
+/// nest deeper.
+const MAX_NPY_HEADER_DEPTH: usize = 2;
 
 /// Checks the claims of an `.npy` header that npyz trusts, then rewinds the file.
 ///
@@ -177,9 +178,10 @@ const MAX_NPY_HEADER_DEPTH: usize = 4;
 /// fit in 64 bits; a valid raster's header, at most `4 x (u32::MAX cells)`, always does.
 /// Found by tests/prop_raster.rs. And the header may nest brackets at most
 /// [`MAX_NPY_HEADER_DEPTH`] deep: npyz's header parser (py_literal, a PEG grammar) parses
-/// each bracket's contents twice when the first alternative fails, so its time doubles per
-/// level (a 300-byte header with 14 nested `[` took seconds, 30 would take days; found by
-/// the raster_npy fuzz target). Anything else about the format is left to npyz.
+/// a bracket's contents again for each alternative that fails, so its time doubles or
+/// quadruples per level (a 300-byte header with 14 nested `[` took seconds, 30 would take
+/// days, and 4 nested `{` already took 0.3 s; found by the raster_npy fuzz target).
+/// Anything else about the format is left to npyz.
 fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
     use std::io::{Read, Seek};
     let io = |e| ScenarioError::io(path, e);
@@ -218,7 +220,7 @@ fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
                 return Err(ScenarioError::format(
                     path,
                     format!(
-                        "not a readable .npy file: the header nests brackets more than {MAX_NPY_HEADER_DEPTH} deep (a plain array's header nests 2)"
+                        "not a readable .npy file: the header nests brackets more than {MAX_NPY_HEADER_DEPTH} deep (a plain float32 or uint8 array's header nests 2; structured dtypes are not supported)"
                     ),
                 ));
             }

@@ -347,27 +347,29 @@ proptest! {
     }
 }
 
-/// An `.npy` header that nests brackets deeply is refused before npyz parses it: its parser's
-/// time doubles per level, so without the check this header (20 levels) takes over a minute
-/// and 30 levels would take days. Found by the raster_npy fuzz target
-/// (fuzz/seeds/raster_npy/regression-nested-brackets.npy). A record dtype with a sub-array
-/// (4 levels) still gets as far as the dtype check.
+/// An `.npy` header that nests brackets deeper than a plain array's (2) is refused before
+/// npyz parses it: its parser's time doubles or quadruples per level, so without the check
+/// this header (20 levels) takes over a minute and 30 levels would take days. Found by the
+/// raster_npy fuzz target (fuzz/seeds/raster_npy/regression-nested-*.npy). A structured
+/// dtype (3 levels) gets the same error, and a plain header still loads.
 #[test]
 fn deeply_nested_npy_header_is_refused_before_parsing() {
     let dir = TempDir::new();
     let grid = Grid::new(8, 6, 1.0).expect("grid");
-    let p = dir.path("nested.npy");
-    let header = format!("{}{{'descr': '<f4', 'fortran_order': False, 'shape': (6, 8), }}", "[".repeat(20));
-    std::fs::write(&p, npy_v1(&header, &[0; 192])).expect("write");
-    for r in [read_npy_f32(&p, &grid).map(|_| ()), read_npy_u8(&p, &grid).map(|_| ())] {
-        let m = r.expect_err("must be refused").to_string();
-        assert!(m.contains("nests brackets more than 4 deep"), "{m}");
+    let plain = "{'descr': '<f4', 'fortran_order': False, 'shape': (6, 8), }";
+    let nested = format!("{}{plain}", "[".repeat(20));
+    let record = "{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (6, 8), }";
+    for (name, header) in [("nested", nested.as_str()), ("record", record)] {
+        let p = dir.path(&format!("{name}.npy"));
+        std::fs::write(&p, npy_v1(header, &[0; 192])).expect("write");
+        for r in [read_npy_f32(&p, &grid).map(|_| ()), read_npy_u8(&p, &grid).map(|_| ())] {
+            let m = r.expect_err("must be refused").to_string();
+            assert!(m.contains("nests brackets more than 2 deep"), "{name}: {m}");
+        }
     }
-    let q = dir.path("record.npy");
-    let header = "{'descr': [('a', '<f4', (2,))], 'fortran_order': False, 'shape': (6, 8), }";
-    std::fs::write(&q, npy_v1(header, &[0; 384])).expect("write");
-    let m = read_npy_f32(&q, &grid).expect_err("a record dtype is refused").to_string();
-    assert!(m.contains("dtype is"), "{m}");
+    let p = dir.path("plain.npy");
+    std::fs::write(&p, npy_v1(plain, &[0; 192])).expect("write");
+    assert_eq!(read_npy_f32(&p, &grid).expect("a plain header loads"), vec![0.0; 48]);
 }
 
 /// A PNG header that claims 2^31 - 1 x 2^31 - 1 pixels is refused without allocating the
