@@ -1,9 +1,10 @@
 //! A damaged journal: the input patches the bytes of one file of a valid journal (three
-//! records in log segments, a snapshot and the rejected counter) and may truncate it;
-//! reopening must never panic or load garbage. It returns an error naming the problem, or
-//! the belief exactly as it was after some record `k <= 3` (bit for bit, `k` its last seq),
-//! with the rejected count at most 1; an undamaged journal, or one whose counter alone is
-//! damaged, comes back with all three records.
+//! measurement records and a rejection record in log segments, a snapshot and the rejected
+//! counter) and may truncate it; reopening must never panic or load garbage. It returns an
+//! error naming the problem, or the belief exactly as it was after some record `k <= 4`
+//! (bit for bit, `k` its last seq; the rejection fuses nothing), with the rejected count at
+//! most 1; an undamaged journal, or one whose counter alone is damaged, comes back with all
+//! four records and the count 1 (the rejection record carries it too).
 //!
 //! The journal lives under the temporary directory (`TMPDIR`): `tools/fuzz.sh` points it at
 //! a tmpfs, where the journal's file operations and fsyncs cost no disk I/O.
@@ -16,10 +17,13 @@ use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
 use wtm_belief::{BeliefCell, CellReading, fuse_readings, validate_cells};
-use wtm_journal::{COUNTERS_FILE, Journal, JournalMeasurement, JournalOptions};
+use wtm_journal::{COUNTERS_FILE, Journal, JournalMeasurement, JournalOptions, JournalRejection};
 
 const CELLS: usize = 64;
-const RECORDS: u64 = 3;
+/// Measurement records; the rejection record after them has seq `MEASUREMENTS + 1`.
+const MEASUREMENTS: u64 = 3;
+/// The last decided seq of the template journal.
+const RECORDS: u64 = MEASUREMENTS + 1;
 const OPTIONS: JournalOptions = JournalOptions { snapshot_every: 2, max_readings: 16 };
 
 fn prior() -> Vec<BeliefCell> {
@@ -47,7 +51,7 @@ fn fresh_dir(name: &str) -> PathBuf {
 struct Template {
     /// The files of a valid journal: (name, bytes), by name.
     files: Vec<(String, Vec<u8>)>,
-    /// The belief after records 1..=k, for k = 0..=RECORDS.
+    /// The belief after records 1..=k, for k = 0..=RECORDS (the last two equal).
     states: Vec<Vec<BeliefCell>>,
 }
 
@@ -58,7 +62,7 @@ fn template() -> &'static Template {
         let (mut j, rec) = Journal::open(&dir, &prior(), OPTIONS).expect("open");
         let mut cells = rec.cells;
         let mut states = vec![prior()];
-        for seq in 1..=RECORDS {
+        for seq in 1..=MEASUREMENTS {
             let readings = readings(seq);
             let m = JournalMeasurement {
                 seq,
@@ -76,7 +80,9 @@ fn template() -> &'static Template {
             assert!(state == cells, "the journal's live belief differs from plain fusion");
             states.push(state);
         }
-        j.count_rejection().expect("count");
+        let rejection = JournalRejection { seq: RECORDS, reason: 6, camera_id: 0, pose: [0.0; 4] };
+        assert_eq!(j.append_rejection(&rejection).expect("rejection"), 1);
+        states.push(cells);
         drop(j);
         let mut files: Vec<(String, Vec<u8>)> = fs::read_dir(&dir)
             .expect("list")
@@ -145,14 +151,12 @@ fuzz_target!(|data: &[u8]| {
                 "the recovered belief is not the belief after record {}",
                 rec.last_seq
             );
-            // The counter is checksummed, not signed: a patch can only make a slot invalid
-            // (CRC-32), so an undamaged or damaged counter reads 1 or 0 (or a stale slot's 0).
+            // The counter and the rejection record are checksummed, not signed: a patch can
+            // only make a slot or the record invalid (CRC-32), so the count reads 1 or 0.
             assert!(j.rejected() <= 1, "the rejected count grew: {}", j.rejected());
             if intact || counter_only {
                 assert_eq!(rec.last_seq, RECORDS, "records lost to damage elsewhere: {rec}");
-            }
-            if intact {
-                assert_eq!(j.rejected(), 1, "an intact counter lost its count");
+                assert_eq!(j.rejected(), 1, "the rejection record's count was lost: {rec}");
             }
         }
         Err(e) => assert!(!intact, "an intact journal does not open: {e}"),

@@ -1,8 +1,9 @@
 //! `wheretomap`: where should the copter map, and where should the rover drive?
 //!
 //! One command for everything a mission planner or researcher runs: `plan` (the rover-copter
-//! iteration on a scenario), `tables` (the paper's Tables I and II), and the onboard process
-//! set's `launch`, `inject`, `status` and `bench`.
+//! iteration on a scenario), `tables` (the paper's Tables I and II), `calibrate` (is the
+//! p-quantile honest against drawn truths?), and the onboard process set's `launch`,
+//! `inject`, `status` and `bench`.
 
 use std::path::PathBuf;
 use std::process::ExitCode;
@@ -11,6 +12,7 @@ use clap::{Parser, Subcommand, ValueEnum};
 use std::time::Duration;
 
 use wheretomap::bench::BenchCommand;
+use wheretomap::calibrate::run_calibrate;
 use wheretomap::inject::{InjectOptions, InjectTarget, run_inject};
 use wheretomap::mission_day::{LaunchOptions, run_mission_day};
 use wheretomap::plan::{PlanOutputs, run_plan};
@@ -105,7 +107,8 @@ enum Command {
         /// Draw the plan (the paper's Fig. 3) as PNG.
         #[arg(long, value_name = "FILE")]
         png: Option<PathBuf>,
-        /// Write prior_mean.npy, prior_var.npy, predicted_var.npy and passable.npy here.
+        /// Write prior_mean.npy, prior_var.npy, prior_corr_sd.npy, predicted_var.npy,
+        /// predicted_corr_sd.npy, texture.npy and passable.npy here.
         #[arg(long, value_name = "DIR")]
         export: Option<PathBuf>,
     },
@@ -156,15 +159,23 @@ enum Command {
         /// A stream of this many images (at --at, or at random points of the map).
         #[arg(long, value_name = "N")]
         count: Option<usize>,
-        /// Images per second of the stream.
+        /// Images per second of the stream (`inf`: as fast as map-fusion answers).
         #[arg(long, default_value_t = 5.0, value_name = "HZ")]
         rate: f64,
         /// Seed of the measurement noise (and of the stream's random points).
         #[arg(long = "inject-seed", default_value_t = 1, value_name = "S")]
         inject_seed: u64,
-        /// Longest wait for acknowledgements, seconds.
+        /// Longest wait without any answer while measurements are unanswered, seconds.
         #[arg(long, default_value_t = 30.0, value_name = "S")]
         timeout: f64,
+        /// Keep the stream's definition and progress in FILE (and FILE.progress), so that
+        /// `--resume` can continue it after this injector is stopped or killed.
+        #[arg(long, value_name = "FILE")]
+        state: Option<PathBuf>,
+        /// Continue the stream of --state FILE: the same seqs, positions and readings, from
+        /// the first one not answered (its options come from the file).
+        #[arg(long, requires = "state", conflicts_with_all = ["plan", "at", "count", "scenario", "camera"])]
+        resume: bool,
     },
     /// The processes of a running set: state, restarts, heartbeats, belief, measurements.
     Status {
@@ -194,6 +205,30 @@ enum Command {
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+    /// Check the plan's p-quantile against truths drawn from the model: the fraction of
+    /// draws whose realised cost stays below J must be p.
+    Calibrate {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// Images the copter may take (n).
+        #[arg(long, value_name = "N")]
+        images: Option<usize>,
+        /// Camera preset.
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// Copter solver.
+        #[arg(long, value_enum, value_name = "SOLVER")]
+        copter_solver: Option<SolverArg>,
+        /// Rover objective.
+        #[arg(long, value_enum, value_name = "OBJECTIVE")]
+        rover_objective: Option<ObjectiveArg>,
+        /// Truth draws.
+        #[arg(long, default_value_t = 1000, value_name = "N")]
+        runs: usize,
+        /// Write the check as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
     },
     /// The paper's Table I and Table II on a scenario.
     Tables {
@@ -321,33 +356,49 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", summary.text());
             Ok(())
         }
-        Command::Inject { domain, scenario, camera, plan, at, count, rate, inject_seed, timeout } => {
+        Command::Inject {
+            domain,
+            scenario,
+            camera,
+            plan,
+            at,
+            count,
+            rate,
+            inject_seed,
+            timeout,
+            state,
+            resume,
+        } => {
+            if rate.is_nan() || rate <= 0.0 {
+                return Err(format!(
+                    "--rate {rate}: must be above 0 images per second (inf: as fast as answered)"
+                ));
+            }
             let overrides = Overrides { seed: scenario.seed, camera, ..Overrides::default() };
+            let target = if plan {
+                InjectTarget::Plan
+            } else {
+                match (at, count) {
+                    (Some(p), None) => InjectTarget::At(p),
+                    (at, Some(n)) => InjectTarget::Stream { at, count: n, rate_hz: rate },
+                    (None, None) if resume => InjectTarget::Plan,
+                    (None, None) => {
+                        return Err("say where: --plan, --at X,Y,Z or --count N (or --resume)".into());
+                    }
+                }
+            };
             let report = run_inject(&InjectOptions {
                 domain,
                 scenario: scenario.scenario,
                 overrides,
-                target: if plan {
-                    InjectTarget::Plan
-                } else {
-                    match (at, count) {
-                        (Some(p), None) => InjectTarget::At(p),
-                        (at, Some(n)) => InjectTarget::Stream { at, count: n, rate_hz: rate },
-                        (None, None) => return Err("say where: --plan, --at X,Y,Z or --count N".into()),
-                    }
-                },
+                target,
                 seed: inject_seed,
                 timeout: Duration::from_secs_f64(timeout.max(0.1)),
+                state,
+                resume,
             })
             .map_err(|e| e.to_string())?;
-            println!(
-                "accepted {} measurement(s) {:?}, rejected {} {:?}, resends {}",
-                report.accepted.len(),
-                report.accepted,
-                report.rejected.len(),
-                report.rejected,
-                report.resends
-            );
+            println!("{}", report.line());
             Ok(())
         }
         Command::Status { domain, json } => {
@@ -382,6 +433,24 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Bench { which } => wheretomap::bench::run(which),
+        Command::Calibrate { scenario, images, camera, copter_solver, rover_objective, runs, json } => {
+            let overrides = Overrides {
+                seed: scenario.seed,
+                images,
+                camera,
+                solver: copter_solver.map(solver),
+                objective: rover_objective.map(objective),
+                ..Overrides::default()
+            };
+            let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
+            let report = run_calibrate(scenario.scenario.as_deref(), &overrides, runs, progress)
+                .map_err(|e| e.to_string())?;
+            print!("{}", report.render());
+            if let Some(path) = json {
+                write_json(&path, &report)?;
+            }
+            Ok(())
+        }
         Command::Tables { scenario, json, runs } => {
             let overrides = Overrides { seed: scenario.seed, ..Overrides::default() };
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
