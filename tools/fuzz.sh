@@ -54,157 +54,167 @@ usage() {
     exit 2
 }
 
-minutes=""
-targets=()
-while [ $# -gt 0 ]; do
-    case "$1" in
-        --minutes)
-            [ $# -ge 2 ] || usage
-            minutes="$2"
-            shift 2
-            ;;
-        --minutes=*)
-            minutes="${1#--minutes=}"
-            shift
-            ;;
-        -h | --help) usage ;;
-        -*) usage ;;
-        *)
-            targets+=("$1")
-            shift
-            ;;
-    esac
-done
-if [ -n "$minutes" ] && ! [[ "$minutes" =~ ^[1-9][0-9]*$ ]]; then
-    echo "fuzz: --minutes takes a whole number of minutes, got '$minutes'" >&2
-    exit 2
-fi
-
-root="$(cd "$(dirname "$0")/.." && pwd)"
-fuzz_dir="$root/fuzz"
-cd "$fuzz_dir"
-
-# cargo-fuzz: the pinned version from PATH, or installed once under target/.
-tools="$root/target/fuzz-tools"
-cargo_fuzz=""
-for candidate in "$(command -v cargo-fuzz || true)" "$tools/bin/cargo-fuzz"; do
-    if [ -n "$candidate" ] && [ -x "$candidate" ] &&
-        [ "$("$candidate" --version 2>/dev/null)" = "cargo-fuzz $CARGO_FUZZ_VERSION" ]; then
-        cargo_fuzz="$candidate"
-        break
-    fi
-done
-if [ -z "$cargo_fuzz" ]; then
-    echo "fuzz: installing cargo-fuzz $CARGO_FUZZ_VERSION from crates.io into target/fuzz-tools"
-    start=$EPOCHREALTIME
-    # --debug without debug info: a third of the release build's CPU time, and cargo-fuzz
-    # only starts cargo and the fuzzer.
-    CARGO_PROFILE_DEV_DEBUG=0 cargo install --quiet --locked --debug cargo-fuzz \
-        --version "=$CARGO_FUZZ_VERSION" --root "$tools"
-    cargo_fuzz="$tools/bin/cargo-fuzz"
-    printf 'fuzz: installed cargo-fuzz in %.0f s\n' "$(since "$start")"
-fi
-
-if [ -n "$minutes" ]; then
-    mode=long
-    sanitizer=none
-    libdir="$(rustc --print target-libdir)"
-    case "$(uname -s)-$(uname -m)" in
-        Linux-x86_64 | Linux-aarch64)
-            if compgen -G "$libdir/librustc-*_rt.asan.a" >/dev/null; then
-                sanitizer=address
-            fi
-            ;;
-    esac
-    if [ "$sanitizer" = address ]; then
-        export RUSTC_BOOTSTRAP=1
-        build_args=(--sanitizer address --target-dir "$fuzz_dir/target/asan")
-    else
-        echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
-        build_args=(--sanitizer none)
-    fi
-else
-    mode=smoke
-    sanitizer=none
-    build_args=(--sanitizer none)
-fi
-
-all_targets=()
-while IFS= read -r t; do all_targets+=("$t"); done < <("$cargo_fuzz" fuzz list)
-if [ ${#targets[@]} -eq 0 ]; then
-    targets=("${all_targets[@]}")
-fi
-for t in "${targets[@]}"; do
-    if ! printf '%s\n' "${all_targets[@]}" | grep -qx "$t"; then
-        echo "fuzz: no target '$t' (targets: ${all_targets[*]})" >&2
+# All of the work is in main, which bash reads whole before it runs: a long run is not
+# disturbed when this file changes under it.
+main() {
+    minutes=""
+    targets=()
+    while [ $# -gt 0 ]; do
+        case "$1" in
+            --minutes)
+                [ $# -ge 2 ] || usage
+                minutes="$2"
+                shift 2
+                ;;
+            --minutes=*)
+                minutes="${1#--minutes=}"
+                shift
+                ;;
+            -h | --help) usage ;;
+            -*) usage ;;
+            *)
+                targets+=("$1")
+                shift
+                ;;
+        esac
+    done
+    if [ -n "$minutes" ] && ! [[ "$minutes" =~ ^[1-9][0-9]*$ ]]; then
+        echo "fuzz: --minutes takes a whole number of minutes, got '$minutes'" >&2
         exit 2
     fi
-done
 
-if [ -d /dev/shm ] && [ -w /dev/shm ]; then
-    scratch="$(mktemp -d /dev/shm/wtm-fuzz.XXXXXX)"
-else
-    scratch="$(mktemp -d)"
-fi
-trap 'rm -rf "$scratch"' EXIT
-mkdir -p "$scratch/tmp"
+    root="$(cd "$(dirname "$0")/.." && pwd)"
+    fuzz_dir="$root/fuzz"
+    cd "$fuzz_dir"
 
-start=$EPOCHREALTIME
-"$cargo_fuzz" fuzz build "${build_args[@]}" >"$scratch/build.log" 2>&1 || {
-    cat "$scratch/build.log"
-    echo "fuzz $mode: the fuzz targets do not build"
-    exit 1
-}
-printf 'fuzz %s: built %d targets (sanitizer %s) in %.0f s\n' "$mode" ${#all_targets[@]} "$sanitizer" \
-    "$(since "$start")"
-
-failed=()
-for target in "${targets[@]}"; do
-    if [ "$mode" = smoke ]; then
-        corpus="$scratch/corpus-$target"
-        budget=(-runs="$(smoke_runs "$target")" -seed=1)
-    else
-        corpus="$fuzz_dir/corpus/$target"
-        budget=(-max_total_time=$((minutes * 60)))
+    # cargo-fuzz: the pinned version from PATH, or installed once under target/.
+    tools="$root/target/fuzz-tools"
+    cargo_fuzz=""
+    for candidate in "$(command -v cargo-fuzz || true)" "$tools/bin/cargo-fuzz"; do
+        if [ -n "$candidate" ] && [ -x "$candidate" ] &&
+            [ "$("$candidate" --version 2>/dev/null)" = "cargo-fuzz $CARGO_FUZZ_VERSION" ]; then
+            cargo_fuzz="$candidate"
+            break
+        fi
+    done
+    if [ -z "$cargo_fuzz" ]; then
+        echo "fuzz: installing cargo-fuzz $CARGO_FUZZ_VERSION from crates.io into target/fuzz-tools"
+        start=$EPOCHREALTIME
+        # --debug without debug info: a third of the release build's CPU time, and cargo-fuzz
+        # only starts cargo and the fuzzer.
+        CARGO_PROFILE_DEV_DEBUG=0 cargo install --quiet --locked --debug cargo-fuzz \
+            --version "=$CARGO_FUZZ_VERSION" --root "$tools"
+        cargo_fuzz="$tools/bin/cargo-fuzz"
+        printf 'fuzz: installed cargo-fuzz in %.0f s\n' "$(since "$start")"
     fi
-    mkdir -p "$corpus" "$fuzz_dir/artifacts/$target"
-    log="$scratch/$target.log"
+
+    if [ -n "$minutes" ]; then
+        mode=long
+        sanitizer=none
+        libdir="$(rustc --print target-libdir)"
+        case "$(uname -s)-$(uname -m)" in
+            Linux-x86_64 | Linux-aarch64)
+                if compgen -G "$libdir/librustc-*_rt.asan.a" >/dev/null; then
+                    sanitizer=address
+                fi
+                ;;
+        esac
+        if [ "$sanitizer" = address ]; then
+            export RUSTC_BOOTSTRAP=1
+            build_args=(--sanitizer address --target-dir "$fuzz_dir/target/asan")
+        else
+            echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
+            build_args=(--sanitizer none)
+        fi
+    else
+        mode=smoke
+        sanitizer=none
+        build_args=(--sanitizer none)
+    fi
+
+    all_targets=()
+    while IFS= read -r t; do all_targets+=("$t"); done < <("$cargo_fuzz" fuzz list)
+    if [ ${#targets[@]} -eq 0 ]; then
+        targets=("${all_targets[@]}")
+    fi
+    for t in "${targets[@]}"; do
+        if ! printf '%s\n' "${all_targets[@]}" | grep -qx "$t"; then
+            echo "fuzz: no target '$t' (targets: ${all_targets[*]})" >&2
+            exit 2
+        fi
+    done
+
+    if [ -d /dev/shm ] && [ -w /dev/shm ]; then
+        scratch="$(mktemp -d /dev/shm/wtm-fuzz.XXXXXX)"
+    else
+        scratch="$(mktemp -d)"
+    fi
+    trap 'rm -rf "$scratch"' EXIT
+    mkdir -p "$scratch/tmp"
+
     start=$EPOCHREALTIME
-    status=0
-    TMPDIR="$scratch/tmp" "$cargo_fuzz" fuzz run "${build_args[@]}" "$target" "$corpus" "seeds/$target" -- \
-        "${budget[@]}" -timeout=30 -print_final_stats=1 >"$log" 2>&1 || status=$?
-    seconds="$(since "$start")"
-    execs="$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)"
-    execs="${execs:-0}"
-    rate="$(awk -v n="$execs" -v s="$seconds" 'BEGIN { printf "%d", (s > 0 ? n / s : 0) }')"
-    if [ "$status" -eq 0 ]; then
-        # libFuzzer's last status line: "#N DONE cov: C ft: F corp: K/size ...".
-        cov="$(awk '/DONE/ { for (i = 1; i < NF; i++) { if ($i == "cov:") c = $(i + 1); if ($i == "corp:") k = $(i + 1) } }
-            END { split(k, a, "/"); printf "%s edges, %s inputs", c, a[1] }' "$log")"
-        outcome="coverage $cov, no crash"
-        result="no crash"
-    else
-        outcome="CRASH (exit $status, report above), input in fuzz/artifacts/$target/"
-        result=crash
-        failed+=("$target")
-        # libFuzzer's report (a panic, sanitizer error, timeout or out-of-memory) up to the
-        # end of cargo-fuzz's summary, which names the input and how to reproduce it.
-        awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on { print } /^Error: Fuzz target exited/ { exit }' \
-            "$log" | head -n 150
-    fi
-    line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
-        "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
-    if [ "$mode" = long ]; then
-        runs_log="$fuzz_dir/corpus/$target.runs"
-        printf '%s\t%s\t%.0f\t%s\t%s\n' "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$execs" "$seconds" "$sanitizer" \
-            "$result" >>"$runs_log"
-        total="$(awk -F '\t' '{ s += $2 } END { printf "%d", s }' "$runs_log")"
-        line="$line; $total execs in total on fuzz/corpus/$target"
-    fi
-    echo "fuzz $mode: $line"
-done
+    "$cargo_fuzz" fuzz build "${build_args[@]}" >"$scratch/build.log" 2>&1 || {
+        cat "$scratch/build.log"
+        echo "fuzz $mode: the fuzz targets do not build"
+        exit 1
+    }
+    printf 'fuzz %s: built %d targets (sanitizer %s) in %.0f s\n' "$mode" ${#all_targets[@]} "$sanitizer" \
+        "$(since "$start")"
 
-if [ ${#failed[@]} -gt 0 ]; then
-    echo "fuzz $mode: crashed: ${failed[*]}"
-    exit 1
-fi
+    revision="$(git -C "$root" describe --always --dirty=+ 2>/dev/null || echo unknown)"
+    failed=()
+    for target in "${targets[@]}"; do
+        if [ "$mode" = smoke ]; then
+            corpus="$scratch/corpus-$target"
+            budget=(-runs="$(smoke_runs "$target")" -seed=1)
+        else
+            corpus="$fuzz_dir/corpus/$target"
+            budget=(-max_total_time=$((minutes * 60)))
+        fi
+        mkdir -p "$corpus" "$fuzz_dir/artifacts/$target"
+        log="$scratch/$target.log"
+        start=$EPOCHREALTIME
+        status=0
+        TMPDIR="$scratch/tmp" "$cargo_fuzz" fuzz run "${build_args[@]}" "$target" "$corpus" "seeds/$target" -- \
+            "${budget[@]}" -timeout=30 -print_final_stats=1 >"$log" 2>&1 || status=$?
+        seconds="$(since "$start")"
+        execs="$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)"
+        execs="${execs:-0}"
+        rate="$(awk -v n="$execs" -v s="$seconds" 'BEGIN { printf "%d", (s > 0 ? n / s : 0) }')"
+        if [ "$status" -eq 0 ]; then
+            # libFuzzer's last status line: "#N DONE cov: C ft: F corp: K/size ...".
+            cov="$(awk '/DONE/ { for (i = 1; i < NF; i++) { if ($i == "cov:") c = $(i + 1); if ($i == "corp:") k = $(i + 1) } }
+                END { split(k, a, "/"); printf "%s edges, %s inputs", c, a[1] }' "$log")"
+            outcome="coverage $cov, no crash"
+            result="no crash"
+        else
+            outcome="CRASH (exit $status, report above), input in fuzz/artifacts/$target/"
+            result=crash
+            failed+=("$target")
+            # libFuzzer's report (a panic, sanitizer error, timeout or out-of-memory) up to the
+            # end of cargo-fuzz's summary, which names the input and how to reproduce it.
+            awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on { print } /^Error: Fuzz target exited/ { exit }' \
+                "$log" | head -n 150
+        fi
+        line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
+            "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
+        if [ "$mode" = long ]; then
+            runs_log="$fuzz_dir/corpus/$target.runs"
+            # date, executions, seconds, sanitizer, outcome, the commit it ran (+ when the
+            # work tree had changes)
+            printf '%s\t%s\t%.0f\t%s\t%s\t%s\n' "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$execs" "$seconds" \
+                "$sanitizer" "$result" "$revision" >>"$runs_log"
+            total="$(awk -F '\t' '{ s += $2 } END { printf "%d", s }' "$runs_log")"
+            line="$line; $total execs in total on fuzz/corpus/$target"
+        fi
+        echo "fuzz $mode: $line"
+    done
+
+    if [ ${#failed[@]} -gt 0 ]; then
+        echo "fuzz $mode: crashed: ${failed[*]}"
+        exit 1
+    fi
+}
+
+main "$@"
+exit
