@@ -1,21 +1,24 @@
 #!/usr/bin/env bash
-# Runs every benchmark in release and rewrites the README's benchmark table (and
-# docs/benchmarks.md) from their JSON (tools/bench_table.py). The figures are printed as
-# the benches run; none is asserted. `--quick` runs the small versions (what CI smoke-tests).
+# Runs every benchmark and rewrites the README's benchmark table (and docs/benchmarks.md)
+# from their JSON (tools/bench_table.py). The figures are printed as the benches run; none is
+# asserted. `--quick` runs the small versions (what CI smoke-tests).
+#
+# The binaries are built with the `profiling` profile (Cargo.toml): release, plus the line
+# tables callgrind reads to attribute instructions to source lines (bench rover and flight).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 quick=()
 if [ "${1:-}" = "--quick" ]; then
     quick=(--quick)
 fi
-cargo build --release --workspace --bins
+cargo build --profile profiling --workspace --bins
 out=target/bench
 mkdir -p "$out"
 cpu=$(grep -m1 'model name' /proc/cpuinfo 2>/dev/null | cut -d: -f2 | sed 's/^ *//' || true)
 echo "a $(nproc)-core ${cpu:-machine}, $(date -u +%Y-%m-%d)" > "$out/machine.txt"
 for bench in rover flight copter ipc; do
     echo "== bench $bench"
-    target/release/wheretomap bench "$bench" "${quick[@]}" --json "$out/$bench.json"
+    target/profiling/wheretomap bench "$bench" "${quick[@]}" --json "$out/$bench.json"
 done
 if [ ${#quick[@]} -eq 0 ]; then
     python3 tools/bench_table.py "$out"
