@@ -2,47 +2,38 @@
 # Runs the cargo-fuzz targets (fuzz/fuzz_targets/) on the stable toolchain.
 #
 #   tools/fuzz.sh [TARGET...]              smoke (tools/test.sh runs it): each target (default:
-#                                          all) a fixed number of inputs from a fixed seed
-#   tools/fuzz.sh --minutes N [TARGET...]  long run: N minutes per target, with
-#                                          AddressSanitizer where the toolchain has it
+#                                          all) for a few seconds from the checked-in seeds
+#   tools/fuzz.sh --minutes N [TARGET...]  long run: N minutes per target, on a corpus kept
+#                                          between runs
 #
 # Both print one line per target with the inputs executed, and fail if any target crashed:
-# the crashing input is in fuzz/artifacts/<target>/ (reproduce with `cargo fuzz run -s none
-# <target> <file>` from fuzz/; once fixed, copy it into fuzz/seeds/<target>/). Every run starts
-# from the checked-in seeds, fuzz/seeds/<target>/, which it only reads.
+# the crashing input is in fuzz/artifacts/<target>/, and the report printed ends with
+# cargo-fuzz's command to reproduce it. Once fixed, the input goes into fuzz/seeds/<target>/,
+# from which every run starts (and which no run writes).
 #
 # cargo-fuzz comes from crates.io, pinned: one already on PATH at that version is used, else
-# it is installed once into target/fuzz-tools/ (`cargo install --locked`, about 30 s of CPU).
+# it is installed once into target/fuzz-tools/ (`cargo install --locked`, a debug build
+# without debug info), where later runs find it.
 #
-# Smoke: built with `--sanitizer none` (fuzz/target/), whose build takes about 30% less CPU
-# than AddressSanitizer's and whose inputs run two to six times faster. New inputs go to a
-# scratch corpus that is deleted afterwards, so every smoke run starts from the seeds alone
-# and executes the same number of inputs from the same libFuzzer seed (the mutations still
-# differ a little between runs: std's HashMap, used by the code under test, hashes with a
-# random key per process, and the coverage a run sees steers its mutations).
+# Sanitizer: AddressSanitizer where the toolchain ships its runtime (rust-std of Linux x86_64
+# and aarch64). `-Zsanitizer=address` is an unstable flag, which stable rustc accepts with
+# RUSTC_BOOTSTRAP=1, as OSS-Fuzz does; the targets build into fuzz/target/asan/. Elsewhere
+# they run with `--sanitizer none` (fuzz/target/), and the output says so. Both modes use the
+# same build, so a long run after the smoke builds nothing.
 #
-# Long run: AddressSanitizer needs `-Zsanitizer=address`, which stable rustc accepts with
-# RUSTC_BOOTSTRAP=1 (as OSS-Fuzz does) on Linux x86_64 and aarch64, whose rust-std ships the
-# ASan runtime; elsewhere it runs without a sanitizer and says so. It builds into
-# fuzz/target/asan/ and keeps what it finds in fuzz/corpus/<target>/, so a later run goes on
-# from there; fuzz/corpus/<target>.runs logs each run's executions and prints the total.
+# Smoke: SMOKE_SECONDS per target, from libFuzzer seed 1, with the seeds as the corpus; new
+# inputs go to a scratch corpus that is deleted afterwards, so every smoke starts from the
+# seeds alone. Long run: the corpus is fuzz/corpus/<target>/, so a later run goes on from
+# there, and fuzz/corpus/<target>.runs logs each run (date, executions, seconds, sanitizer,
+# outcome, commit); the line printed ends with the log's total.
 #
 # The journal and raster targets write files under TMPDIR, which points at a scratch
 # directory on /dev/shm (tmpfs) when there is one.
 set -euo pipefail
 
 CARGO_FUZZ_VERSION=0.13.2
-# Inputs per target in the smoke, about 5 s each on one core.
-smoke_runs() {
-    case "$1" in
-        belief_fusion) echo 500000 ;; # pure arithmetic
-        journal_open) echo 12000 ;;   # a journal directory written and reopened per input
-        raster_npy) echo 15000 ;;     # the .npy header is a Python literal, parsed by pest
-        raster_png) echo 80000 ;;
-        scenario_toml) echo 15000 ;;  # the seeds are whole scenario files
-        *) echo 20000 ;;
-    esac
-}
+# Seconds per target in the smoke.
+SMOKE_SECONDS=5
 
 # Seconds since $1 (an $EPOCHREALTIME), one decimal.
 since() {
@@ -108,28 +99,26 @@ main() {
         printf 'fuzz: installed cargo-fuzz in %.0f s\n' "$(since "$start")"
     fi
 
+    sanitizer=none
+    libdir="$(rustc --print target-libdir)"
+    case "$(uname -s)-$(uname -m)" in
+        Linux-x86_64 | Linux-aarch64)
+            if compgen -G "$libdir/librustc-*_rt.asan.a" >/dev/null; then
+                sanitizer=address
+            fi
+            ;;
+    esac
+    if [ "$sanitizer" = address ]; then
+        export RUSTC_BOOTSTRAP=1
+        build_args=(--sanitizer address --target-dir "$fuzz_dir/target/asan")
+    else
+        echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
+        build_args=(--sanitizer none)
+    fi
     if [ -n "$minutes" ]; then
         mode=long
-        sanitizer=none
-        libdir="$(rustc --print target-libdir)"
-        case "$(uname -s)-$(uname -m)" in
-            Linux-x86_64 | Linux-aarch64)
-                if compgen -G "$libdir/librustc-*_rt.asan.a" >/dev/null; then
-                    sanitizer=address
-                fi
-                ;;
-        esac
-        if [ "$sanitizer" = address ]; then
-            export RUSTC_BOOTSTRAP=1
-            build_args=(--sanitizer address --target-dir "$fuzz_dir/target/asan")
-        else
-            echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
-            build_args=(--sanitizer none)
-        fi
     else
         mode=smoke
-        sanitizer=none
-        build_args=(--sanitizer none)
     fi
 
     all_targets=()
@@ -150,6 +139,7 @@ main() {
         scratch="$(mktemp -d)"
     fi
     trap 'rm -rf "$scratch"' EXIT
+    trap 'exit 130' INT TERM
     mkdir -p "$scratch/tmp"
 
     start=$EPOCHREALTIME
@@ -166,7 +156,7 @@ main() {
     for target in "${targets[@]}"; do
         if [ "$mode" = smoke ]; then
             corpus="$scratch/corpus-$target"
-            budget=(-runs="$(smoke_runs "$target")" -seed=1)
+            budget=(-max_total_time="$SMOKE_SECONDS" -seed=1)
         else
             corpus="$fuzz_dir/corpus/$target"
             budget=(-max_total_time=$((minutes * 60)))
