@@ -28,4 +28,5 @@ for t in "${release_tests[@]}"; do
     args+=(-p "$package" --test "$target")
 done
 cargo test --release "${args[@]}"
+# The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
 bash tools/fuzz.sh
