@@ -70,6 +70,14 @@ pub enum CostModelError {
         /// The grid resolution, metres.
         resolution_m: f64,
     },
+    /// A mid-traverse start's offset from the original start is not finite.
+    #[error("offset ({x_m} m, {y_m} m) of a continued plan's start from the original start must be finite")]
+    BadOffset {
+        /// Offset along x, metres.
+        x_m: f64,
+        /// Offset along y, metres.
+        y_m: f64,
+    },
     /// The correlation reaches more cells than [`MAX_CORRELATION_REACH`].
     #[error(
         "correlation length {length_m} m reaches {reach} cells of {resolution_m} m (5 lengths), \
@@ -281,6 +289,34 @@ impl CostModel {
     pub fn with_correlation(mut self, length_m: f64, resolution_m: f64) -> Result<Self, CostModelError> {
         self.correlation = Correlation::new(length_m, resolution_m)?;
         Ok(self)
+    }
+
+    /// The same model for a plan that starts mid-traverse: at a cell whose centre lies
+    /// `offset_m = (ox, oy)` metres from the centre of the traverse's original start cell,
+    /// with the pose covariance `p_now` accumulated on the way there.
+    ///
+    /// The pose frame stays the original start's, so a cell's coefficient is still
+    /// `a(t + o)` with `t` measured from the plan's first cell, as every planner measures
+    /// it. Each heading's quadratic is shifted, `q'(t) = q(t + o)`, which is again a
+    /// quadratic: `c0' = q(o)`, `c_x' = c_x + 2 c_xx ox + c_xy oy`,
+    /// `c_y' = c_y + c_xy ox + 2 c_yy oy`, the quadratic terms unchanged (so `q'` stays
+    /// convex and non-negative, and the rover planner's bounds, built from the quadratics,
+    /// stay valid). `P0` becomes `p_now`. Everything else (p, `Sigma_unit`, W, the
+    /// correlation) is kept. A path planned with the result, appended to the path driven so
+    /// far, has the cost of the whole traverse.
+    pub fn continued_from(&self, offset_m: (f64, f64), p_now: Mat6) -> Result<Self, CostModelError> {
+        let (ox, oy) = offset_m;
+        if !(ox.is_finite() && oy.is_finite()) {
+            return Err(CostModelError::BadOffset { x_m: ox, y_m: oy });
+        }
+        check_psd(&p_now, "p0")?;
+        let quadratics = self.quadratics.map(|q| {
+            let [_, c1, c2, c3, c4, c5] = q.c;
+            TraceQuadratic {
+                c: [q.eval(ox, oy), c1 + 2.0 * c3 * ox + c4 * oy, c2 + c4 * ox + 2.0 * c5 * oy, c3, c4, c5],
+            }
+        });
+        Ok(Self { p0: p_now, trace_wp0: (self.weight * p_now).trace(), quadratics, ..self.clone() })
     }
 
     /// The quantile `p`.

@@ -37,7 +37,6 @@ const SCALE: f64 = 1.0 - 1e-6;
 ///
 /// The least value is at the interior stationary point, if there is one inside, or on an
 /// edge, where the quadratic is a 1-D convex parabola minimised in closed form.
-#[cfg_attr(not(test), allow(dead_code))]
 pub(crate) fn box_min(q: &TraceQuadratic, x0: f64, x1: f64, y0: f64, y1: f64) -> f64 {
     let [_, c1, c2, c3, c4, c5] = q.c;
     let mut best = f64::INFINITY;
@@ -115,6 +114,12 @@ pub(crate) struct StartBound {
     /// Whether this probe's bound includes the lattice ([`StartBound::prepare`]) or is the
     /// rings alone ([`StartBound::prepare_rings`]).
     lattice_on: bool,
+    /// Per plan: the step coefficients' quadratics of the eight headings, in `t` from the
+    /// start (for the terrain blocks' box minima).
+    quadratics: [TraceQuadratic; 8],
+    /// Per plan: whether every heading's quadratic is least within one cell of the start,
+    /// as for a plan from the traverse's own start (see [`StartBound::centred`]).
+    centred: bool,
 }
 
 const INRADIUS: f64 = 0.923_879_532_511_286_7; // cos(pi / 8)
@@ -134,13 +139,40 @@ impl StartBound {
             centre: vec![0.0; bx * by],
             stride: bx + 2,
             lattice_on: false,
+            quadratics: [TraceQuadratic { c: [0.0; 6] }; 8],
+            centred: true,
         }
+    }
+
+    /// Whether the plan's quadratics are all least within one cell of the start. A plan
+    /// from the traverse's start is (the cost grows with the distance from it); a plan that
+    /// continues a traverse from a later cell ([`CostModel::continued_from`]) is not: its
+    /// coefficients are least back at the traverse's start, so a ring around the plan's
+    /// start only knows the global least coefficient out to that distance, and the rings are
+    /// too weak to guide a search (nor to size its queue). Such plans bound every block by
+    /// its own box minimum too and guide the hull's end probes with the lattice.
+    pub(crate) fn centred(&self) -> bool {
+        self.centred
     }
 
     /// Fills the per-plan table `m(j)` for a plan from `start`.
     pub(crate) fn prepare_plan(&mut self, grid: &Grid, model: &CostModel, start: u32) {
         self.start = grid.coords(start);
         self.res = grid.resolution_m;
+        self.quadratics = std::array::from_fn(|k| *model.quadratic(k));
+        let res = self.res;
+        self.centred = self.quadratics.iter().all(|q| {
+            let [_, c1, c2, c3, c4, c5] = q.c;
+            // The stationary point of the quadratic, [2 c3, c4; c4, 2 c5] (x, y) = -(c1, c2).
+            let det = 4.0 * c3 * c5 - c4 * c4;
+            if det > 0.0 {
+                let x = (c4 * c2 - 2.0 * c5 * c1) / det;
+                let y = (c4 * c1 - 2.0 * c3 * c2) / det;
+                x.hypot(y) <= res
+            } else {
+                c1 == 0.0 && c2 == 0.0
+            }
+        });
         let (sx, sy) = self.start;
         let (w, h) = (grid.width, grid.height);
         let (dx, dy) = (sx.max(w - 1 - sx) as f64, sy.max(h - 1 - sy) as f64);
@@ -221,6 +253,8 @@ impl StartBound {
         }
         self.stride = other.stride;
         self.lattice_on = other.lattice_on;
+        self.quadratics = other.quadratics;
+        self.centred = other.centred;
     }
 
     /// The bound at cell `(x, y)`: the terrain lattice's for a probe prepared with it
@@ -846,7 +880,21 @@ impl TerrainBlocks {
                 // Every point of the rectangle is at least `r` from the start, and level `j`
                 // of the ring table holds the least coefficient beyond radius `INRADIUS j`.
                 let r = (dx * dx + dy * dy).sqrt();
-                self.least_a[y * bx + x] = rings.least_a_at(r / INRADIUS);
+                let mut least = rings.least_a_at(r / INRADIUS);
+                if !rings.centred {
+                    // Both are lower bounds of every coefficient at a cell centre of the
+                    // rectangle, so their max is too.
+                    let res = rings.res;
+                    let (tx0, tx1) = ((x0 - sx) as f64 * res, (x1 - sx) as f64 * res);
+                    let (ty0, ty1) = ((y0 - sy) as f64 * res, (y1 - sy) as f64 * res);
+                    let boxed = rings
+                        .quadratics
+                        .iter()
+                        .map(|q| box_min(q, tx0, tx1, ty0, ty1))
+                        .fold(f64::INFINITY, f64::min);
+                    least = least.max(boxed);
+                }
+                self.least_a[y * bx + x] = least;
             }
         }
     }

@@ -628,8 +628,9 @@ impl RoverPlanner {
         record: Record,
     ) -> Result<(AdditiveCost, f64), RoverError> {
         // The terrain lattice guides the surrogate probe; the hull's end probes keep the
-        // ring bound alone (see `StartBound::prepare_rings`).
-        if record == Record::Nothing {
+        // ring bound alone (see `StartBound::prepare_rings`), unless the plan continues a
+        // traverse, where the rings cannot guide them (see `StartBound::centred`).
+        if record == Record::Nothing || !self.sums.centred() {
             self.sums.prepare(&mut self.blocks, |c| weighting.lower_cell_coefficients(c));
         } else {
             self.sums.prepare_rings(weighting.lower_coefficients(least));

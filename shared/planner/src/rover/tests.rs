@@ -75,7 +75,12 @@ fn astar_equals_plain_dijkstra() {
     let grid = Grid::new(30, 20, 0.5).expect("grid");
     // Independent cells, and errors correlated over 1.5 m (the planning variance then
     // depends on the move).
-    for m in [model(0.95), model(0.95).with_correlation(1.5, grid.resolution_m).expect("valid")] {
+    // And a plan that continues a traverse from 25 m east and 12 m south of its start,
+    // whose coefficients are least back there (the bounds then take the lattice for every
+    // probe).
+    let continued =
+        model(0.95).continued_from((25.0, -12.0), Mat6::identity() * 2e-3).expect("valid continued model");
+    for m in [model(0.95), model(0.95).with_correlation(1.5, grid.resolution_m).expect("valid"), continued] {
         astar_equals_plain_dijkstra_for(&grid, &m);
     }
 }
@@ -109,8 +114,8 @@ fn astar_equals_plain_dijkstra_for(grid: &Grid, m: &CostModel) {
         (Weighting::VarianceOnly, Record::Var),
     ] {
         // As the planner: the lattice for probes that record nothing, the rings for the
-        // hull's end probes.
-        if record == Record::Nothing {
+        // hull's end probes unless the plan is not centred on its start.
+        if record == Record::Nothing || !sums.centred() {
             sums.prepare(&mut blocks, |c| weighting.lower_cell_coefficients(c));
         } else {
             sums.prepare_rings(weighting.lower_coefficients(&least));
@@ -328,8 +333,16 @@ fn segment_bound_is_valid_and_tighter_than_the_corner() {
 /// corner. Consistency is checked without tolerance (the bound's scale leaves the slack).
 #[test]
 fn start_bound_is_consistent_and_sees_the_terrain() {
+    for m in [model(0.95), model(0.95).continued_from((-9.0, 31.0), Mat6::identity() * 1e-3).expect("valid")]
+    {
+        start_bound_is_consistent_for(&m);
+    }
+}
+
+/// [`start_bound_is_consistent_and_sees_the_terrain`] for one model.
+fn start_bound_is_consistent_for(m: &CostModel) {
+    let m = m.clone();
     let mut rng = ChaCha8Rng::seed_from_u64(0x51ed_270b_2767_4c3f);
-    let m = model(0.95);
     // The last map has a few almost free, exactly known cells: its densities span more than
     // the lattice's bucket ring (and for the variance alone include 0), so its lattice is
     // searched with the heap; the others' with the buckets.
