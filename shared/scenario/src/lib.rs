@@ -14,6 +14,7 @@
 //! not flipped (`np.flipud` shows them north-up).
 #![deny(missing_docs)]
 
+mod campaign;
 mod error;
 mod raster;
 mod schema;
@@ -22,6 +23,7 @@ mod synth;
 mod truth;
 mod validate;
 
+pub use campaign::{CampaignConfig, MAX_BUDGET_LEVELS, MAX_CAMPAIGN_SOLS};
 pub use error::ScenarioError;
 pub use raster::{read_class_png, read_npy_f32, read_npy_u8, write_class_png, write_npy_f32, write_npy_u8};
 pub use schema::{

@@ -35,6 +35,9 @@ pub struct Scenario {
     /// `[capacities]`: fixed bounds of the buffers (optional, defaults apply).
     #[serde(default)]
     pub capacities: Capacities,
+    /// `[campaign]`: the multi-sol campaign (optional; `wheretomap campaign` needs it).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub campaign: Option<crate::campaign::CampaignConfig>,
 }
 
 /// Where the site's rasters come from (`site.source`).

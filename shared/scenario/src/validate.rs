@@ -55,6 +55,9 @@ impl Scenario {
         self.validate_vehicles()?;
         self.validate_cameras()?;
         self.validate_planner()?;
+        if let Some(c) = &self.campaign {
+            c.validate(self)?;
+        }
         Ok(())
     }
 
