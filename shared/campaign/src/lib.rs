@@ -1,0 +1,22 @@
+//! The multi-sol campaign (docs/campaign.md): the rover drives its path a stretch per sol
+//! and learns the cells it crosses, the copter flies at most one sortie a sol on a battery,
+//! and a policy decides when to map as well as where.
+//!
+//! No I/O here: the command line (`wheretomap campaign`) and the onboard processes
+//! (rover-drive, rover-nav, copter-sched) call the same steps ([`Campaign`]) in the same
+//! order, so they give the same bytes.
+#![deny(missing_docs)]
+
+mod campaign;
+pub mod drive;
+pub mod energy;
+pub mod policy;
+pub mod readings;
+
+pub use campaign::{
+    Campaign, CampaignError, CampaignSettings, CampaignState, Decision, SolRecord, SortiePlan, SortieRecord,
+    campaign_mask, continued_model, covariance_along, plan_cost, plan_rover, rover_position_m,
+};
+pub use drive::RoverTrack;
+pub use energy::{ENERGY_QUANTUM_WH, Energy, EnergyModel};
+pub use policy::{DpChoice, OracleTable, Policy, SortieOption, WhenToMapDp};
