@@ -3,6 +3,8 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod campaign;
+pub mod campaign_render;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;

@@ -36,6 +36,15 @@ enum SolverArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum PolicyArg {
+    Never,
+    OneShot,
+    Greedy,
+    WhenToMap,
+    All,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum ObjectiveArg {
     Quantile,
     Surrogate,
@@ -194,6 +203,44 @@ enum Command {
     Bench {
         #[command(subcommand)]
         which: BenchCommand,
+    },
+    /// A multi-sol campaign in closed loop: the rover drives, the copter flies on a battery
+    /// (docs/campaign.md). With --runs, a paired Monte Carlo comparison of the policies.
+    Campaign {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// When the copter flies.
+        #[arg(long, value_enum, default_value = "when-to-map", value_name = "POLICY")]
+        policy: PolicyArg,
+        /// At most this many sols (caps campaign.max_sols).
+        #[arg(long, value_name = "N")]
+        sols: Option<u32>,
+        /// Truth draw: of the campaign (default 0, the scenario's own hidden truth), or the
+        /// first of a Monte Carlo (default 1).
+        #[arg(long, value_name = "S")]
+        truth_seed: Option<u64>,
+        /// A Monte Carlo over this many truth draws, every policy on the same draws.
+        #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "100")]
+        runs: Option<usize>,
+        /// Images per sortie (overrides campaign.images_per_sortie).
+        #[arg(long, value_name = "N")]
+        images: Option<usize>,
+        /// Camera preset.
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// Worker threads of a Monte Carlo (default: every core).
+        #[arg(long, value_name = "N")]
+        threads: Option<usize>,
+        /// Write the campaign (or the Monte Carlo) as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Draw the traverse, the sorties and the battery as PNG (the last policy's).
+        #[arg(long, value_name = "FILE")]
+        png: Option<PathBuf>,
+        /// Write truth.npy, prior_mean.npy and passable.npy here, and the driven path into
+        /// the JSON.
+        #[arg(long, value_name = "DIR")]
+        export: Option<PathBuf>,
     },
     /// The paper's Table I and Table II on a scenario.
     Tables {
@@ -382,6 +429,45 @@ fn run(cli: Cli) -> Result<(), String> {
             Ok(())
         }
         Command::Bench { which } => wheretomap::bench::run(which),
+        Command::Campaign {
+            scenario,
+            policy,
+            sols,
+            truth_seed,
+            runs,
+            images,
+            camera,
+            threads,
+            json,
+            png,
+            export,
+        } => {
+            use wheretomap::campaign::{CampaignOptions, PolicyChoice, run_campaign};
+            use wtm_campaign::Policy;
+            let policy = match policy {
+                PolicyArg::Never => PolicyChoice::One(Policy::Never),
+                PolicyArg::OneShot => PolicyChoice::One(Policy::OneShot),
+                PolicyArg::Greedy => PolicyChoice::One(Policy::Greedy),
+                PolicyArg::WhenToMap => PolicyChoice::One(Policy::WhenToMap),
+                PolicyArg::All => PolicyChoice::All,
+            };
+            let opts = CampaignOptions {
+                scenario: scenario.scenario,
+                overrides: Overrides { seed: scenario.seed, images, camera, ..Overrides::default() },
+                policy,
+                sols,
+                truth_seed,
+                runs,
+                json,
+                png,
+                export,
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                workers: threads,
+            };
+            let (text, _) = run_campaign(&opts).map_err(|e| e.to_string())?;
+            print!("{text}");
+            Ok(())
+        }
         Command::Tables { scenario, json, runs } => {
             let overrides = Overrides { seed: scenario.seed, ..Overrides::default() };
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());

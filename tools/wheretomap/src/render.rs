@@ -56,9 +56,9 @@ pub enum RenderError {
     },
 }
 
-const MARGIN: u32 = 16;
+pub(crate) const MARGIN: u32 = 16;
 const PANEL_W: u32 = 250;
-const MAP_PX: u32 = 800;
+pub(crate) const MAP_PX: u32 = 800;
 
 /// Perceptual colour map (viridis, 9 stops) for the localizability index: dark = feature-rich
 /// (little drift), yellow = feature-poor.
@@ -74,7 +74,7 @@ const VIRIDIS: [[u8; 3]; 9] = [
     [253, 231, 37],
 ];
 
-fn colormap(t: f32) -> [u8; 3] {
+pub(crate) fn colormap(t: f32) -> [u8; 3] {
     let t = t.clamp(0.0, 1.0) * (VIRIDIS.len() - 1) as f32;
     let i = (t.floor() as usize).min(VIRIDIS.len() - 2);
     let f = t - i as f32;
@@ -82,20 +82,26 @@ fn colormap(t: f32) -> [u8; 3] {
     std::array::from_fn(|c| (a[c] as f32 + f * (b[c] as f32 - a[c] as f32)).round() as u8)
 }
 
-struct Canvas {
-    pixmap: Pixmap,
+pub(crate) struct Canvas {
+    pub(crate) pixmap: Pixmap,
     /// Pixels per metre of the map panel.
-    scale: f32,
-    map_h: f32,
+    pub(crate) scale: f32,
+    pub(crate) map_h: f32,
 }
 
 impl Canvas {
     /// Map metres to canvas pixels (y up in the map, down on the canvas).
-    fn to_px(&self, x: f64, y: f64) -> (f32, f32) {
+    pub(crate) fn to_px(&self, x: f64, y: f64) -> (f32, f32) {
         (MARGIN as f32 + x as f32 * self.scale, MARGIN as f32 + self.map_h - y as f32 * self.scale)
     }
 
-    fn stroke_polyline(&mut self, pts: &[(f32, f32)], color: Color, width: f32, dash: Option<[f32; 2]>) {
+    pub(crate) fn stroke_polyline(
+        &mut self,
+        pts: &[(f32, f32)],
+        color: Color,
+        width: f32,
+        dash: Option<[f32; 2]>,
+    ) {
         let mut pb = PathBuilder::new();
         for (i, &(x, y)) in pts.iter().enumerate() {
             if i == 0 { pb.move_to(x, y) } else { pb.line_to(x, y) }
@@ -111,7 +117,7 @@ impl Canvas {
         self.pixmap.stroke_path(&path, &paint, &stroke, Transform::identity(), None);
     }
 
-    fn fill_rect(&mut self, x: f32, y: f32, w: f32, h: f32, color: Color) {
+    pub(crate) fn fill_rect(&mut self, x: f32, y: f32, w: f32, h: f32, color: Color) {
         if let Some(r) = Rect::from_xywh(x, y, w, h) {
             let mut paint = Paint::default();
             paint.set_color(color);
@@ -119,7 +125,7 @@ impl Canvas {
         }
     }
 
-    fn fill_circle(&mut self, x: f32, y: f32, r: f32, color: Color) {
+    pub(crate) fn fill_circle(&mut self, x: f32, y: f32, r: f32, color: Color) {
         if let Some(path) = PathBuilder::from_circle(x, y, r) {
             let mut paint = Paint::default();
             paint.set_color(color);
@@ -129,7 +135,7 @@ impl Canvas {
     }
 
     /// Draws text with the 8x8 bitmap font at `size` pixels per font pixel.
-    fn text(&mut self, x: f32, y: f32, s: &str, size: f32, color: Color) {
+    pub(crate) fn text(&mut self, x: f32, y: f32, s: &str, size: f32, color: Color) {
         for (n, ch) in s.chars().enumerate() {
             let Some(glyph) = font8x8::BASIC_FONTS.get(ch) else { continue };
             for (row, bits) in glyph.iter().enumerate() {
@@ -144,7 +150,7 @@ impl Canvas {
     }
 }
 
-fn rgb(r: u8, g: u8, b: u8) -> Color {
+pub(crate) fn rgb(r: u8, g: u8, b: u8) -> Color {
     Color::from_rgba8(r, g, b, 255)
 }
 
@@ -299,7 +305,7 @@ pub fn write_png(path: &std::path::Path, pic: &PlanPicture<'_>) -> Result<(), Re
 }
 
 /// 1st and 99th percentile of the means, so a few outliers do not wash out the map.
-fn mean_range(cells: &[BeliefCell]) -> (f32, f32) {
+pub(crate) fn mean_range(cells: &[BeliefCell]) -> (f32, f32) {
     let mut m: Vec<f32> = cells.iter().map(|c| c.mean).filter(|v| v.is_finite()).collect();
     if m.is_empty() {
         return (0.0, 1.0);
@@ -310,7 +316,7 @@ fn mean_range(cells: &[BeliefCell]) -> (f32, f32) {
 }
 
 /// The largest of 1, 2, 5 x 10^k not above `x`.
-fn nice_length(x: f64) -> f64 {
+pub(crate) fn nice_length(x: f64) -> f64 {
     let p = 10f64.powf(x.max(1e-9).log10().floor());
     [5.0, 2.0, 1.0].into_iter().map(|k| k * p).find(|&v| v <= x).unwrap_or(p)
 }
