@@ -239,8 +239,8 @@ pub struct CampaignState {
     pub plan_version: u64,
     /// Measurements fused so far: the belief's version.
     pub belief_version: u64,
-    /// `J` of the first plan, on the prior, from the start.
-    pub j_initial: f64,
+    /// `J` of the first plan, on the prior, from the start (`None` until it is made).
+    pub j_initial: Option<f64>,
     /// Sorties flown.
     pub flights: u32,
     /// Energy of every sortie, Wh.
@@ -265,7 +265,7 @@ impl CampaignState {
             plan: Vec::with_capacity(cap),
             plan_version: 0,
             belief_version: 0,
-            j_initial: f64::NAN,
+            j_initial: None,
             flights: 0,
             energy_wh: 0.0,
             records: Vec::with_capacity(settings.max_sols as usize),
@@ -295,6 +295,21 @@ pub struct SortiePlan {
     pub duration_s: f64,
     /// Its energy.
     pub energy: Energy,
+}
+
+impl SortiePlan {
+    /// The sortie's record, as flown.
+    pub fn record(&self) -> SortieRecord {
+        SortieRecord {
+            budget_s: self.budget_s,
+            duration_s: self.duration_s,
+            energy_wh: self.energy.wh(),
+            value: self.plan.value,
+            observations: self.plan.observations().to_vec(),
+            flight_path: self.plan.flight_path().to_vec(),
+            flight_length_m: self.plan.flight_length_m,
+        }
+    }
 }
 
 /// The policy's decision for a sol.
@@ -392,7 +407,6 @@ pub struct Campaign {
     oracle: OracleTable,
     positions: Vec<usize>,
     readings: Vec<CellReading>,
-    entered: Vec<u32>,
 }
 
 impl Campaign {
@@ -416,7 +430,6 @@ impl Campaign {
             oracle: OracleTable::new(settings.max_sols as usize, levels),
             positions: Vec::with_capacity(settings.max_sols as usize),
             readings: Vec::with_capacity(grid.cells().min(1 << 20)),
-            entered: Vec::with_capacity(setup.capacities.max_path_cells),
         })
     }
 
@@ -441,16 +454,7 @@ impl Campaign {
             return Ok(false);
         }
         let sol = plan_rover(&mut self.rover, setup, &self.mask, belief, &state.track, state.sol)?;
-        state.plan.clear();
-        state.plan.extend_from_slice(sol.path);
-        state.plan_version = state.belief_version;
-        if state.sol == 1
-            && state.records.is_empty()
-            && state.track.driven.len() == 1
-            && state.j_initial.is_nan()
-        {
-            state.j_initial = sol.cost.j;
-        }
+        adopt_plan(state, sol.path, sol.cost.j);
         Ok(true)
     }
 
@@ -677,7 +681,8 @@ impl Campaign {
     }
 
     /// Step 3: flies `sortie`: its images read `truth` and are fused into `belief` in
-    /// flight order, one measurement each; the battery pays. Returns the sortie's record.
+    /// flight order, one measurement each ([`image_readings_of`]); the battery pays
+    /// ([`sortie_flown`]). Returns the sortie's record.
     pub fn fly(
         &mut self,
         setup: &MissionSetup,
@@ -686,43 +691,22 @@ impl Campaign {
         truth: &[f32],
         sortie: &SortiePlan,
     ) -> Result<SortieRecord, CampaignError> {
-        let sol = state.sol;
-        for (k, o) in sortie.plan.observations().iter().enumerate() {
-            let mut rng = reading_rng(setup.scenario.site.seed, state.draw, sol, Source::Image, k as u32);
-            image_readings(
-                &self.grid,
-                &setup.camera,
-                &setup.site.texture,
-                truth,
-                o,
-                &mut rng,
-                &mut self.readings,
-            )
-            .map_err(|source| CampaignError::Camera { sol, source })?;
+        let record = sortie.record();
+        for k in 0..record.observations.len() {
+            image_readings_of(setup, state, truth, &record.observations, k, &mut self.readings)?;
             fuse_readings(belief, &self.readings).map_err(|source| CampaignError::Fusion {
-                sol,
+                sol: state.sol,
                 source_kind: Source::Image,
                 source,
             })?;
-            state.belief_version += 1;
         }
-        state.battery = state.battery.saturating_sub(sortie.energy);
-        state.flown = true;
-        state.flights += 1;
-        state.energy_wh += sortie.energy.wh();
-        Ok(SortieRecord {
-            budget_s: sortie.budget_s,
-            duration_s: sortie.duration_s,
-            energy_wh: sortie.energy.wh(),
-            value: sortie.plan.value,
-            observations: sortie.plan.observations().to_vec(),
-            flight_path: sortie.plan.flight_path().to_vec(),
-            flight_length_m: sortie.plan.flight_length_m,
-        })
+        sortie_flown(state, &record, sortie.energy);
+        Ok(record)
     }
 
-    /// Step 4: drives the plan for at most `drive_per_sol_m`; fuses the rover's readings of
-    /// the cells it entered when they are on. Returns the metres driven.
+    /// Step 4: drives the plan for at most `drive_per_sol_m` ([`drive_plan`]); fuses the
+    /// rover's readings of the cells it entered when they are on ([`rover_readings_of`]).
+    /// Returns the metres driven and the cells entered.
     pub fn drive(
         &mut self,
         setup: &MissionSetup,
@@ -730,40 +714,17 @@ impl Campaign {
         state: &mut CampaignState,
         belief: &mut [BeliefCell],
         truth: &[f32],
-    ) -> Result<f64, CampaignError> {
-        let sol = state.sol;
-        let before = state.track.driven_m;
-        let entered = state
-            .track
-            .drive(&self.grid, &state.plan, settings.config.drive_per_sol_m, truth, setup.cost.sigma_unit())
-            .map_err(|source| CampaignError::Drive { sol, source })?;
-        state.plan.drain(..entered);
-        if settings.config.rover_readings && entered > 0 {
-            self.entered.clear();
-            self.entered.extend_from_slice(&state.track.driven[state.track.driven.len() - entered..]);
-            let mut rng = reading_rng(setup.scenario.site.seed, state.draw, sol, Source::Rover, 0);
-            rover_readings(
-                &self.entered,
-                truth,
-                settings.config.rover_noise_var as f32,
-                &mut rng,
-                &mut self.readings,
-            );
+    ) -> Result<(f64, usize), CampaignError> {
+        let (metres, entered) = drive_plan(setup, settings, state, truth)?;
+        if rover_readings_of(setup, settings, state, truth, entered, &mut self.readings) {
             fuse_readings(belief, &self.readings).map_err(|source| CampaignError::Fusion {
-                sol,
+                sol: state.sol,
                 source_kind: Source::Rover,
                 source,
             })?;
             state.belief_version += 1;
         }
-        Ok(state.track.driven_m - before)
-    }
-
-    /// Step 5: the night; ends the campaign at the goal or after the last sol.
-    pub fn night(&self, setup: &MissionSetup, settings: &CampaignSettings, state: &mut CampaignState) {
-        state.battery = settings.energy.overnight(state.battery);
-        state.done = state.at_goal(setup) || state.sol >= settings.max_sols;
-        state.sol += 1;
+        Ok((metres, entered))
     }
 
     /// One whole sol (steps 1 to 5), recorded at the end of `state.records`. `decided` is a decision made beforehand for this very
@@ -827,25 +788,10 @@ impl Campaign {
             None => None,
         };
         let j_planned = plan_cost(setup, state, belief)?.j;
-        let cells_before = state.track.driven.len();
-        let driven_m = self.drive(setup, settings, state, belief, truth)?;
-        let cells_entered = (state.track.driven.len() - cells_before) as u32;
-        self.night(setup, settings, state);
-        state.records.push(SolRecord {
-            sol: state.sol - 1,
-            start_cell,
-            rover_cell: state.track.cell(),
-            driven_m,
-            cells_entered,
-            battery_wh,
-            battery_end_wh: state.battery.wh(),
-            flew: sortie.is_some(),
-            sortie,
-            schedule_value: decision.dp.map(|c| c.value),
-            rover_plans,
-            j_planned,
-            omega_true_so_far: state.track.omega(setup.cost.weight()),
-        });
+        let (driven_m, entered) = self.drive(setup, settings, state, belief, truth)?;
+        let day =
+            SolDay { start_cell, battery_wh, rover_plans, schedule_value: decision.dp.map(|c| c.value) };
+        end_sol(setup, settings, state, &day, sortie, j_planned, driven_m, entered);
         Ok(())
     }
 
@@ -986,6 +932,138 @@ fn copy_course(from: &CampaignState, to: &mut CampaignState) {
     for (r, v) in to.records.iter_mut().zip(own) {
         r.schedule_value = v;
     }
+}
+
+/// What a sol's record takes from its morning and its decision.
+#[derive(Debug, Clone, Copy, PartialEq, Serialize, Deserialize)]
+pub struct SolDay {
+    /// The rover's cell on the morning.
+    pub start_cell: u32,
+    /// The charge on the morning, Wh.
+    pub battery_wh: f64,
+    /// Rover plans made so far this sol.
+    pub rover_plans: u32,
+    /// The when-to-map programme's value, for that policy.
+    pub schedule_value: Option<f64>,
+}
+
+/// Makes `path` (from the rover's cell, on the current belief, of cost `j`) the rover's plan
+/// (step 1's bookkeeping); on the morning of sol 1 its `J` is the campaign's `j_initial`.
+pub fn adopt_plan(state: &mut CampaignState, path: &[u32], j: f64) {
+    state.plan.clear();
+    state.plan.extend_from_slice(path);
+    state.plan_version = state.belief_version;
+    if state.sol == 1 && state.records.is_empty() && state.track.driven.len() == 1 && state.j_initial.is_none()
+    {
+        state.j_initial = Some(j);
+    }
+}
+
+/// Step 3: the readings of image `k` of a sortie's `observations` into `out`, from its own
+/// noise stream.
+pub fn image_readings_of(
+    setup: &MissionSetup,
+    state: &CampaignState,
+    truth: &[f32],
+    observations: &[Observation],
+    k: usize,
+    out: &mut Vec<CellReading>,
+) -> Result<(), CampaignError> {
+    let sol = state.sol;
+    let Some(o) = observations.get(k) else {
+        out.clear();
+        return Ok(());
+    };
+    let mut rng = reading_rng(setup.scenario.site.seed, state.draw, sol, Source::Image, k as u32);
+    image_readings(setup.grid(), &setup.camera, &setup.site.texture, truth, o, &mut rng, out)
+        .map_err(|source| CampaignError::Camera { sol, source })
+}
+
+/// Step 3's bookkeeping once every image of the sortie is fused: the belief's version, the
+/// battery, the flights.
+pub fn sortie_flown(state: &mut CampaignState, record: &SortieRecord, energy: Energy) {
+    state.belief_version += record.observations.len() as u64;
+    state.battery = state.battery.saturating_sub(energy);
+    state.flown = true;
+    state.flights += 1;
+    state.energy_wh += energy.wh();
+}
+
+/// Step 4: drives the plan for at most `drive_per_sol_m`, the covariance growing with the
+/// truth; returns the metres driven and the cells entered (the plan loses them).
+pub fn drive_plan(
+    setup: &MissionSetup,
+    settings: &CampaignSettings,
+    state: &mut CampaignState,
+    truth: &[f32],
+) -> Result<(f64, usize), CampaignError> {
+    let before = state.track.driven_m;
+    let entered = state
+        .track
+        .drive(setup.grid(), &state.plan, settings.config.drive_per_sol_m, truth, setup.cost.sigma_unit())
+        .map_err(|source| CampaignError::Drive { sol: state.sol, source })?;
+    state.plan.drain(..entered);
+    Ok((state.track.driven_m - before, entered))
+}
+
+/// Step 4: the rover's readings of the `entered` cells it just drove into `out`; false
+/// (and `out` empty) when its readings are off or it did not move. Once they are fused the
+/// belief's version is one more.
+pub fn rover_readings_of(
+    setup: &MissionSetup,
+    settings: &CampaignSettings,
+    state: &CampaignState,
+    truth: &[f32],
+    entered: usize,
+    out: &mut Vec<CellReading>,
+) -> bool {
+    out.clear();
+    let driven = &state.track.driven;
+    if !settings.config.rover_readings || entered == 0 || entered >= driven.len() {
+        return false;
+    }
+    let mut rng = reading_rng(setup.scenario.site.seed, state.draw, state.sol, Source::Rover, 0);
+    rover_readings(
+        &driven[driven.len() - entered..],
+        truth,
+        settings.config.rover_noise_var as f32,
+        &mut rng,
+        out,
+    );
+    true
+}
+
+/// Step 5, and the sol's record: the night's recharge; the campaign ends at the goal or
+/// after the last sol.
+#[allow(clippy::too_many_arguments)]
+pub fn end_sol(
+    setup: &MissionSetup,
+    settings: &CampaignSettings,
+    state: &mut CampaignState,
+    day: &SolDay,
+    sortie: Option<SortieRecord>,
+    j_planned: f64,
+    driven_m: f64,
+    entered: usize,
+) {
+    state.battery = settings.energy.overnight(state.battery);
+    state.done = state.at_goal(setup) || state.sol >= settings.max_sols;
+    state.records.push(SolRecord {
+        sol: state.sol,
+        start_cell: day.start_cell,
+        rover_cell: state.track.cell(),
+        driven_m,
+        cells_entered: entered as u32,
+        battery_wh: day.battery_wh,
+        battery_end_wh: state.battery.wh(),
+        flew: sortie.is_some(),
+        sortie,
+        schedule_value: day.schedule_value,
+        rover_plans: day.rover_plans,
+        j_planned,
+        omega_true_so_far: state.track.omega(setup.cost.weight()),
+    });
+    state.sol += 1;
 }
 
 /// The pose covariance after driving `path` (start first) on the true indices `truth`

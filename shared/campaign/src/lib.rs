@@ -14,8 +14,9 @@ pub mod policy;
 pub mod readings;
 
 pub use campaign::{
-    Campaign, CampaignError, CampaignSettings, CampaignState, Decision, SolRecord, SortiePlan, SortieRecord,
-    campaign_mask, continued_model, covariance_along, plan_cost, plan_rover, rover_position_m,
+    Campaign, CampaignError, CampaignSettings, CampaignState, Decision, SolDay, SolRecord, SortiePlan,
+    SortieRecord, adopt_plan, campaign_mask, continued_model, covariance_along, drive_plan, end_sol,
+    image_readings_of, plan_cost, plan_rover, rover_position_m, rover_readings_of, sortie_flown,
 };
 pub use drive::RoverTrack;
 pub use energy::{ENERGY_QUANTUM_WH, Energy, EnergyModel};

@@ -154,7 +154,7 @@ fn never_without_readings_drives_its_first_plan() {
     let direct = setup.cost.evaluate_path(setup.grid(), &truth_cells, first.path).expect("connected").mean;
     let omega = state.track.omega(setup.cost.weight());
     assert!((omega - direct).abs() <= 1e-12 * direct, "{omega} vs {direct}");
-    assert_eq!(state.j_initial, first.cost.j);
+    assert_eq!(state.j_initial, Some(first.cost.j));
     // With its readings on, the rover plans again every sol (its belief changed).
     let on = small();
     let with = run(&on, &CampaignSettings::new(&on, None, None).expect("settings"), Policy::Never);
@@ -178,7 +178,7 @@ fn one_shot_first_sol_is_the_single_shot_plan() {
         MissionSetup::from_parts(s, setup.scenario_path.clone(), setup.site.clone(), None).expect("setup");
     let mut mission = Mission::new(*plan_setup.grid(), plan_setup.capacities).expect("mission");
     let out = mission.run(&plan_setup.inputs(), &plan_setup.settings).expect("plan");
-    assert_eq!(state.j_initial, out.initial_cost.j);
+    assert_eq!(state.j_initial, Some(out.initial_cost.j));
     assert_eq!(sortie.observations, out.plan.observations());
     assert_eq!(sortie.flight_path, out.plan.flight_path());
     assert_eq!(sortie.value, out.plan.value);

@@ -15,6 +15,7 @@
 //! See `docs/iceoryx2-notes.md` (the verified API) and `docs/ipc-layout.md` (the layouts).
 #![deny(missing_docs)]
 
+pub mod campaign;
 pub mod payload;
 pub mod services;
 
@@ -25,6 +26,7 @@ pub use iceoryx2::config::Config;
 use iceoryx2::node::NodeView;
 use iceoryx2::prelude::*;
 
+pub use campaign::*;
 pub use payload::*;
 pub use services::*;
 

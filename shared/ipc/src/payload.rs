@@ -448,6 +448,8 @@ pub mod process_id {
     pub const ROVER_NAV: u32 = 2;
     /// copter-sched.
     pub const COPTER_SCHED: u32 = 3;
+    /// rover-drive (the campaign's rover).
+    pub const ROVER_DRIVE: u32 = 4;
 }
 
 /// Values of [`Heartbeat::state`].

@@ -289,7 +289,7 @@ pub fn campaign_json(setup: &MissionSetup, state: &CampaignState, with_path: boo
         truth_seed: state.draw,
         sols: state.records.iter().map(|r| sol_json(&grid, r)).collect(),
         omega_true: state.track.omega(setup.cost.weight()),
-        j_initial: state.j_initial,
+        j_initial: state.j_initial.unwrap_or(f64::NAN),
         flights: state.flights,
         energy_wh: state.energy_wh,
         reached_goal: state.at_goal(setup),
@@ -470,7 +470,7 @@ fn monte_carlo(
         firsts.push((state, d));
     }
     drop(campaign);
-    let j_initial = firsts[0].0.j_initial;
+    let j_initial = firsts[0].0.j_initial.unwrap_or(f64::NAN);
     let bar = if opts.progress {
         let b = ProgressBar::new(runs as u64);
         if let Ok(style) =

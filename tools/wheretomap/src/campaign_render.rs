@@ -151,7 +151,7 @@ pub fn render_campaign_png(
         state.policy.name(),
         state.draw,
         state.track.omega(setup.cost.weight()),
-        state.j_initial,
+        state.j_initial.unwrap_or(f64::NAN),
         state.flights
     );
     cv.text(MARGIN as f32 + 200.0, y0 - 2.0, &title, 1.25, black);
@@ -248,7 +248,7 @@ pub fn render_campaign_png(
         &[(settings.energy.reserve.wh(), rgb(200, 0, 0))],
     );
     let omega = state.track.omega(setup.cost.weight());
-    let jmax = state.records.iter().map(|r| r.j_planned).fold(state.j_initial.max(omega), f64::max) * 1.1;
+    let jmax = state.records.iter().map(|r| r.j_planned).fold(state.j_initial.unwrap_or(0.0).max(omega), f64::max) * 1.1;
     let mut so_far = vec![(0.0, setup.cost.trace_wp0())];
     so_far.extend(state.records.iter().enumerate().map(|(k, r)| (k as f64 + 1.0, r.omega_true_so_far)));
     let planned: Vec<(f64, f64)> =
