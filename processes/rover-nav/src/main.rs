@@ -2,8 +2,8 @@
 //!
 //! It sleeps until map-fusion publishes a fused belief or a predicted belief, plans the rover
 //! path on it (the scenario's objective; the exact p-quantile path by default) straight out
-//! of shared memory, and publishes the path with its M, V, J and the sequence of the belief
-//! it used. A predicted belief older than the newest fused one is stale and skipped.
+//! of shared memory, and publishes the path with its cost (M, the exact V and J, V_plan and
+//! J_plan, the paper's J) and the sequence of the belief it used. A predicted belief older than the newest fused one is stale and skipped.
 //!
 //! The planner and every buffer are allocated before the loop starts.
 
@@ -93,7 +93,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                     Ok(sol) => {
                         p.mean_m = sol.cost.mean;
                         p.var = sol.cost.var;
+                        p.var_plan = sol.cost.var_plan;
                         p.j = sol.cost.j;
+                        p.j_plan = sol.cost.j_plan;
+                        p.paper_j = sol.cost.paper_j;
                         p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
                         p.status = plan_status::OK;
                         p.len = sol.path.len() as u32;
@@ -122,11 +125,16 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             // restarted copter-sched) gets the current path now rather than at the next plan.
             wtm_ipc::update_connections(&[&belief_sub, &predicted_sub, &path_pub, &path_notify]);
         }
-        // Fused beliefs first: a new one makes every older prediction stale.
+        // Fused beliefs first: a new one makes every older prediction stale. One solve per
+        // wake-up: after one on a fused belief, a waiting predicted belief is taken up in the
+        // next wake-up, right away but after the heartbeat if one is due (under a stream of
+        // measurements both wait at once, and two 800 x 800 solves in a row on a loaded CPU
+        // came near the heartbeat deadline).
         if let Some(s) = newest(&belief_sub, grid.cells()) {
             let h = s.user_header();
             fused_seen = (h.seq, h.source_measurement_seq);
             plan_on(&s, cycle);
+            return if predicted_sub.has_samples().unwrap_or(false) { Flow::Pending } else { Flow::Continue };
         }
         if let Some(s) = newest(&predicted_sub, grid.cells()) {
             let h = s.user_header();

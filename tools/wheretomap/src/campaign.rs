@@ -240,6 +240,7 @@ fn model_json(setup: &MissionSetup) -> ModelJson {
         weight: rows(setup.cost.weight()),
         p0: rows(setup.cost.p0()),
         rover_start: [x, y],
+        correlation_m: setup.cost.correlation().length_m(),
     }
 }
 

@@ -3,6 +3,7 @@
 #![deny(missing_docs)]
 
 pub mod bench;
+pub mod calibrate;
 pub mod campaign;
 pub mod campaign_render;
 pub mod inject;
