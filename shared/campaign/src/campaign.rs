@@ -28,10 +28,10 @@ use wtm_planner::copter::{
     CopterError, CopterPlan, CopterPlanner, CopterProblem, FlightConstraints, Observation, PlanStatus,
     predict_belief,
 };
-use wtm_planner::iteration::{IterationError, landing_keep_out};
+use wtm_planner::iteration::{IterationError, IterationRule, IterationStep, NextPlan, landing_keep_out};
 use wtm_planner::rover::{RoverError, RoverPlanner, RoverSolution};
 use wtm_planner::{CostModel, CostModelError, PathCost};
-use wtm_scenario::CampaignConfig;
+use wtm_scenario::{CampaignConfig, TruthSampler};
 
 use crate::drive::{DriveError, RoverTrack, morning_positions};
 use crate::energy::{Energy, EnergyModel};
@@ -321,13 +321,6 @@ pub struct Decision {
     pub dp: Option<DpChoice>,
 }
 
-/// Whether two copter plans take the same images (as the iteration compares them).
-fn same_images(a: &CopterPlan, b: &CopterPlan) -> bool {
-    a.status == b.status
-        && a.observations().len() == b.observations().len()
-        && a.observations().iter().zip(b.observations()).all(|(x, y)| (x.x, x.y, x.z) == (y.x, y.y, y.z))
-}
-
 /// The cost model of a plan from the rover's current cell: the scenario's, continued from
 /// the covariance so far in the original start's frame.
 pub fn continued_model(
@@ -438,6 +431,13 @@ impl Campaign {
         &self.mask
     }
 
+    /// Forgets the sorties planned so far: they hold for one state on one belief only. A
+    /// [`Campaign::sol`] does this itself after its morning plan; a caller that decides for
+    /// states of its own ([`Campaign::decide`] on a state it received) does it first.
+    pub fn forget_sorties(&mut self) {
+        self.sorties.clear();
+    }
+
     /// The when-to-map options of the last [`fill_oracle`](Self::fill_oracle).
     pub fn oracle(&self) -> &OracleTable {
         &self.oracle
@@ -510,12 +510,12 @@ impl Campaign {
             Self::constraints(setup, settings, state.flown, budget_s, rover_position_m(setup, &state.track));
         // The paper's Algorithm 2 from the rover's current plan (made on this belief): a
         // copter plan for the path, the predicted belief, the rover path on it, until the
-        // copter plan stops changing or the cap; the calls of `Mission::run` after its first
+        // copter plan stops changing or the cap (`IterationRule`); the calls of `Mission::run` after its first
         // rover plan, in its order.
         self.path.clear();
         self.path.extend_from_slice(&state.plan);
-        let mut last: Option<CopterPlan> = None;
-        for _ in 0..setup.settings.iteration_cap {
+        let mut rule = IterationRule::new(setup.settings.iteration_cap);
+        while rule.next_step() == NextPlan::Plan {
             let problem = CopterProblem {
                 grid: setup.grid(),
                 belief,
@@ -532,9 +532,7 @@ impl Campaign {
                 Err(CopterError::BudgetTooShort { .. }) => return Ok(None),
                 Err(source) => return Err(CampaignError::Copter { sol, source }),
             };
-            let unchanged = last.as_ref().is_some_and(|l| same_images(l, &plan));
-            last = Some(plan);
-            if unchanged {
+            if rule.record(plan) == IterationStep::Converged {
                 break;
             }
             predict_belief(
@@ -560,7 +558,7 @@ impl Campaign {
             self.path.clear();
             self.path.extend_from_slice(next.path);
         }
-        let Some(plan) = last else { return Ok(None) };
+        let Some(&plan) = rule.last() else { return Ok(None) };
         if plan.status != PlanStatus::Planned || plan.observations().is_empty() {
             return Ok(None);
         }
@@ -953,7 +951,10 @@ pub fn adopt_plan(state: &mut CampaignState, path: &[u32], j: f64) {
     state.plan.clear();
     state.plan.extend_from_slice(path);
     state.plan_version = state.belief_version;
-    if state.sol == 1 && state.records.is_empty() && state.track.driven.len() == 1 && state.j_initial.is_none()
+    if state.sol == 1
+        && state.records.is_empty()
+        && state.track.driven.len() == 1
+        && state.j_initial.is_none()
     {
         state.j_initial = Some(j);
     }
@@ -1006,6 +1007,12 @@ pub fn drive_plan(
     Ok((state.track.driven_m - before, entered))
 }
 
+/// Whether the sol's drive of `entered` cells makes a measurement of the rover's own
+/// readings: they are on and it moved.
+pub fn has_rover_readings(settings: &CampaignSettings, state: &CampaignState, entered: usize) -> bool {
+    settings.config.rover_readings && entered > 0 && entered < state.track.driven.len()
+}
+
 /// Step 4: the rover's readings of the `entered` cells it just drove into `out`; false
 /// (and `out` empty) when its readings are off or it did not move. Once they are fused the
 /// belief's version is one more.
@@ -1018,10 +1025,10 @@ pub fn rover_readings_of(
     out: &mut Vec<CellReading>,
 ) -> bool {
     out.clear();
-    let driven = &state.track.driven;
-    if !settings.config.rover_readings || entered == 0 || entered >= driven.len() {
+    if !has_rover_readings(settings, state, entered) {
         return false;
     }
+    let driven = &state.track.driven;
     let mut rng = reading_rng(setup.scenario.site.seed, state.draw, state.sol, Source::Rover, 0);
     rover_readings(
         &driven[driven.len() - entered..],
@@ -1064,6 +1071,35 @@ pub fn end_sol(
         omega_true_so_far: state.track.omega(setup.cost.weight()),
     });
     state.sol += 1;
+}
+
+/// Truth draw `draw` of the setup's site into `out`: draw 0 is the site's own hidden truth
+/// (also one read from `truth_npy`); the others come from the model's truth sampler (made on
+/// first use and kept in `sampler`), as the calibration draws them.
+pub fn truth_for(
+    setup: &MissionSetup,
+    sampler: &mut Option<TruthSampler>,
+    draw: u64,
+    out: &mut [f32],
+) -> Result<(), CampaignError> {
+    let cells = setup.grid().cells();
+    if out.len() != cells {
+        return Err(CampaignError::SizeMismatch { what: "truth", expected: cells, got: out.len() });
+    }
+    if draw == 0 {
+        out.copy_from_slice(&setup.site.truth);
+        return Ok(());
+    }
+    if sampler.is_none() {
+        *sampler = Some(
+            TruthSampler::new(setup.grid(), setup.scenario.truth_correlation_m(), setup.scenario.site.seed)
+                .map_err(CampaignError::Scenario)?,
+        );
+    }
+    if let Some(s) = sampler.as_mut() {
+        s.draw(setup.site.prior.cells(), draw, out);
+    }
+    Ok(())
 }
 
 /// The pose covariance after driving `path` (start first) on the true indices `truth`

@@ -9,6 +9,7 @@
 
 mod campaign;
 pub mod drive;
+pub mod driver;
 pub mod energy;
 pub mod policy;
 pub mod readings;
@@ -16,8 +17,10 @@ pub mod readings;
 pub use campaign::{
     Campaign, CampaignError, CampaignSettings, CampaignState, Decision, SolDay, SolRecord, SortiePlan,
     SortieRecord, adopt_plan, campaign_mask, continued_model, covariance_along, drive_plan, end_sol,
-    image_readings_of, plan_cost, plan_rover, rover_position_m, rover_readings_of, sortie_flown,
+    has_rover_readings, image_readings_of, plan_cost, plan_rover, rover_position_m, rover_readings_of,
+    sortie_flown, truth_for,
 };
 pub use drive::RoverTrack;
+pub use driver::{DecidedSortie, DriverError, MeasurementKind, PendingMeasurement, Phase, Progress};
 pub use energy::{ENERGY_QUANTUM_WH, Energy, EnergyModel};
 pub use policy::{DpChoice, OracleTable, Policy, SortieOption, WhenToMapDp};

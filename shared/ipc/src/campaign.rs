@@ -267,6 +267,7 @@ pub const SORTIE: ServiceSpec = ServiceSpec {
 
 const _: () = assert!(size_of::<SolSummary>() == 1200 && align_of::<SolSummary>() == 8);
 const _: () = assert!(
-    size_of::<RoverState>() == 400 + 8 * MAX_PATH_CELLS + 1200 * MAX_CAMPAIGN_SOLS && align_of::<RoverState>() == 8
+    size_of::<RoverState>() == 400 + 8 * MAX_PATH_CELLS + 1200 * MAX_CAMPAIGN_SOLS
+        && align_of::<RoverState>() == 8
 );
 const _: () = assert!(size_of::<SortieDecision>() == 1152 && align_of::<SortieDecision>() == 8);

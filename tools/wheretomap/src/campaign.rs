@@ -8,9 +8,11 @@ use std::time::Instant;
 use indicatif::{ProgressBar, ProgressStyle};
 use serde::{Deserialize, Serialize};
 use wtm_belief::{BeliefCell, Grid};
-use wtm_campaign::{Campaign, CampaignError, CampaignSettings, CampaignState, Decision, Policy, SolRecord};
+use wtm_campaign::{
+    Campaign, CampaignError, CampaignSettings, CampaignState, Decision, Policy, SolRecord, truth_for,
+};
 use wtm_mission::{MissionError, MissionSetup, Overrides};
-use wtm_scenario::{ScenarioError, TruthSampler};
+use wtm_scenario::ScenarioError;
 
 use crate::report::{GridJson, ModelJson, ObservationJson, path_metres};
 
@@ -313,31 +315,6 @@ pub fn sol_line(grid: &Grid, r: &SolRecord) -> String {
         "sol {:>2}: rover ({:>5.1}, {:>5.1}) m, drove {:>5.1} m, battery {:>5.2} -> {:>5.2} Wh, {}; J planned {:.4}, Omega so far {:.4}",
         r.sol, x, y, r.driven_m, r.battery_wh, r.battery_end_wh, flight, r.j_planned, r.omega_true_so_far
     )
-}
-
-/// Truth draw `draw` of the setup's site: draw 0 is the site's own hidden truth (also a
-/// `truth_npy` one); the others come from the model's truth sampler.
-pub fn truth_for(
-    setup: &MissionSetup,
-    sampler: &mut Option<TruthSampler>,
-    draw: u64,
-    out: &mut [f32],
-) -> Result<(), ScenarioError> {
-    if draw == 0 {
-        out.copy_from_slice(&setup.site.truth);
-        return Ok(());
-    }
-    if sampler.is_none() {
-        *sampler = Some(TruthSampler::new(
-            setup.grid(),
-            setup.scenario.truth_correlation_m(),
-            setup.scenario.site.seed,
-        )?);
-    }
-    if let Some(s) = sampler.as_mut() {
-        s.draw(setup.site.prior.cells(), draw, out);
-    }
-    Ok(())
 }
 
 /// Runs `wheretomap campaign`: writes the outputs and returns the report's text.

@@ -248,7 +248,9 @@ pub fn render_campaign_png(
         &[(settings.energy.reserve.wh(), rgb(200, 0, 0))],
     );
     let omega = state.track.omega(setup.cost.weight());
-    let jmax = state.records.iter().map(|r| r.j_planned).fold(state.j_initial.unwrap_or(0.0).max(omega), f64::max) * 1.1;
+    let jmax =
+        state.records.iter().map(|r| r.j_planned).fold(state.j_initial.unwrap_or(0.0).max(omega), f64::max)
+            * 1.1;
     let mut so_far = vec![(0.0, setup.cost.trace_wp0())];
     so_far.extend(state.records.iter().enumerate().map(|(k, r)| (k as f64 + 1.0, r.omega_true_so_far)));
     let planned: Vec<(f64, f64)> =
