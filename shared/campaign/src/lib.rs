@@ -11,6 +11,8 @@ mod campaign;
 pub mod drive;
 pub mod driver;
 pub mod energy;
+#[cfg(feature = "ipc")]
+pub mod ipc;
 pub mod policy;
 pub mod readings;
 

@@ -3,7 +3,9 @@
 //! rover-nav and copter-sched, `fuse_readings` in place of map-fusion. The same final state
 //! and belief, bit for bit, for every policy, also when every answer comes from freshly
 //! made planners and the progress is saved and read back between every two calls (what a
-//! crash and a restart of any process amounts to). Refused calls change nothing.
+//! crash and a restart of any process amounts to). With the `ipc` feature the readers see
+//! the state, and rover-drive the decisions, through the process set's payloads. Refused
+//! calls change nothing.
 
 use std::path::Path;
 
@@ -51,6 +53,39 @@ impl Peers {
     }
 }
 
+/// The state as a reader of the process set sees it: through the `RoverState` payload
+/// with the `ipc` feature, else as it is.
+#[cfg(feature = "ipc")]
+fn seen(setup: &MissionSetup, settings: &CampaignSettings, p: &Progress) -> CampaignState {
+    let mut payload = wtm_ipc::boxed_zeroed::<wtm_ipc::RoverState>();
+    wtm_campaign::ipc::write_rover_state(p, false, &mut payload).expect("fits");
+    let mut state = CampaignState::new(setup, settings, Policy::Never, 99);
+    let phase = wtm_campaign::ipc::read_state(&payload, setup, &mut state).expect("reads");
+    assert_eq!(phase, p.phase);
+    assert_eq!(state, p.state, "the payload carries the state exactly");
+    state
+}
+
+#[cfg(not(feature = "ipc"))]
+fn seen(_: &MissionSetup, _: &CampaignSettings, p: &Progress) -> CampaignState {
+    p.state.clone()
+}
+
+/// A decision as rover-drive receives it: through the `SortieDecision` payload with the
+/// `ipc` feature.
+#[cfg(feature = "ipc")]
+fn received(p: &Progress, d: &wtm_campaign::Decision) -> (Option<DecidedSortie>, Option<f64>) {
+    let mut payload = wtm_ipc::boxed_zeroed::<wtm_ipc::SortieDecision>();
+    wtm_campaign::ipc::write_decision(p.request, p.state.sol, d, &mut payload).expect("fits");
+    assert_eq!(payload.request, p.request);
+    wtm_campaign::ipc::read_decision(&payload).expect("reads")
+}
+
+#[cfg(not(feature = "ipc"))]
+fn received(_: &Progress, d: &wtm_campaign::Decision) -> (Option<DecidedSortie>, Option<f64>) {
+    (d.sortie.map(|s| DecidedSortie { record: s.record(), energy: s.energy }), d.dp.map(|c| c.value))
+}
+
 /// Answers `p`'s current request once, as the processes do.
 fn step(
     setup: &MissionSetup,
@@ -63,16 +98,18 @@ fn step(
     let truth = &setup.site.truth;
     match p.phase {
         Phase::Plan => {
-            let sol = plan_rover(&mut peers.rover, setup, &peers.mask, belief, &p.state.track, p.state.sol)
+            let state = seen(setup, settings, p);
+            let sol = plan_rover(&mut peers.rover, setup, &peers.mask, belief, &state.track, state.sol)
                 .expect("plan");
             let (path, j) = (sol.path.to_vec(), sol.cost.j);
             p.on_plan(setup, &path, j).expect("plan taken");
         }
         Phase::Decide => {
+            let state = seen(setup, settings, p);
             peers.campaign.forget_sorties();
-            let d = peers.campaign.decide(setup, settings, &p.state, belief).expect("decision");
-            let sortie = d.sortie.map(|s| DecidedSortie { record: s.record(), energy: s.energy });
-            p.on_decision(settings, sortie, d.dp.map(|c| c.value)).expect("decision taken");
+            let d = peers.campaign.decide(setup, settings, &state, belief).expect("decision");
+            let (sortie, value) = received(p, &d);
+            p.on_decision(settings, sortie, value).expect("decision taken");
         }
         Phase::Fly | Phase::Odometry => {
             let m = p.measurement(setup, settings, truth, readings).expect("readings").expect("pending");

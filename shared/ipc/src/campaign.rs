@@ -1,8 +1,8 @@
 //! The multi-sol campaign's payloads and services (docs/campaign.md, "Across the process
-//! set"): rover-drive's [`RoverState`] (the campaign's state and its request to the
-//! planners) and copter-sched's [`SortieDecision`] (its answer to a request to decide).
-//! The rover's own odometry readings travel on the measurement service as a
-//! [`crate::CopterMeasurement`] whose `camera_id` is [`ROVER_ODOMETRY_CAMERA`].
+//! set"; layouts in docs/ipc-layout.md): rover-drive's [`RoverState`] (the campaign's state
+//! and its current request to the planners) and copter-sched's [`SortieDecision`] (its answer
+//! to a request to decide). The rover's own odometry readings travel on the measurement
+//! service as a [`crate::CopterMeasurement`] whose `camera_id` is [`ROVER_ODOMETRY_CAMERA`].
 //!
 //! Like every payload: `#[repr(C)]`, no implicit padding, versioned type names, a `version`
 //! field, all-zero is a valid (and never current) value.
@@ -15,7 +15,8 @@ use crate::payload::{MAX_FLIGHT_POINTS, MAX_IMAGES, MAX_PATH_CELLS, Observation,
 use crate::services::{PubSubQos, ServiceSpec};
 
 /// `CopterMeasurement::camera_id` of the rover's own odometry readings of the cells it
-/// drove: map-fusion fuses them like an image's cells, with no camera pose to check.
+/// drove: map-fusion fuses them like an image's cells, checked against the scenario's
+/// `campaign.rover_noise_var` instead of a camera.
 pub const ROVER_ODOMETRY_CAMERA: u32 = u32::MAX;
 
 /// Capacity of [`RoverState::sols`]: the most sols a campaign on the process set runs.
@@ -23,21 +24,35 @@ pub const MAX_CAMPAIGN_SOLS: usize = 32;
 
 /// Values of [`RoverState::phase`]: what rover-drive waits for.
 pub mod rover_phase {
-    /// A rover plan from the rover's cell on the belief that holds `belief_version`
-    /// measurements (rover-nav answers with a `RoverPath`).
+    /// A rover plan from the rover's cell on the belief of `belief_version` measurements
+    /// (rover-nav answers with a `RoverPath`).
     pub const PLAN: u32 = 1;
     /// The policy's decision for the sol (copter-sched answers with a `SortieDecision`).
     pub const DECIDE: u32 = 2;
-    /// The sortie's images being fused (nothing to answer).
+    /// The sortie's images being fused (map-fusion answers each).
     pub const FLY: u32 = 3;
-    /// The drive and the rover's own readings being fused (nothing to answer).
+    /// The belief of `belief_version` measurements, to drive on.
     pub const DRIVE: u32 = 4;
+    /// The rover's own readings of the cells it drove being fused (map-fusion answers).
+    pub const ODOMETRY: u32 = 5;
     /// The campaign is over; `sols` holds every sol.
-    pub const DONE: u32 = 5;
+    pub const DONE: u32 = 6;
 }
 
-/// One sol of a campaign as [`RoverState::sols`] carries it (the fields of
-/// `wtm_campaign::SolRecord`). 1200 bytes.
+/// Values of [`RoverState::policy`].
+pub mod campaign_policy {
+    /// The copter never flies.
+    pub const NEVER: u32 = 0;
+    /// One sortie on sol 1.
+    pub const ONE_SHOT: u32 = 1;
+    /// Whenever charged.
+    pub const GREEDY: u32 = 2;
+    /// The sorties planned over the remaining sols and the battery.
+    pub const WHEN_TO_MAP: u32 = 3;
+}
+
+/// One finished sol, as [`RoverState::sols`] carries it (the fields of
+/// `wtm_campaign::SolRecord`).
 #[repr(C)]
 #[derive(Debug, Clone, Copy, PartialEq, ZeroCopySend)]
 #[type_name("wheretomap::campaign::SolSummary::v1")]
@@ -50,7 +65,7 @@ pub struct SolSummary {
     pub rover_cell: u32,
     /// Cells entered this sol.
     pub cells_entered: u32,
-    /// Metres driven.
+    /// Metres driven this sol.
     pub driven_m: f64,
     /// Charge on the morning, Wh.
     pub battery_wh: f64,
@@ -60,11 +75,11 @@ pub struct SolSummary {
     pub j_planned: f64,
     /// `tr(W P)` at the end of the sol.
     pub omega_true_so_far: f64,
-    /// 1 if the copter flew.
+    /// 1 if the copter flew (the sortie fields below are valid).
     pub flew: u32,
     /// Rover plans made this sol.
     pub rover_plans: u32,
-    /// 1 if `schedule_value` is given (the when-to-map policy's).
+    /// 1 if `schedule_value` is given (the when-to-map policy decided).
     pub has_schedule_value: u32,
     /// Valid `observations` (0 without a sortie).
     pub image_count: u32,
@@ -92,13 +107,26 @@ pub struct SolSummary {
 // SAFETY: integers and floats only.
 unsafe impl ZeroInit for SolSummary {}
 
-/// The campaign's state as rover-drive holds it, and its request to the planners (service
-/// `wheretomap/rover_state`). About 104 KiB.
+impl SolSummary {
+    /// The valid images.
+    pub fn images(&self) -> &[Observation] {
+        &self.observations[..(self.image_count as usize).min(MAX_IMAGES)]
+    }
+
+    /// The valid flight path points.
+    pub fn flight(&self) -> &[[f64; 3]] {
+        &self.flight_path[..(self.flight_len as usize).min(MAX_FLIGHT_POINTS)]
+    }
+}
+
+/// The campaign's state as rover-drive holds it, and its current request (service
+/// `wheretomap/rover_state`).
 ///
-/// A reader answers a request (`phase` [`rover_phase::PLAN`] or [`rover_phase::DECIDE`])
-/// only on a fused belief whose `source_measurement_seq` is `belief_version`, and names the
-/// request it answers by `request` (a [`SortieDecision`]) or by the rover cell and belief
-/// it planned from (a `RoverPath`).
+/// With `phase` [`rover_phase::PLAN`], rover-nav plans from the rover's cell on a fused
+/// belief whose `source_measurement_seq` is `belief_version`, with the cost model continued
+/// from `p` (docs/campaign.md), and publishes the path as a `RoverPath`; with
+/// [`rover_phase::DECIDE`], copter-sched decides on such a belief and answers with a
+/// [`SortieDecision`] naming `request`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
 #[type_name("wheretomap::campaign::RoverState::v1")]
@@ -107,23 +135,24 @@ pub struct RoverState {
     pub version: u32,
     /// One of [`rover_phase`].
     pub phase: u32,
-    /// Request number, strictly increasing over the campaign (it survives restarts).
+    /// The current request's number; it grows by one with each plan or decision asked for,
+    /// over the whole campaign and across restarts.
     pub request: u64,
     /// The current sol, from 1.
     pub sol: u32,
-    /// The policy: 0 never, 1 one-shot, 2 greedy, 3 when-to-map.
+    /// One of [`campaign_policy`].
     pub policy: u32,
-    /// The truth draw.
+    /// The truth draw (0: the scenario's own hidden truth).
     pub draw: u64,
-    /// Measurements fused so far (the belief's version).
+    /// Measurements fused so far (the belief's version; the seq of the last one).
     pub belief_version: u64,
-    /// The belief version the plan was made on.
+    /// The belief version the rover's plan was made on.
     pub plan_version: u64,
     /// The copter's charge, in 10 mWh quanta.
     pub battery_quanta: u64,
     /// 1 once the copter has flown.
     pub flown: u32,
-    /// 1 when the campaign is over.
+    /// 1 when the campaign is over (goal reached or sols exhausted).
     pub done: u32,
     /// The traverse's original start cell.
     pub origin: u32,
@@ -137,13 +166,17 @@ pub struct RoverState {
     pub j_initial: f64,
     /// 1 once the first plan is made.
     pub has_j_initial: u32,
-    /// Valid `driven` cells (start first, the current cell last).
+    /// Valid `driven` cells (the start first, the current cell last).
     pub driven_len: u32,
     /// Valid `plan` cells (from the current cell to the goal).
     pub plan_len: u32,
     /// Valid `sols`.
     pub sols_len: u32,
-    /// Pose covariance `P`, 6x6 row-major, original start frame.
+    /// 1 when the campaign stopped on an error (rover-drive's log says which).
+    pub failed: u32,
+    /// Always 0.
+    pub _reserved: u32,
+    /// Pose covariance `P`, 6x6 row-major, in the original start's frame.
     pub p: [f64; 36],
     /// The cells driven.
     pub driven: [u32; MAX_PATH_CELLS],
@@ -173,6 +206,11 @@ impl RoverState {
     pub fn sol_summaries(&self) -> &[SolSummary] {
         &self.sols[..(self.sols_len as usize).min(MAX_CAMPAIGN_SOLS)]
     }
+
+    /// The rover's cell (the last driven one), if any.
+    pub fn rover_cell(&self) -> Option<u32> {
+        self.driven_cells().last().copied()
+    }
 }
 
 impl Versioned for RoverState {
@@ -189,7 +227,7 @@ impl Versioned for RoverState {
 pub struct SortieDecision {
     /// Must equal [`SortieDecision::VERSION`].
     pub version: u32,
-    /// 1 if the copter flies the sortie below.
+    /// 1 if the copter flies the sortie below, 0 if it stays on the ground.
     pub fly: u32,
     /// The [`RoverState::request`] it answers.
     pub request: u64,
@@ -203,11 +241,11 @@ pub struct SortieDecision {
     pub budget_s: f64,
     /// Its flight time, s.
     pub duration_s: f64,
-    /// Its predicted value.
+    /// Its predicted value (decrease of `J`).
     pub value: f64,
     /// Its flight path's length, m.
     pub flight_length_m: f64,
-    /// 1 if `schedule_value` is given.
+    /// 1 if `schedule_value` is given (the when-to-map policy decided).
     pub has_schedule_value: u32,
     /// Valid `flight_path` points.
     pub flight_len: u32,
@@ -224,6 +262,16 @@ unsafe impl ZeroInit for SortieDecision {}
 impl SortieDecision {
     /// The layout version this build writes and accepts.
     pub const VERSION: u32 = 1;
+
+    /// The valid images.
+    pub fn images(&self) -> &[Observation] {
+        &self.observations[..(self.image_count as usize).min(MAX_IMAGES)]
+    }
+
+    /// The valid flight path points.
+    pub fn flight(&self) -> &[[f64; 3]] {
+        &self.flight_path[..(self.flight_len as usize).min(MAX_FLIGHT_POINTS)]
+    }
 }
 
 impl Versioned for SortieDecision {
@@ -234,16 +282,16 @@ impl Versioned for SortieDecision {
 }
 
 /// The campaign's state: rover-drive -> rover-nav, copter-sched, tools. History 1, so a
-/// (re)started reader gets the current request at once. Each subscriber buffers 4 (a
-/// reader acts on the newest).
+/// (re)started reader gets the current request at once; a reader acts on the newest.
 pub const ROVER_STATE: ServiceSpec = ServiceSpec {
     name: "wheretomap/rover_state",
     qos: PubSubQos {
         history_size: 1,
-        subscriber_max_buffer_size: 4,
+        subscriber_max_buffer_size: 2,
         subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,
+        // rover-nav, copter-sched, the launcher, a tool, and one slot for a crashed reader.
         max_subscribers: 5,
         max_nodes: 16,
         enable_safe_overflow: true,
@@ -255,7 +303,7 @@ pub const SORTIE: ServiceSpec = ServiceSpec {
     name: "wheretomap/sortie",
     qos: PubSubQos {
         history_size: 1,
-        subscriber_max_buffer_size: 4,
+        subscriber_max_buffer_size: 2,
         subscriber_max_borrowed_samples: 1,
         publisher_max_loaned_samples: 1,
         max_publishers: 2,
@@ -265,9 +313,13 @@ pub const SORTIE: ServiceSpec = ServiceSpec {
     },
 };
 
+/// The campaign's services (each with an event service of the same name). Not in
+/// [`crate::ALL_SERVICES`]: only a campaign's process set opens them.
+pub const CAMPAIGN_SERVICES: [ServiceSpec; 2] = [ROVER_STATE, SORTIE];
+
 const _: () = assert!(size_of::<SolSummary>() == 1200 && align_of::<SolSummary>() == 8);
 const _: () = assert!(
-    size_of::<RoverState>() == 400 + 8 * MAX_PATH_CELLS + 1200 * MAX_CAMPAIGN_SOLS
+    size_of::<RoverState>() == 408 + 8 * MAX_PATH_CELLS + 1200 * MAX_CAMPAIGN_SOLS
         && align_of::<RoverState>() == 8
 );
 const _: () = assert!(size_of::<SortieDecision>() == 1152 && align_of::<SortieDecision>() == 8);
