@@ -33,7 +33,8 @@ use std::path::{Path, PathBuf};
 
 use wtm_belief::{BeliefCell, CameraModel, CellReading, Footprint, Grid};
 use wtm_ipc::{
-    AckReason, AckStatus, CopterMeasurement, MAX_CELLS_PER_MEASUREMENT, MeasurementAck, Versioned,
+    AckReason, AckStatus, CopterMeasurement, MAX_CELLS_PER_MEASUREMENT, MeasurementAck,
+    ROVER_ODOMETRY_CAMERA, Versioned,
 };
 use wtm_journal::{
     Journal, JournalError, JournalMeasurement, JournalOptions, JournalRejection, Recovery, measurement_crc,
@@ -105,6 +106,9 @@ pub struct ValidationContext<'a> {
     pub altitude_min_m: f64,
     /// Highest imaging altitude, m.
     pub altitude_max_m: f64,
+    /// Noise variance of the rover's own readings (`campaign.rover_noise_var`), when the
+    /// scenario has a campaign; without one, odometry measurements are `UNKNOWN_CAMERA`.
+    pub rover_noise_var: Option<f64>,
 }
 
 fn normal_positive(v: f32) -> bool {
@@ -122,6 +126,9 @@ fn normal_positive(v: f32) -> bool {
 /// unless finite), its noise (`BAD_NOISE`; `CELL_NOISE_TOO_LOW` below the image's noise times
 /// the cell's texture factor, less [`NOISE_TOLERANCE`]). On success `readings` holds the
 /// readings in order (cleared first; no allocation within its capacity).
+///
+/// A measurement of the rover's own odometry (`camera_id` [`ROVER_ODOMETRY_CAMERA`]) has no
+/// camera: see [`validate_odometry`].
 pub fn validate(
     m: &CopterMeasurement,
     ctx: &ValidationContext<'_>,
@@ -134,6 +141,9 @@ pub fn validate(
     }
     if n > MAX_CELLS_PER_MEASUREMENT {
         return Err(Refusal::of(AckReason::TooManyCells));
+    }
+    if m.camera_id == ROVER_ODOMETRY_CAMERA {
+        return validate_odometry(m, ctx, readings);
     }
     let Some(camera) = ctx.cameras.get(m.camera_id as usize) else {
         return Err(Refusal::of(AckReason::UnknownCamera));
@@ -183,6 +193,69 @@ pub fn validate(
         }
         let texture = ctx.texture.get(i).copied().unwrap_or(1.0) as f64;
         if (c.noise_var as f64) < w * texture * (1.0 - NOISE_TOLERANCE) {
+            return Err(Refusal::at(AckReason::CellNoiseTooLow, k));
+        }
+    }
+    readings.extend(m.valid_cells().iter().map(|c| CellReading {
+        index: c.index,
+        value: c.reading,
+        noise_var: c.noise_var,
+    }));
+    Ok(())
+}
+
+/// The checks of a measurement of the rover's own odometry, after its `cell_count`: the
+/// scenario has a campaign (else `UNKNOWN_CAMERA`); the pose, the rover's position, inside the
+/// map (`POSE_OUTSIDE_MAP`) with a finite yaw (`BAD_YAW`) and `z_m` 0
+/// (`ALTITUDE_OUT_OF_RANGE`); `noise_var` positive, finite and normal (`BAD_NOISE`) and within
+/// [`NOISE_TOLERANCE`] of `campaign.rover_noise_var` (`IMAGE_NOISE_MISMATCH`); then every
+/// reading as an image's, but with no footprint: its index (`CELL_OUTSIDE_MAP`,
+/// `CELLS_NOT_ASCENDING`), value (`BAD_READING`) and noise (`BAD_NOISE`, `CELL_NOISE_TOO_LOW`
+/// below the measurement's `noise_var`).
+pub fn validate_odometry(
+    m: &CopterMeasurement,
+    ctx: &ValidationContext<'_>,
+    readings: &mut Vec<CellReading>,
+) -> Result<(), Refusal> {
+    readings.clear();
+    let Some(v_model) = ctx.rover_noise_var else {
+        return Err(Refusal::of(AckReason::UnknownCamera));
+    };
+    let (w_m, h_m) = ctx.grid.extent_m();
+    let (x, y) = (m.x_m as f64, m.y_m as f64);
+    if !(x.is_finite() && y.is_finite() && (0.0..=w_m).contains(&x) && (0.0..=h_m).contains(&y)) {
+        return Err(Refusal::of(AckReason::PoseOutsideMap));
+    }
+    if !m.yaw_rad.is_finite() {
+        return Err(Refusal::of(AckReason::BadYaw));
+    }
+    if m.z_m != 0.0 {
+        return Err(Refusal::of(AckReason::AltitudeOutOfRange));
+    }
+    if !normal_positive(m.noise_var) {
+        return Err(Refusal::of(AckReason::BadNoise));
+    }
+    let v = m.noise_var as f64;
+    if (v - v_model).abs() > NOISE_TOLERANCE * v_model {
+        return Err(Refusal::of(AckReason::ImageNoiseMismatch));
+    }
+    let cells = ctx.grid.cells();
+    let mut previous: Option<u32> = None;
+    for (k, c) in m.valid_cells().iter().enumerate() {
+        if c.index as usize >= cells {
+            return Err(Refusal::at(AckReason::CellOutsideMap, k));
+        }
+        if previous.is_some_and(|p| c.index <= p) {
+            return Err(Refusal::at(AckReason::CellsNotAscending, k));
+        }
+        previous = Some(c.index);
+        if !c.reading.is_finite() {
+            return Err(Refusal::at(AckReason::BadReading, k));
+        }
+        if !normal_positive(c.noise_var) {
+            return Err(Refusal::at(AckReason::BadNoise, k));
+        }
+        if (c.noise_var as f64) < v * (1.0 - NOISE_TOLERANCE) {
             return Err(Refusal::at(AckReason::CellNoiseTooLow, k));
         }
     }
@@ -383,6 +456,7 @@ impl Fusion {
             texture: &self.setup.site.texture,
             altitude_min_m: self.setup.constraints.altitude_min_m,
             altitude_max_m: self.setup.constraints.altitude_max_m,
+            rover_noise_var: self.setup.scenario.campaign.as_ref().map(|c| c.rover_noise_var),
         }
     }
 

@@ -299,3 +299,78 @@ fn a_group_is_decided_with_one_commit() {
     assert_eq!((fb.fused, fb.rejected, fb.next_seq), (fa.fused, fa.rejected, fa.next_seq));
     assert_eq!((fa.fused, fa.rejected, fa.next_seq), (4, 1, 6));
 }
+
+/// A measurement of the rover's own odometry on the small scenario: cells along a row from
+/// `(10, 10)`, read as their truth plus `offset`, with the campaign's rover noise.
+fn odometry(f: &Fusion, seq: u64, offset: f32) -> Box<CopterMeasurement> {
+    let s = f.setup();
+    let v = s.scenario.campaign.as_ref().expect("small.toml has a campaign").rover_noise_var as f32;
+    let mut m = wtm_ipc::boxed_zeroed::<CopterMeasurement>();
+    for k in 0..20u32 {
+        let i = s.grid().index(10 + k, 10);
+        m.cells[k as usize] =
+            MeasuredCell { index: i, reading: s.site.truth[i as usize] + offset, noise_var: v };
+    }
+    m.version = CopterMeasurement::VERSION;
+    m.camera_id = wtm_ipc::ROVER_ODOMETRY_CAMERA;
+    m.seq = seq;
+    let (x, y) = s.grid().centre_of(s.grid().index(29, 10));
+    (m.x_m, m.y_m, m.z_m, m.yaw_rad) = (x as f32, y as f32, 0.0, 0.0);
+    m.noise_var = v;
+    m.cell_count = 20;
+    m
+}
+
+/// The rover's odometry is fused like an image's cells (the same per-cell update), with its
+/// own checks: the campaign's noise, no camera, no footprint; and refused as an unknown
+/// camera on a scenario without a campaign.
+#[test]
+fn the_rover_odometry_is_fused_with_its_own_checks() {
+    let dir = Dir::new("odometry");
+    let mut f = dir.open();
+    let prior = fingerprint(&f);
+    type Defect = Box<dyn Fn(&mut CopterMeasurement)>;
+    let defects: Vec<(AckReason, Defect)> = vec![
+        (AckReason::PoseOutsideMap, Box::new(|m| m.x_m = -1.0)),
+        (AckReason::BadYaw, Box::new(|m| m.yaw_rad = f32::NAN)),
+        (AckReason::AltitudeOutOfRange, Box::new(|m| m.z_m = 5.0)),
+        (AckReason::BadNoise, Box::new(|m| m.noise_var = -0.25)),
+        (AckReason::ImageNoiseMismatch, Box::new(|m| m.noise_var *= 2.0)),
+        (AckReason::CellsNotAscending, Box::new(|m| m.cells.swap(3, 4))),
+        (AckReason::CellOutsideMap, Box::new(|m| m.cells[19].index = u32::MAX - 1)),
+        (AckReason::BadReading, Box::new(|m| m.cells[2].reading = f32::INFINITY)),
+        (AckReason::CellNoiseTooLow, Box::new(|m| m.cells[2].noise_var *= 0.5)),
+    ];
+    for (k, (reason, defect)) in defects.iter().enumerate() {
+        let mut m = odometry(&f, f.next_seq(), 0.0);
+        defect(&mut m);
+        let a = f.handle(&m);
+        assert_eq!((a.status, a.reason), (AckStatus::Rejected, *reason), "defect {k}");
+        assert_eq!(fingerprint(&f), prior, "defect {k}");
+    }
+    let seq = f.next_seq();
+    let m = odometry(&f, seq, 0.25);
+    let mut expected = f.belief().to_vec();
+    let readings: Vec<wtm_belief::CellReading> = m
+        .valid_cells()
+        .iter()
+        .map(|c| wtm_belief::CellReading { index: c.index, value: c.reading, noise_var: c.noise_var })
+        .collect();
+    wtm_belief::fuse_readings(&mut expected, &readings).expect("fuse");
+    assert_eq!(f.handle(&m).status, AckStatus::Fused);
+    assert_eq!(fingerprint(&f), wtm_belief::fingerprint(&expected), "the per-cell update");
+    assert_eq!(f.handle(&m).status, AckStatus::AlreadyFused, "a resend is recognised");
+    // After a restart, the journal's replay gives the same belief.
+    drop(f);
+    let f = dir.open();
+    assert_eq!(fingerprint(&f), wtm_belief::fingerprint(&expected));
+
+    // No campaign, no odometry.
+    let mut plain = setup();
+    plain.scenario.campaign = None;
+    let other = Dir::new("odometry-plain");
+    let (mut g, _) =
+        Fusion::open(plain, &other.0, &other.0.join("journal"), JournalOptions::default()).expect("open");
+    let m = odometry(&f, 1, 0.0);
+    assert_eq!(g.handle(&m).reason, AckReason::UnknownCamera);
+}
