@@ -19,13 +19,24 @@
 //! taken up again at every wake-up, the heartbeat's included, until its belief is here or
 //! a newer path replaces it. (Dropping it, as an earlier version did, stalled the whole
 //! iteration: rover-nav plans only on a new belief, so no other path came.)
+//!
+//! With `--campaign POLICY` (a campaign's set, docs/campaign.md) it is the copter of a
+//! multi-sol campaign instead: on a decision request of `wheretomap/rover_state` it reads the
+//! campaign's state (the battery, the rover's cell and plan, the sol) and, on the fused belief
+//! of the request's measurements, makes the policy's decision with the library's own
+//! [`wtm_campaign::Campaign::decide`] (the sortie's rover-copter iteration runs here, in one
+//! process, as in the single-process campaign), and publishes it as a `SortieDecision` naming
+//! the request. A request is answered every time it is received.
 
 use std::process::ExitCode;
 
+use wtm_campaign::ipc::{read_state, write_decision};
+use wtm_campaign::{Campaign, CampaignArgs, CampaignSettings, CampaignState, Policy};
 use wtm_ipc::{
     BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath,
     Versioned, cells_as_belief, iteration_state, plan_status, process_id, process_state,
 };
+use wtm_ipc::{ROVER_STATE, RoverState, SORTIE, SortieDecision, rover_phase};
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
@@ -92,8 +103,14 @@ fn write_plan(out: &mut CopterPlan, plan: &Plan) {
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = CommonArgs::from_env()?;
+    let (campaign, rest) = CampaignArgs::extract(&args.rest)?;
     let mut harness = Harness::new(&args, NAME, process_id::COPTER_SCHED)?;
-    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &args.rest)?;
+    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &rest)?;
+    if let Some(c) = campaign {
+        let images = wtm_mission::Overrides::from_args(&rest)?.images;
+        let settings = CampaignSettings::new(&setup, c.sols, images)?;
+        return run_campaign(harness, setup, settings, c.policy);
+    }
     let grid = *setup.grid();
     let node = harness.node();
 
@@ -229,5 +246,100 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {seq} copter plans");
+    Ok(())
+}
+
+/// The campaign's copter-sched: decides on rover-drive's decision requests (module docs).
+fn run_campaign(
+    mut harness: Harness,
+    setup: MissionSetup,
+    settings: CampaignSettings,
+    policy: Policy,
+) -> Result<(), Box<dyn std::error::Error>> {
+    let grid = *setup.grid();
+    let node = harness.node();
+    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
+    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
+    let state_service = wtm_ipc::open_service::<RoverState>(node, &ROVER_STATE)?;
+    let state_sub = wtm_ipc::create_subscriber(&state_service, &ROVER_STATE)?;
+    let state_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_STATE.name)?, ROVER_STATE.name)?;
+    let sortie_service = wtm_ipc::open_service::<SortieDecision>(node, &SORTIE)?;
+    let sortie_pub = wtm_ipc::create_publisher(&sortie_service, &SORTIE)?;
+    let sortie_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, SORTIE.name)?, SORTIE.name)?;
+
+    let mut campaign = Campaign::new(&setup, &settings)?;
+    let mut state = CampaignState::new(&setup, &settings, policy, 0);
+    let mut request = wtm_ipc::boxed_zeroed::<RoverState>();
+    let mut pending = false;
+    let mut belief: Option<BeliefSample> = None;
+    let mut decisions = 0u64;
+    harness.startup_complete();
+
+    let exit = harness.run(&[&belief_listen, &state_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            wtm_ipc::update_connections(&[&belief_sub, &state_sub, &sortie_pub, &sortie_notify]);
+        }
+        while belief_sub.has_samples().unwrap_or(false) {
+            belief = None;
+            match belief_sub.receive() {
+                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
+                    belief = Some(s);
+                }
+                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
+                _ => break,
+            }
+        }
+        while let Ok(Some(s)) = state_sub.receive() {
+            let rs: &RoverState = s.payload();
+            if rs.is_current_version() {
+                pending = rs.phase == rover_phase::DECIDE;
+                if pending {
+                    *request = *rs;
+                }
+            }
+        }
+        let Some(b) = &belief else { return Flow::Continue };
+        if !pending || b.user_header().source_measurement_seq != request.belief_version {
+            return Flow::Continue;
+        }
+        pending = false;
+        cycle.set_state(process_state::BUSY);
+        let decided = read_state(&request, &setup, &mut state).map_err(|e| e.to_string()).and_then(|_| {
+            if state.policy != policy {
+                return Err(format!(
+                    "a request of policy {}, this copter-sched runs {}",
+                    state.policy.name(),
+                    policy.name()
+                ));
+            }
+            campaign.forget_sorties();
+            campaign
+                .decide(&setup, &settings, &state, cells_as_belief(b.payload()))
+                .map_err(|e| e.to_string())
+        });
+        match decided {
+            Ok(d) => match wtm_ipc::loan_zeroed(&sortie_pub) {
+                Ok(mut out) => match write_decision(request.request, state.sol, &d, out.payload_mut()) {
+                    Ok(()) => {
+                        decisions += 1;
+                        if let Err(e) = out.send() {
+                            wtm_log!(NAME, "cannot publish decision {}: {e:?}", request.request);
+                        }
+                        let _ = sortie_notify.notify();
+                    }
+                    Err(e) => wtm_log!(NAME, "cannot write decision {}: {e}", request.request),
+                },
+                Err(e) => wtm_log!(NAME, "cannot loan a decision sample: {e}"),
+            },
+            Err(e) => {
+                wtm_log!(NAME, "no decision for request {} (sol {}): {e}", request.request, request.sol)
+            }
+        }
+        cycle.set_state(process_state::IDLE);
+        Flow::Continue
+    })?;
+    wtm_log!(NAME, "{exit:?} after {decisions} campaign decision(s)");
     Ok(())
 }

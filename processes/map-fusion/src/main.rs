@@ -96,6 +96,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Some(_) => return Err("--journal needs a directory".into()),
         None => default_journal_location(harness.domain()),
     };
+    // A campaign's flags (docs/campaign.md) change nothing here: map-fusion fuses what it is
+    // sent, the rover's own odometry readings included.
+    let (_, rest) = wtm_campaign::CampaignArgs::extract(&rest)?;
     let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &rest)?;
     let cells = setup.grid().cells();
     // Until the journal is replayed the counts are not known: say so rather than report 0.

@@ -6,13 +6,22 @@
 //! J_plan, the paper's J) and the sequence of the belief it used. A predicted belief older than the newest fused one is stale and skipped.
 //!
 //! The planner and every buffer are allocated before the loop starts.
+//!
+//! With `--campaign POLICY` (a campaign's set, docs/campaign.md) it plans only what
+//! rover-drive asks for: on a plan request of `wheretomap/rover_state` it plans from the
+//! rover's current cell to the goal, with the cost model continued from the rover's
+//! covariance so far, on the fused belief of the request's measurements
+//! (`wtm_campaign::plan_rover`), and publishes the path as above. A request is answered
+//! every time it is received (a restarted rover-drive publishes it again).
 
 use std::process::ExitCode;
 
+use wtm_campaign::{CampaignArgs, CampaignSettings, CampaignState, Policy, campaign_mask, plan_rover};
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
     plan_status, process_id, process_state,
 };
+use wtm_ipc::{ROVER_STATE, RoverState, Versioned, rover_phase};
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::RoverPlanner;
@@ -41,8 +50,12 @@ fn newest(sub: &wtm_ipc::BeliefSubscriber, cells: usize) -> Option<BeliefSample>
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = CommonArgs::from_env()?;
+    let (campaign, rest) = CampaignArgs::extract(&args.rest)?;
     let mut harness = Harness::new(&args, NAME, process_id::ROVER_NAV)?;
-    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &args.rest)?;
+    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &rest)?;
+    if campaign.is_some() {
+        return run_campaign(harness, setup);
+    }
     let grid = *setup.grid();
     let node = harness.node();
 
@@ -81,32 +94,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             setup.rover_goal,
             setup.settings.objective,
         );
+        if let Err(e) = &result {
+            wtm_log!(NAME, "no rover path on belief {}: {e}", h.seq);
+        }
         match wtm_ipc::loan_zeroed(&path_pub) {
             Ok(mut out) => {
-                let p: &mut RoverPath = out.payload_mut();
-                p.version = RoverPath::VERSION;
-                p.predicted = h.predicted;
-                p.seq = seq;
-                p.belief_seq = h.seq;
-                p.belief_plan_seq = h.plan_seq;
-                match &result {
-                    Ok(sol) => {
-                        p.mean_m = sol.cost.mean;
-                        p.var = sol.cost.var;
-                        p.var_plan = sol.cost.var_plan;
-                        p.j = sol.cost.j;
-                        p.j_plan = sol.cost.j_plan;
-                        p.paper_j = sol.cost.paper_j;
-                        p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
-                        p.status = plan_status::OK;
-                        p.len = sol.path.len() as u32;
-                        p.cells[..sol.path.len()].copy_from_slice(sol.path);
-                    }
-                    Err(e) => {
-                        wtm_log!(NAME, "no rover path on belief {}: {e}", h.seq);
-                        p.status = plan_status::INFEASIBLE;
-                    }
-                }
+                write_path(out.payload_mut(), seq, &h, result.as_ref().ok());
                 if let Err(e) = out.send() {
                     wtm_log!(NAME, "cannot publish rover path {seq}: {e:?}");
                 }
@@ -145,5 +138,120 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {seq} rover paths");
+    Ok(())
+}
+
+/// Writes a rover path planned on `belief` (or, `None`, its absence) into `p`.
+fn write_path(
+    p: &mut RoverPath,
+    seq: u64,
+    belief: &wtm_ipc::BeliefHeader,
+    result: Option<&wtm_planner::rover::RoverSolution<'_>>,
+) {
+    p.version = RoverPath::VERSION;
+    p.predicted = belief.predicted;
+    p.seq = seq;
+    p.belief_seq = belief.seq;
+    p.belief_plan_seq = belief.plan_seq;
+    match result {
+        Some(sol) => {
+            p.mean_m = sol.cost.mean;
+            p.var = sol.cost.var;
+            p.var_plan = sol.cost.var_plan;
+            p.j = sol.cost.j;
+            p.j_plan = sol.cost.j_plan;
+            p.paper_j = sol.cost.paper_j;
+            p.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
+            p.status = plan_status::OK;
+            p.len = sol.path.len() as u32;
+            p.cells[..sol.path.len()].copy_from_slice(sol.path);
+        }
+        None => p.status = plan_status::INFEASIBLE,
+    }
+}
+
+/// The campaign's rover-nav: plans only on rover-drive's plan requests (module docs).
+fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn std::error::Error>> {
+    let grid = *setup.grid();
+    let node = harness.node();
+    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
+    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
+    let state_service = wtm_ipc::open_service::<RoverState>(node, &ROVER_STATE)?;
+    let state_sub = wtm_ipc::create_subscriber(&state_service, &ROVER_STATE)?;
+    let state_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_STATE.name)?, ROVER_STATE.name)?;
+    let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
+    let path_pub = wtm_ipc::create_publisher(&path_service, &ROVER_PATH)?;
+    let path_notify =
+        wtm_ipc::create_notifier(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+
+    let mut planner = RoverPlanner::new(grid, setup.capacities.max_path_cells.min(MAX_PATH_CELLS));
+    let mask = campaign_mask(&setup)?;
+    // Any settings do to hold a state: only its track and sol are read here.
+    let settings = CampaignSettings::new(&setup, None, None)?;
+    let mut state = CampaignState::new(&setup, &settings, Policy::Never, 0);
+    let mut request = wtm_ipc::boxed_zeroed::<RoverState>();
+    let mut pending = false;
+    let mut belief: Option<BeliefSample> = None;
+    let mut seq = 0u64;
+    harness.startup_complete();
+
+    let exit = harness.run(&[&belief_listen, &state_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            wtm_ipc::update_connections(&[&belief_sub, &state_sub, &path_pub, &path_notify]);
+        }
+        while belief_sub.has_samples().unwrap_or(false) {
+            belief = None;
+            match belief_sub.receive() {
+                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
+                    belief = Some(s);
+                }
+                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
+                _ => break,
+            }
+        }
+        while let Ok(Some(s)) = state_sub.receive() {
+            let rs: &RoverState = s.payload();
+            if rs.is_current_version() {
+                pending = rs.phase == rover_phase::PLAN;
+                if pending {
+                    *request = *rs;
+                }
+            }
+        }
+        let Some(b) = &belief else { return Flow::Continue };
+        let h = *b.user_header();
+        if !pending || h.source_measurement_seq != request.belief_version {
+            return Flow::Continue;
+        }
+        pending = false;
+        cycle.set_state(process_state::BUSY);
+        if let Err(e) = wtm_campaign::ipc::read_state(&request, &setup, &mut state) {
+            wtm_log!(NAME, "ignored plan request {}: {e}", request.request);
+            cycle.set_state(process_state::IDLE);
+            return Flow::Continue;
+        }
+        seq += 1;
+        let result =
+            plan_rover(&mut planner, &setup, &mask, cells_as_belief(b.payload()), &state.track, state.sol)
+                .map_err(|e| e.to_string());
+        if let Err(e) = &result {
+            wtm_log!(NAME, "no rover path for plan request {}: {e}", request.request);
+        }
+        match wtm_ipc::loan_zeroed(&path_pub) {
+            Ok(mut out) => {
+                write_path(out.payload_mut(), seq, &h, result.as_ref().ok());
+                if let Err(e) = out.send() {
+                    wtm_log!(NAME, "cannot publish rover path {seq}: {e:?}");
+                }
+                let _ = path_notify.notify();
+            }
+            Err(e) => wtm_log!(NAME, "cannot loan a rover path sample: {e}"),
+        }
+        cycle.set_state(process_state::IDLE);
+        Flow::Continue
+    })?;
+    wtm_log!(NAME, "{exit:?} after {seq} campaign rover path(s)");
     Ok(())
 }

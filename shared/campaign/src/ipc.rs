@@ -115,12 +115,12 @@ fn from_ipc(o: &IpcObservation) -> Observation {
 }
 
 /// Whether a campaign of `settings` fits the payloads: its sols, the cells it can drive in
-/// them (at most `drive_per_sol_m / resolution` a sol), its plans and its sorties' images.
+/// them (at most `drive_per_sol_m / resolution` a sol) and its sorties' images. (A plan
+/// longer than a payload holds is refused when it is written.)
 pub fn check_capacity(setup: &MissionSetup, settings: &CampaignSettings) -> Result<(), PayloadError> {
     check("sols", settings.max_sols as usize, MAX_CAMPAIGN_SOLS)?;
     let per_sol = (settings.config.drive_per_sol_m / setup.grid().resolution_m).floor().max(0.0) as usize;
     check("cells a campaign can drive", settings.max_sols as usize * per_sol + 1, MAX_PATH_CELLS)?;
-    check("cells of a rover plan", setup.capacities.max_path_cells, MAX_PATH_CELLS)?;
     check("images per sortie", settings.config.images_per_sortie, MAX_IMAGES)
 }
 

@@ -7,6 +7,7 @@
 //! order, so they give the same bytes.
 #![deny(missing_docs)]
 
+pub mod args;
 mod campaign;
 pub mod drive;
 pub mod driver;
@@ -16,6 +17,7 @@ pub mod ipc;
 pub mod policy;
 pub mod readings;
 
+pub use args::{CampaignArgs, CampaignArgsError};
 pub use campaign::{
     Campaign, CampaignError, CampaignSettings, CampaignState, Decision, SolDay, SolRecord, SortiePlan,
     SortieRecord, adopt_plan, campaign_mask, continued_model, covariance_along, drive_plan, end_sol,

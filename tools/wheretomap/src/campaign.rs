@@ -165,6 +165,9 @@ pub struct CampaignJson {
     pub energy_wh: f64,
     /// Whether the rover reached its goal within the sols.
     pub reached_goal: bool,
+    /// The fingerprint of the final fused belief (`wtm_belief::fingerprint`, as `launch`
+    /// prints it): the prior and every image and rover reading the campaign fused.
+    pub belief_sha256: String,
     /// The driven path, cell centres in metres, start first (with `--export`).
     #[serde(skip_serializing_if = "Option::is_none")]
     pub driven_path: Option<Vec<[f64; 2]>>,
@@ -282,8 +285,13 @@ pub fn sol_json(grid: &Grid, r: &SolRecord) -> SolJson {
     }
 }
 
-/// The JSON of a finished campaign.
-pub fn campaign_json(setup: &MissionSetup, state: &CampaignState, with_path: bool) -> CampaignJson {
+/// The JSON of a finished campaign whose final fused belief is `belief`.
+pub fn campaign_json(
+    setup: &MissionSetup,
+    state: &CampaignState,
+    belief: &[BeliefCell],
+    with_path: bool,
+) -> CampaignJson {
     let grid = *setup.grid();
     CampaignJson {
         grid: grid_json(&grid),
@@ -296,6 +304,7 @@ pub fn campaign_json(setup: &MissionSetup, state: &CampaignState, with_path: boo
         flights: state.flights,
         energy_wh: state.energy_wh,
         reached_goal: state.at_goal(setup),
+        belief_sha256: wtm_belief::fingerprint_hex(&wtm_belief::fingerprint(belief)),
         driven_path: with_path.then(|| path_metres(&grid, &state.track.driven)),
     }
 }
@@ -368,7 +377,7 @@ pub fn run_campaign(opts: &CampaignOptions) -> Result<(String, CampaignOutput), 
             text.push_str(&line);
             text.push('\n');
         })?;
-        let json = campaign_json(&setup, &state, opts.export.is_some());
+        let json = campaign_json(&setup, &state, &belief, opts.export.is_some());
         text.push_str(&format!(
             "  Omega_true {:.4} (J_initial {:.4}), {} flight(s), {:.2} Wh, {}; {:.2} s\n",
             json.omega_true,

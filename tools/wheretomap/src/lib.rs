@@ -6,6 +6,7 @@ pub mod bench;
 pub mod calibrate;
 pub mod campaign;
 pub mod campaign_render;
+pub mod campaign_set;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;

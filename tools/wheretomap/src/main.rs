@@ -139,15 +139,29 @@ enum Command {
         /// Write the day's summary as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
-        /// Draw the day as PNG.
-        #[arg(long, value_name = "FILE", default_value = "mission-day.png")]
-        png: PathBuf,
+        /// Draw the day (or the campaign) as PNG [default: mission-day.png, or campaign.png
+        /// with --campaign].
+        #[arg(long, value_name = "FILE")]
+        png: Option<PathBuf>,
         /// Keep the set running after the day, until Ctrl-C.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "campaign")]
         serve: bool,
-        /// Longest wait for each phase, seconds.
+        /// Longest wait for each phase (with --campaign: for each step), seconds.
         #[arg(long, default_value_t = 120.0, value_name = "S")]
         timeout: f64,
+        /// Run a multi-sol campaign on the process set instead of a mission day
+        /// (docs/campaign.md): rover-drive joins the set (config/processes-campaign.toml).
+        #[arg(long)]
+        campaign: bool,
+        /// The campaign's policy.
+        #[arg(long, value_enum, default_value = "when-to-map", value_name = "POLICY", requires = "campaign")]
+        policy: Option<PolicyArg>,
+        /// The campaign's truth draw (0: the scenario's own hidden truth).
+        #[arg(long, default_value_t = 0, value_name = "S", requires = "campaign")]
+        truth_seed: u64,
+        /// At most this many sols (caps campaign.max_sols).
+        #[arg(long, value_name = "N", requires = "campaign")]
+        sols: Option<u32>,
     },
     /// Inject synthetic copter measurements into a running set.
     Inject {
@@ -378,22 +392,68 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", report.summary());
             Ok(())
         }
-        Command::Launch { scenario, mission, domain, processes, inject_seed, json, png, serve, timeout } => {
+        Command::Launch {
+            scenario,
+            mission,
+            domain,
+            processes,
+            inject_seed,
+            json,
+            png,
+            serve,
+            timeout,
+            campaign,
+            policy,
+            truth_seed,
+            sols,
+        } => {
+            let overrides = Overrides {
+                seed: scenario.seed,
+                images: mission.images,
+                camera: mission.camera,
+                solver: mission.copter_solver.map(solver),
+                objective: mission.rover_objective.map(objective),
+                ..Overrides::default()
+            };
+            if campaign {
+                let policy = match policy {
+                    Some(PolicyArg::Never) => wtm_campaign::Policy::Never,
+                    Some(PolicyArg::OneShot) => wtm_campaign::Policy::OneShot,
+                    Some(PolicyArg::Greedy) => wtm_campaign::Policy::Greedy,
+                    Some(PolicyArg::WhenToMap) | None => wtm_campaign::Policy::WhenToMap,
+                    Some(PolicyArg::All) => {
+                        return Err("--policy all compares the policies in one process: \
+                                    `wheretomap campaign --policy all`; the process set runs one"
+                            .into());
+                    }
+                };
+                let opts = wheretomap::campaign_set::CampaignLaunchOptions {
+                    scenario: scenario.scenario,
+                    overrides,
+                    policy,
+                    draw: truth_seed,
+                    sols,
+                    domain,
+                    processes,
+                    json,
+                    png: Some(png.unwrap_or_else(|| PathBuf::from("campaign.png"))),
+                    step_timeout: Duration::from_secs_f64(timeout.max(0.1)),
+                    bin_dir: None,
+                    log: true,
+                    progress: false,
+                };
+                let report = wheretomap::campaign_set::run_campaign_set(&opts).map_err(|e| e.to_string())?;
+                print!("{}", report.text);
+                return Ok(());
+            }
             let opts = LaunchOptions {
                 scenario: scenario.scenario,
-                overrides: Overrides {
-                    seed: scenario.seed,
-                    images: mission.images,
-                    camera: mission.camera,
-                    solver: mission.copter_solver.map(solver),
-                    objective: mission.rover_objective.map(objective),
-                    ..Overrides::default()
-                },
+                overrides,
                 domain,
                 processes,
                 inject_seed,
                 json,
-                png: Some(png),
+                png: Some(png.unwrap_or_else(|| PathBuf::from("mission-day.png"))),
                 serve,
                 phase_timeout: Duration::from_secs_f64(timeout.max(0.1)),
                 bin_dir: None,

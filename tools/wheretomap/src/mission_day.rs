@@ -104,6 +104,9 @@ pub enum LaunchError {
     /// The picture could not be drawn.
     #[error("{0}")]
     Render(#[from] RenderError),
+    /// The campaign on the process set could not start or go on (`launch --campaign`).
+    #[error("campaign: {0}")]
+    Campaign(String),
     /// An output file could not be written.
     #[error("cannot write {path}: {reason}")]
     Write {
