@@ -24,13 +24,23 @@ pub fn wheretomap() -> PathBuf {
 
 static BUILD: Once = Once::new();
 
-/// Makes sure the three process binaries beside the wheretomap binary are built from the
+/// Makes sure the four process binaries beside the wheretomap binary are built from the
 /// current sources (they belong to other packages, which `cargo test -p wheretomap` does not
 /// build; an up-to-date build is a no-op).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
         let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(root()).args(["build", "-p", "map-fusion", "-p", "rover-nav", "-p", "copter-sched"]);
+        cmd.current_dir(root()).args([
+            "build",
+            "-p",
+            "map-fusion",
+            "-p",
+            "rover-nav",
+            "-p",
+            "copter-sched",
+            "-p",
+            "rover-drive",
+        ]);
         if !cfg!(debug_assertions) {
             cmd.arg("--release");
         }
