@@ -98,6 +98,16 @@ fn payloads() -> Vec<Payload> {
             since_heartbeat_ns, restart_in_ns, has_heartbeat, name_len, name, heartbeat),
         payload!(SupervisorStatus, Some(SupervisorStatus::VERSION); version, count, seq, uptime_ns,
             supervisor_pid, stopping, total_restarts, processes),
+        payload!(SolSummary, None; sol, start_cell, rover_cell, cells_entered, driven_m, battery_wh,
+            battery_end_wh, j_planned, omega_true_so_far, flew, rover_plans, has_schedule_value, image_count,
+            schedule_value, budget_s, duration_s, energy_wh, value, flight_length_m, flight_len, _reserved,
+            observations, flight_path),
+        payload!(RoverState, Some(RoverState::VERSION); version, phase, request, sol, policy, draw,
+            belief_version, plan_version, battery_quanta, flown, done, origin, flights, driven_m, energy_wh,
+            j_initial, has_j_initial, driven_len, plan_len, sols_len, failed, _reserved, p, driven, plan, sols),
+        payload!(SortieDecision, Some(SortieDecision::VERSION); version, fly, request, sol, image_count,
+            energy_quanta, budget_s, duration_s, value, flight_length_m, has_schedule_value, flight_len,
+            schedule_value, observations, flight_path),
     ]
 }
 
@@ -225,6 +235,8 @@ fn the_qos_table_matches_the_services() {
         (COPTER_PLAN, sample_bytes(&COPTER_PLAN, 0, size_of::<CopterPlan>())),
         (HEARTBEAT, sample_bytes(&HEARTBEAT, 0, size_of::<Heartbeat>())),
         (SUPERVISOR_STATUS, sample_bytes(&SUPERVISOR_STATUS, 0, size_of::<SupervisorStatus>())),
+        (ROVER_STATE, sample_bytes(&ROVER_STATE, 0, size_of::<RoverState>())),
+        (SORTIE, sample_bytes(&SORTIE, 0, size_of::<SortieDecision>())),
     ];
     let lines: Vec<&str> = DOC.lines().collect();
     let at = lines
@@ -314,7 +326,9 @@ fn every_enum_table_matches_the_code() {
     check_values("AckReason", &reasons);
     check_values("Plan status", &consts!(plan_status; OK, INFEASIBLE, TRUNCATED, ERROR));
     check_values("Iteration state", &consts!(iteration_state; CONTINUE, CONVERGED, CAP_REACHED));
-    check_values("Process id", &consts!(process_id; SUPERVISOR, MAP_FUSION, ROVER_NAV, COPTER_SCHED));
+    check_values("Process id", &consts!(process_id; SUPERVISOR, MAP_FUSION, ROVER_NAV, COPTER_SCHED, ROVER_DRIVE));
+    check_values("Rover phase", &consts!(rover_phase; PLAN, DECIDE, FLY, DRIVE, ODOMETRY, DONE));
+    check_values("Campaign policy", &consts!(campaign_policy; NEVER, ONE_SHOT, GREEDY, WHEN_TO_MAP));
     check_values("Process state", &consts!(process_state; STARTING, IDLE, BUSY, STOPPING, FAULT, REPLAYING));
     check_values(
         "Supervised state",
@@ -343,6 +357,8 @@ fn the_documented_constants_match_the_code() {
         ("MAX_PROCESS_NAME", MAX_PROCESS_NAME),
         ("MAX_UNANSWERED", MAX_UNANSWERED),
         ("ACK_BUFFER", ACK_BUFFER),
+        ("MAX_CAMPAIGN_SOLS", MAX_CAMPAIGN_SOLS),
+        ("ROVER_ODOMETRY_CAMERA", ROVER_ODOMETRY_CAMERA as usize),
     ]
     .into_iter()
     .collect();
