@@ -44,7 +44,7 @@ fn json_has_the_documented_keys_and_is_deterministic() {
     for key in ["width", "height", "resolution_m"] {
         assert!(a["grid"][key].is_number(), "grid.{key}");
     }
-    for key in ["quantile_p", "z_p", "sigma_unit", "weight", "p0", "rover_start"] {
+    for key in ["quantile_p", "z_p", "sigma_unit", "weight", "p0", "rover_start", "correlation_m"] {
         assert!(!a["model"][key].is_null(), "model.{key}");
     }
     assert_eq!(a["policy"], "when-to-map");
@@ -68,6 +68,8 @@ fn json_has_the_documented_keys_and_is_deterministic() {
     assert_eq!(a["omega_true"], sols[sols.len() - 1]["omega_true_so_far"]);
     assert!(a["j_initial"].as_f64().is_some_and(|j| j > 0.0));
     assert_eq!(a["reached_goal"], true);
+    let sha = a["belief_sha256"].as_str().expect("belief_sha256");
+    assert!(sha.len() == 64 && sha.chars().all(|c| c.is_ascii_hexdigit()), "{sha}");
 }
 
 /// One-shot's first sol is what `wheretomap plan` plans with the sortie's budget and
