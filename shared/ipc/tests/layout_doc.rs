@@ -326,7 +326,10 @@ fn every_enum_table_matches_the_code() {
     check_values("AckReason", &reasons);
     check_values("Plan status", &consts!(plan_status; OK, INFEASIBLE, TRUNCATED, ERROR));
     check_values("Iteration state", &consts!(iteration_state; CONTINUE, CONVERGED, CAP_REACHED));
-    check_values("Process id", &consts!(process_id; SUPERVISOR, MAP_FUSION, ROVER_NAV, COPTER_SCHED, ROVER_DRIVE));
+    check_values(
+        "Process id",
+        &consts!(process_id; SUPERVISOR, MAP_FUSION, ROVER_NAV, COPTER_SCHED, ROVER_DRIVE),
+    );
     check_values("Rover phase", &consts!(rover_phase; PLAN, DECIDE, FLY, DRIVE, ODOMETRY, DONE));
     check_values("Campaign policy", &consts!(campaign_policy; NEVER, ONE_SHOT, GREEDY, WHEN_TO_MAP));
     check_values("Process state", &consts!(process_state; STARTING, IDLE, BUSY, STOPPING, FAULT, REPLAYING));
