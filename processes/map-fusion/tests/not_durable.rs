@@ -4,7 +4,7 @@
 //! with a file-size limit (`RLIMIT_FSIZE`, SIGXFSZ ignored), process-wide, hence this test's
 //! own binary.
 
-use std::path::{Path, PathBuf};
+use std::path::Path;
 
 use map_fusion::Fusion;
 use wtm_ipc::{AckReason, AckStatus, CopterMeasurement, MeasuredCell};
@@ -44,9 +44,10 @@ fn set_file_size_limit(bytes: u64) {
 
 #[test]
 fn a_journal_that_cannot_write_answers_not_durable() {
-    let dir = PathBuf::from(std::env::temp_dir()).join(format!("wtm-fusion-notdurable-{}", std::process::id()));
+    let dir = std::env::temp_dir().join(format!("wtm-fusion-notdurable-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
-    let (mut f, _) = Fusion::open(setup(), &dir, &dir.join("journal"), JournalOptions::default()).expect("open");
+    let (mut f, _) =
+        Fusion::open(setup(), &dir, &dir.join("journal"), JournalOptions::default()).expect("open");
     assert_eq!(f.handle(&measurement(&f, 1, 12.0)).status, AckStatus::Fused);
     let fused_once = wtm_belief::fingerprint(f.belief());
     let (segment, len) = {
@@ -65,7 +66,8 @@ fn a_journal_that_cannot_write_answers_not_durable() {
     assert_eq!((again.status, again.reason), (AckStatus::Retry, AckReason::NotDurable), "until it restarts");
     drop(f);
     // The restart recovers what was durable and goes on.
-    let (mut g, _) = Fusion::open(setup(), &dir, &dir.join("journal"), JournalOptions::default()).expect("reopen");
+    let (mut g, _) =
+        Fusion::open(setup(), &dir, &dir.join("journal"), JournalOptions::default()).expect("reopen");
     assert_eq!(wtm_belief::fingerprint(g.belief()), fused_once);
     assert_eq!(g.next_seq(), 2);
     assert_eq!(g.handle(&measurement(&g, 2, 20.0)).status, AckStatus::Fused);

@@ -7,14 +7,23 @@
 //! than the newest fused one is stale and skipped (`rover_nav::Freshness`).
 //!
 //! The planner and every buffer are allocated before the loop starts.
+//!
+//! With `--campaign POLICY` (a campaign's set, docs/campaign.md) it plans only what
+//! rover-drive asks for: on a plan request of `wheretomap/rover_state` it plans from the
+//! rover's current cell to the goal, with the cost model continued from the rover's
+//! covariance so far, on the fused belief of the request's measurements
+//! (`wtm_campaign::plan_rover`), and publishes the path as above. A request is answered
+//! every time it is received (a restarted rover-drive publishes it again).
 
 use std::process::ExitCode;
 
 use rover_nav::{BeliefMeta, Freshness, PlannedOn, write_path};
+use wtm_campaign::{CampaignArgs, CampaignSettings, CampaignState, Policy, campaign_mask, plan_rover};
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
     process_id, process_state,
 };
+use wtm_ipc::{ROVER_STATE, RoverState, Versioned, rover_phase};
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::RoverPlanner;
@@ -43,8 +52,12 @@ fn newest(sub: &wtm_ipc::BeliefSubscriber, cells: usize) -> Option<BeliefSample>
 
 fn run() -> Result<(), Box<dyn std::error::Error>> {
     let args = CommonArgs::from_env()?;
+    let (campaign, rest) = CampaignArgs::extract(&args.rest)?;
     let mut harness = Harness::new(&args, NAME, process_id::ROVER_NAV)?;
-    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &args.rest)?;
+    let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &rest)?;
+    if campaign.is_some() {
+        return run_campaign(harness, setup);
+    }
     let grid = *setup.grid();
     let node = harness.node();
 
@@ -130,5 +143,92 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {seq} rover paths");
+    Ok(())
+}
+
+/// The campaign's rover-nav: plans only on rover-drive's plan requests (module docs).
+fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn std::error::Error>> {
+    let grid = *setup.grid();
+    let node = harness.node();
+    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
+    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
+    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
+    let state_service = wtm_ipc::open_service::<RoverState>(node, &ROVER_STATE)?;
+    let state_sub = wtm_ipc::create_subscriber(&state_service, &ROVER_STATE)?;
+    let state_listen =
+        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_STATE.name)?, ROVER_STATE.name)?;
+    let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
+    let path_pub = wtm_ipc::create_publisher(&path_service, &ROVER_PATH)?;
+    let path_notify =
+        wtm_ipc::create_notifier(&wtm_ipc::open_event(node, ROVER_PATH.name)?, ROVER_PATH.name)?;
+
+    let mut planner = RoverPlanner::new(grid, setup.capacities.max_path_cells.min(MAX_PATH_CELLS));
+    let mask = campaign_mask(&setup)?;
+    // Any settings do to hold a state: only its track and sol are read here.
+    let settings = CampaignSettings::new(&setup, None, None)?;
+    let mut state = CampaignState::new(&setup, &settings, Policy::Never, 0);
+    let mut request = wtm_ipc::boxed_zeroed::<RoverState>();
+    let mut pending = false;
+    let mut belief: Option<BeliefSample> = None;
+    let mut seq = 0u64;
+    harness.startup_complete();
+
+    let exit = harness.run(&[&belief_listen, &state_listen], |cycle, wake| {
+        if matches!(wake, Wake::Heartbeat) {
+            wtm_ipc::update_connections(&[&belief_sub, &state_sub, &path_pub, &path_notify]);
+        }
+        while belief_sub.has_samples().unwrap_or(false) {
+            belief = None;
+            match belief_sub.receive() {
+                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
+                    belief = Some(s);
+                }
+                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
+                _ => break,
+            }
+        }
+        while let Ok(Some(s)) = state_sub.receive() {
+            let rs: &RoverState = s.payload();
+            if rs.is_current_version() {
+                pending = rs.phase == rover_phase::PLAN;
+                if pending {
+                    *request = *rs;
+                }
+            }
+        }
+        let Some(b) = &belief else { return Flow::Continue };
+        let h = *b.user_header();
+        if !pending || h.source_measurement_seq != request.belief_version {
+            return Flow::Continue;
+        }
+        pending = false;
+        cycle.set_state(process_state::BUSY);
+        if let Err(e) = wtm_campaign::ipc::read_state(&request, &setup, &mut state) {
+            wtm_log!(NAME, "ignored plan request {}: {e}", request.request);
+            cycle.set_state(process_state::IDLE);
+            return Flow::Continue;
+        }
+        seq += 1;
+        let result =
+            plan_rover(&mut planner, &setup, &mask, cells_as_belief(b.payload()), &state.track, state.sol)
+                .map_err(|e| e.to_string());
+        if let Err(e) = &result {
+            wtm_log!(NAME, "no rover path for plan request {}: {e}", request.request);
+        }
+        match wtm_ipc::loan_zeroed(&path_pub) {
+            Ok(mut out) => {
+                let on = PlannedOn { predicted: h.predicted, belief_seq: h.seq, belief_plan_seq: h.plan_seq };
+                write_path(out.payload_mut(), seq, on, result.as_ref().ok());
+                if let Err(e) = out.send() {
+                    wtm_log!(NAME, "cannot publish rover path {seq}: {e:?}");
+                }
+                let _ = path_notify.notify();
+            }
+            Err(e) => wtm_log!(NAME, "cannot loan a rover path sample: {e}"),
+        }
+        cycle.set_state(process_state::IDLE);
+        Flow::Continue
+    })?;
+    wtm_log!(NAME, "{exit:?} after {seq} campaign rover path(s)");
     Ok(())
 }

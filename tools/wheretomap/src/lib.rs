@@ -3,6 +3,9 @@
 #![deny(missing_docs)]
 
 pub mod calibrate;
+pub mod campaign;
+pub mod campaign_render;
+pub mod campaign_set;
 pub mod inject;
 pub mod mission_day;
 pub mod plan;

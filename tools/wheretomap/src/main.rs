@@ -37,6 +37,15 @@ enum SolverArg {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
+enum PolicyArg {
+    Never,
+    OneShot,
+    Greedy,
+    WhenToMap,
+    All,
+}
+
+#[derive(Clone, Copy, ValueEnum)]
 enum ObjectiveArg {
     Quantile,
     Surrogate,
@@ -129,15 +138,29 @@ enum Command {
         /// Write the day's summary as JSON.
         #[arg(long, value_name = "FILE")]
         json: Option<PathBuf>,
-        /// Draw the day as PNG.
-        #[arg(long, value_name = "FILE", default_value = "mission-day.png")]
-        png: PathBuf,
+        /// Draw the day (or the campaign) as PNG [default: mission-day.png, or campaign.png
+        /// with --campaign].
+        #[arg(long, value_name = "FILE")]
+        png: Option<PathBuf>,
         /// Keep the set running after the day, until Ctrl-C.
-        #[arg(long)]
+        #[arg(long, conflicts_with = "campaign")]
         serve: bool,
-        /// Longest wait for each phase, seconds.
+        /// Longest wait for each phase (with --campaign: for each step), seconds.
         #[arg(long, default_value_t = 120.0, value_name = "S")]
         timeout: f64,
+        /// Run a multi-sol campaign on the process set instead of a mission day
+        /// (docs/campaign.md): rover-drive joins the set (config/processes-campaign.toml).
+        #[arg(long)]
+        campaign: bool,
+        /// The campaign's policy.
+        #[arg(long, value_enum, default_value = "when-to-map", value_name = "POLICY", requires = "campaign")]
+        policy: Option<PolicyArg>,
+        /// The campaign's truth draw (0: the scenario's own hidden truth).
+        #[arg(long, default_value_t = 0, value_name = "S", requires = "campaign")]
+        truth_seed: u64,
+        /// At most this many sols (caps campaign.max_sols).
+        #[arg(long, value_name = "N", requires = "campaign")]
+        sols: Option<u32>,
     },
     /// Start the bare supervised process set (no mission day) and keep it running until
     /// Ctrl-C: measurements come from `inject` or the deployment's own copter.
@@ -222,6 +245,44 @@ enum Command {
         /// `rover`, `flight`, `copter` or `ipc`, and their options.
         #[arg(trailing_var_arg = true, allow_hyphen_values = true, value_name = "ARGS")]
         args: Vec<String>,
+    },
+    /// A multi-sol campaign in closed loop: the rover drives, the copter flies on a battery
+    /// (docs/campaign.md). With --runs, a paired Monte Carlo comparison of the policies.
+    Campaign {
+        #[command(flatten)]
+        scenario: ScenarioArgs,
+        /// When the copter flies.
+        #[arg(long, value_enum, default_value = "when-to-map", value_name = "POLICY")]
+        policy: PolicyArg,
+        /// At most this many sols (caps campaign.max_sols).
+        #[arg(long, value_name = "N")]
+        sols: Option<u32>,
+        /// Truth draw: of the campaign (default 0, the scenario's own hidden truth), or the
+        /// first of a Monte Carlo (default 1).
+        #[arg(long, value_name = "S")]
+        truth_seed: Option<u64>,
+        /// A Monte Carlo over this many truth draws, every policy on the same draws.
+        #[arg(long, value_name = "N", num_args = 0..=1, default_missing_value = "100")]
+        runs: Option<usize>,
+        /// Images per sortie (overrides campaign.images_per_sortie).
+        #[arg(long, value_name = "N")]
+        images: Option<usize>,
+        /// Camera preset.
+        #[arg(long, value_name = "NAME")]
+        camera: Option<String>,
+        /// Worker threads of a Monte Carlo (default: every core).
+        #[arg(long, value_name = "N")]
+        threads: Option<usize>,
+        /// Write the campaign (or the Monte Carlo) as JSON.
+        #[arg(long, value_name = "FILE")]
+        json: Option<PathBuf>,
+        /// Draw the traverse, the sorties and the battery as PNG (the last policy's).
+        #[arg(long, value_name = "FILE")]
+        png: Option<PathBuf>,
+        /// Write truth.npy, prior_mean.npy and passable.npy here, and the driven path into
+        /// the JSON.
+        #[arg(long, value_name = "DIR")]
+        export: Option<PathBuf>,
     },
     /// Check the plan's p-quantile against truths drawn from the model: the fraction of
     /// draws whose realised cost stays below J must be p.
@@ -348,22 +409,68 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{}", report.summary());
             Ok(())
         }
-        Command::Launch { scenario, mission, domain, processes, inject_seed, json, png, serve, timeout } => {
+        Command::Launch {
+            scenario,
+            mission,
+            domain,
+            processes,
+            inject_seed,
+            json,
+            png,
+            serve,
+            timeout,
+            campaign,
+            policy,
+            truth_seed,
+            sols,
+        } => {
+            let overrides = Overrides {
+                seed: scenario.seed,
+                images: mission.images,
+                camera: mission.camera,
+                solver: mission.copter_solver.map(solver),
+                objective: mission.rover_objective.map(objective),
+                ..Overrides::default()
+            };
+            if campaign {
+                let policy = match policy {
+                    Some(PolicyArg::Never) => wtm_campaign::Policy::Never,
+                    Some(PolicyArg::OneShot) => wtm_campaign::Policy::OneShot,
+                    Some(PolicyArg::Greedy) => wtm_campaign::Policy::Greedy,
+                    Some(PolicyArg::WhenToMap) | None => wtm_campaign::Policy::WhenToMap,
+                    Some(PolicyArg::All) => {
+                        return Err("--policy all compares the policies in one process: \
+                                    `wheretomap campaign --policy all`; the process set runs one"
+                            .into());
+                    }
+                };
+                let opts = wheretomap::campaign_set::CampaignLaunchOptions {
+                    scenario: scenario.scenario,
+                    overrides,
+                    policy,
+                    draw: truth_seed,
+                    sols,
+                    domain,
+                    processes,
+                    json,
+                    png: Some(png.unwrap_or_else(|| PathBuf::from("campaign.png"))),
+                    step_timeout: Duration::from_secs_f64(timeout.max(0.1)),
+                    bin_dir: None,
+                    log: true,
+                    progress: false,
+                };
+                let report = wheretomap::campaign_set::run_campaign_set(&opts).map_err(|e| e.to_string())?;
+                print!("{}", report.text);
+                return Ok(());
+            }
             let opts = LaunchOptions {
                 scenario: scenario.scenario,
-                overrides: Overrides {
-                    seed: scenario.seed,
-                    images: mission.images,
-                    camera: mission.camera,
-                    solver: mission.copter_solver.map(solver),
-                    objective: mission.rover_objective.map(objective),
-                    ..Overrides::default()
-                },
+                overrides,
                 domain,
                 processes,
                 inject_seed,
                 json,
-                png: Some(png),
+                png: Some(png.unwrap_or_else(|| PathBuf::from("mission-day.png"))),
                 serve,
                 phase_timeout: Duration::from_secs_f64(timeout.max(0.1)),
                 bin_dir: None,
@@ -486,6 +593,45 @@ fn run(cli: Cli) -> Result<(), String> {
                 )
             })?;
             if status.success() { Ok(()) } else { Err(format!("wtm-bench exited with {status}")) }
+        }
+        Command::Campaign {
+            scenario,
+            policy,
+            sols,
+            truth_seed,
+            runs,
+            images,
+            camera,
+            threads,
+            json,
+            png,
+            export,
+        } => {
+            use wheretomap::campaign::{CampaignOptions, PolicyChoice, run_campaign};
+            use wtm_campaign::Policy;
+            let policy = match policy {
+                PolicyArg::Never => PolicyChoice::One(Policy::Never),
+                PolicyArg::OneShot => PolicyChoice::One(Policy::OneShot),
+                PolicyArg::Greedy => PolicyChoice::One(Policy::Greedy),
+                PolicyArg::WhenToMap => PolicyChoice::One(Policy::WhenToMap),
+                PolicyArg::All => PolicyChoice::All,
+            };
+            let opts = CampaignOptions {
+                scenario: scenario.scenario,
+                overrides: Overrides { seed: scenario.seed, images, camera, ..Overrides::default() },
+                policy,
+                sols,
+                truth_seed,
+                runs,
+                json,
+                png,
+                export,
+                progress: std::io::IsTerminal::is_terminal(&std::io::stderr()),
+                workers: threads,
+            };
+            let (text, _) = run_campaign(&opts).map_err(|e| e.to_string())?;
+            print!("{text}");
+            Ok(())
         }
         Command::Calibrate { scenario, images, camera, copter_solver, rover_objective, runs, json } => {
             let overrides = Overrides {

@@ -29,9 +29,9 @@ pub fn wtm_supervisor() -> PathBuf {
 
 static BUILD: Once = Once::new();
 
-/// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are built from the
-/// current sources (they belong to other packages, which `cargo test -p wheretomap` does not
-/// build; an up-to-date build is a no-op).
+/// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are
+/// built from the current sources (they belong to other packages, which `cargo test -p
+/// wheretomap` does not build; an up-to-date build is a no-op).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
         let mut cmd = Command::new(env!("CARGO"));
@@ -45,6 +45,7 @@ pub fn ensure_process_binaries() {
             "copter-sched",
             "-p",
             "supervisor",
+            "rover-drive",
         ]);
         if !cfg!(debug_assertions) {
             cmd.arg("--release");
