@@ -3,10 +3,16 @@
 
 wtm_runtime::install_counting_allocator!();
 
+use std::sync::Mutex;
+
 use wtm_runtime::{CommonArgs, Flow, Harness, RunExit, Wake};
+
+/// The allocation count is process-wide: the tests of this binary run one at a time.
+static ONE_AT_A_TIME: Mutex<()> = Mutex::new(());
 
 #[test]
 fn loop_wakes_on_events_and_heartbeats_without_allocating() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = wtm_ipc::DomainGuard::unique().expect("domain");
     let args = CommonArgs::parse(["--domain", domain.name(), "--heartbeat-ms", "5"]).expect("args");
     let mut h = Harness::new(&args, "loop-test", 100).expect("harness");
@@ -42,7 +48,7 @@ fn loop_wakes_on_events_and_heartbeats_without_allocating() {
     assert_eq!(hb.cycle_count, u64::from(ticks + events));
     assert_eq!(hb.measurements_fused, 20);
     assert!(hb.worst_cycle_ns >= hb.last_cycle_ns);
-    // one test in this binary: the process-wide count is this loop's
+    // the tests run one at a time: the process-wide count is this loop's
     let allocations = h.allocations_since_startup();
     eprintln!("allocations in 20 event + {ticks} heartbeat cycles: {allocations}");
     assert_eq!(allocations, 0);
@@ -55,6 +61,7 @@ fn loop_wakes_on_events_and_heartbeats_without_allocating() {
 /// asserted.
 #[test]
 fn pending_work_goes_on_at_once_and_heartbeats_in_between() {
+    let _one = ONE_AT_A_TIME.lock().unwrap_or_else(|e| e.into_inner());
     let domain = wtm_ipc::DomainGuard::unique().expect("domain");
     let args = CommonArgs::parse(["--domain", domain.name(), "--heartbeat-ms", "5"]).expect("args");
     let mut h = Harness::new(&args, "pending-test", 101).expect("harness");

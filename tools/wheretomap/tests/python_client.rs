@@ -56,8 +56,14 @@ fn run_quiet(cmd: &mut Command) -> Result<(), String> {
     }
 }
 
-/// The venv's python with `iceoryx2==0.10.0` importable, creating or completing the venv.
+/// The venv's python with `iceoryx2==0.10.0` importable, creating or completing the venv
+/// once per test binary (both tests want it, and two `venv` runs on one directory collide).
 fn venv_python() -> Result<PathBuf, String> {
+    static VENV: std::sync::OnceLock<Result<PathBuf, String>> = std::sync::OnceLock::new();
+    VENV.get_or_init(make_venv).clone()
+}
+
+fn make_venv() -> Result<PathBuf, String> {
     let venv = target_dir().join("python-venv");
     let python = venv.join("bin/python");
     let has_package = |py: &Path| {

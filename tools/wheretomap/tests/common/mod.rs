@@ -45,6 +45,7 @@ pub fn ensure_process_binaries() {
             "copter-sched",
             "-p",
             "supervisor",
+            "-p",
             "rover-drive",
         ]);
         if !cfg!(debug_assertions) {
