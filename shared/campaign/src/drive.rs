@@ -1,4 +1,4 @@
-//! The rover's drive and its pose covariance (docs/campaign.md, "Rover pose").
+//! The rover's drive and its pose covariance (docs/model.md, "Rover pose").
 //!
 //! The rover drives its path cell by cell. Entering cell `i` by a move of length `d_i`
 //! and heading `psi_i` adds `d_i m_i Ad(C_i) Sigma_unit Ad(C_i)^T` to its pose covariance

@@ -1,4 +1,4 @@
-//! The copter's energy ledger (docs/campaign.md, "Copter energy").
+//! The copter's energy ledger (docs/model.md, "Copter energy").
 //!
 //! Charge is counted in whole quanta of [`ENERGY_QUANTUM_WH`] (10 mWh), so the ledger is
 //! exact integer arithmetic: the campaign, the when-to-map policy's table and its brute-force

@@ -1,4 +1,4 @@
-//! When to fly (docs/campaign.md, "Policies"): the four policies and the when-to-map
+//! When to fly (docs/model.md, "Policies"): the four policies and the when-to-map
 //! policy's dynamic programme over (sol, battery).
 //!
 //! The when-to-map policy plans the sorties of every remaining sol at once. A table of

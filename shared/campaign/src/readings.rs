@@ -1,9 +1,9 @@
-//! Synthetic readings of the hidden truth (docs/campaign.md, "What the rover learns"):
+//! Synthetic readings of the hidden truth (docs/model.md, "What the rover learns"):
 //! the copter's images and the rover's own odometry readings of the cells it drove.
 //!
 //! A reading of cell `i` is `z = m_i + sqrt(w) n`, `n ~ N(0, 1)`: for an image `w` is the
-//! camera's noise at its altitude times the cell's texture factor (MODEL.md, "Copter
-//! measurements"); for the rover `w = campaign.rover_noise_var`. Each measurement draws its
+//! camera's noise at its altitude times the cell's texture factor (docs/model.md, "Copter
+//! measurements and fusion"); for the rover `w = campaign.rover_noise_var`. Each measurement draws its
 //! noise from a ChaCha8 stream of its own, named by the site seed, the truth draw, the sol,
 //! the source and the image's index, so a measurement sent again (after a crash) carries the
 //! very same readings and a campaign is reproducible bit for bit.

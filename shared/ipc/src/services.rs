@@ -170,9 +170,9 @@ pub const MEASUREMENT_ACK: ServiceSpec = ServiceSpec {
 ///
 /// Each subscriber buffers 16 paths. A reader that records every path (the launcher, which
 /// needs the one on the prior and the converged one) may fall behind while the machine is
-/// loaded, and with safe overflow a full buffer drops the oldest path: with the 2 of an
-/// earlier version, a launcher stalled for one 30 ms iteration on a loaded 2-core machine lost
-/// the path on the prior. rover-nav publishes at most one path per iteration (each needs a
+/// loaded, and with safe overflow a full buffer drops the oldest path: with a buffer of 2, a
+/// launcher stalled for a single iteration loses the path on the prior. rover-nav publishes
+/// at most one path per iteration (each needs a
 /// copter plan and a predicted belief first), so 16 covers a stall of 14 iterations; the
 /// launcher names a lost path (rover paths are numbered without gaps) rather than
 /// mistaking it for an unreachable goal.

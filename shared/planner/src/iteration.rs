@@ -1,4 +1,4 @@
-//! The rover-copter iteration (the paper's Algorithm 2, docs/model.md "Iteration").
+//! The rover-copter iteration (the paper's Algorithm 2, docs/model.md, "The iteration").
 //!
 //! 1. Rover path on the prior. 2. Copter plan for that path, on the prior. 3. Predicted
 //!    belief from the prior and that plan. 4. Rover path on the predicted belief. Steps 2-4

@@ -80,8 +80,8 @@ fn process_set_equals_single_process_and_is_repeatable() {
 /// machine): stopped (SIGSTOP) from map-fusion's first belief, before rover-nav's first path,
 /// until well after the small scenario's iteration is over, it still records every path and
 /// finishes the same day as the single-process plan. Its rover-path subscriber exists before
-/// any process starts and buffers more paths than the iteration publishes; with the 2 of an
-/// earlier version the path on the prior was dropped here every time.
+/// any process starts and buffers more paths than the iteration publishes (with a buffer of
+/// 2 the path on the prior would be dropped here).
 #[test]
 fn a_stalled_launcher_misses_no_rover_path() {
     ensure_process_binaries();

@@ -1,5 +1,5 @@
-//! The copter planner: where to take the images (docs/model.md, "Copter measurements" and
-//! "Copter planning").
+//! The copter planner: where to take the images (docs/model.md, "Copter measurements and
+//! fusion" and "Copter planning").
 //!
 //! [`CopterPlanner`] is built once with its [`CopterCapacities`] and allocates nothing while
 //! planning. For a rover path on the current belief it builds the candidate table (lattice

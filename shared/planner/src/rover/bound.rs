@@ -15,9 +15,8 @@
 //!   end probes use it (see [`StartBound::prepare_rings`] for why).
 //! - **The terrain lattice** ([`TerrainBlocks`]): per-block densities from the belief, an
 //!   8-connected search over the block corners and a fan interpolant. The surrogate probe
-//!   uses it alone: it prices each block by its own belief, and on the bench's 800 x 800
-//!   map the max of both bounds settled 101 648 cells against 101 348 with the lattice
-//!   alone, and evaluating both cost 4.7M instructions more per probe.
+//!   uses it alone: it prices each block by its own belief, so the max with the rings
+//!   settles no fewer cells and would cost a second evaluation per reached cell.
 //!
 //! Rounding: the bound is scaled by `1 - 1e-6`, which keeps it consistent and leaves a
 //! slack of `1e-6` of a step weight to absorb the rounding of the sums (about `1e-16` of
@@ -222,9 +221,8 @@ impl StartBound {
     ///
     /// For the hull's end probes: the forward hull probes read an end probe's exact
     /// weights where it settled a cell and `C - s(v)` elsewhere, so a tighter `s` both
-    /// shrinks the exact region and lowers the rest. With the lattice on the end probes too,
-    /// `wheretomap bench flight` counted 2.15e9 instructions in the hull search against
-    /// 1.93e9 without it.
+    /// shrinks the exact region and lowers the rest. The lattice on the end probes too costs
+    /// more than it saves over the whole hull search (`wheretomap bench flight` counts it).
     pub(crate) fn prepare_rings(&mut self, lower: (f64, f64)) {
         self.lattice_on = false;
         let (a, b) = lower;
@@ -307,8 +305,7 @@ const BLOCK: u32 = 4;
 /// An entry of the lattice search's heap: a distance's bits (order-preserving for
 /// distances >= 0) and its corner, ordered (and equal) by the distance alone, least first,
 /// so entries compare in one integer comparison: the order among equal distances does not
-/// change the distances found. `std`'s heap of packed `u128` entries, compared in two,
-/// counted 1.6M instructions more per 800 x 800 probe.
+/// change the distances found (packed `u128` entries would compare in two).
 #[derive(Debug, Clone, Copy)]
 struct LatticeEntry {
     key: u64,
@@ -438,18 +435,17 @@ struct BucketNode {
 /// distance is stored negated (`-0.0` for the sources), so no `nd < D` test passes for it
 /// and a stale node is recognised by its sign.
 ///
-/// **Constant time per operation** (against `std`'s heap, which spent about 10M of the
-/// lattice's 27M instructions per 800 x 800 probe in its sift loops): a push is a list
-/// insertion, a pop a list removal, plus one step per empty bucket passed, at most
+/// **Constant time per operation** (`std`'s heap spends much of the lattice search in its
+/// sift loops): a push is a list insertion, a pop a list removal, plus one step per empty
+/// bucket passed, at most
 /// `D_max / delta` in all. Tentative distances lie within the largest edge weight of the
 /// current bucket, so the ring of [`LATTICE_RING`] buckets suffices when that weight is at
 /// most `LATTICE_RING - 3` widths, which the caller checks.
 ///
-/// On the bench's map: 61,327 nodes for 40,401 corners, 21,213 buckets; 101.4M -> 92.6M
-/// instructions per solve, ~1 ms faster in alternating runs. Tried without a gain: a
-/// branch-free relaxation (the node written ahead, the head and count moved by selects;
-/// +7M instructions, the same time) and keeping a corner's node when it is lowered within
-/// its bucket (few are; +0.7M).
+/// The relaxation branches: a branch-free one (the node written ahead, the head and count
+/// moved by selects) executes more instructions in the same time. A corner lowered within
+/// its bucket gets a new node rather than keeping its old one: few are, and the test that
+/// would keep it costs more than the stale nodes it saves.
 #[derive(Debug, Clone)]
 struct LatticeBuckets {
     heads: Vec<u32>,
@@ -595,9 +591,28 @@ impl BeliefScan {
 const FAN: [[f64; 5]; (BLOCK * BLOCK) as usize] = fan_weights();
 
 /// The interval of centre values that keep a block's four fan triangles within density
-/// `kappa`, for corner values `[p00, p10, p01, p11]` and `side = B kappa`: per side `(p, q)`,
-/// `|2 m - p - q| <= min(side, sqrt 2 side - |q - p|)` (see [`TerrainBlocks`]). Never empty
-/// when the sides differ by at most `side` and the diagonals by at most `sqrt 2 side`.
+/// `kappa`, for corner values `[p00, p10, p01, p11]` and `side = B kappa` (see
+/// [`TerrainBlocks`]). On the triangle over side `(p, q)` the slope along the side is
+/// `(q - p) / B` and across it `(2 m - p - q) / B`; every move direction sees a slope of at
+/// most `kappa` exactly when the gradient lies in the octagon `|g_x|, |g_y| <= kappa`,
+/// `|g_x| + |g_y| <= sqrt 2 kappa`, so per side `|2 m - p - q| <= min(side, sqrt 2 side -
+/// |q - p|)`.
+///
+/// **Never empty** when the sides differ by at most `side` and the diagonals by at most
+/// `sqrt 2 side` (as lattice distances do): by Helly's theorem in one dimension it suffices
+/// that every two intervals meet. With `side = 1` and `r(t) = min(1, sqrt 2 - |t|)`:
+/// - Sides meeting at corner `a`, to `b` and `c` (`x = |b - a|`, `y = |c - a|`, `x >= y`)
+///   meet iff `|b - c| <= r(x) + r(y)`. With `b - a`, `c - a` of one sign, `|b - c| = x -
+///   y`, and `r(x) >= x` if `x <= sqrt 2 - 1`, else `r(x) + r(y) >= x - y` as `min(1 + y,
+///   sqrt 2) >= 2 x - sqrt 2`. Otherwise `|b - c| = x + y <= sqrt 2` (the diagonal), and
+///   `r(x) + r(y)` is `2`, `sqrt 2 + 1 - x` or `2 sqrt 2 - x - y`, each `>= x + y`.
+/// - Opposite sides `(a, b)`, `(c, d)` (`x = |a - b|`, `z = |c - d|`) meet iff `S = (a + b)
+///   - (c + d) <= r(x) + r(z)` (negating all values if needed). With `x, z <= sqrt 2 - 1`,
+///   `S <= 2`; with only `x` above it, `S` is a side plus a diagonal less `x`, `<= sqrt 2 +
+///   1 - x` (mirrored for `z`); with both above it, `S = 2 (max(a, b) - min(c, d)) - x - z <= 2
+///   sqrt 2 - x - z`.
+///
+/// The test `fan_centre_interval_is_never_empty` checks this, where the cases meet too.
 #[inline(always)]
 fn fan_centre_interval(p: [f64; 4], side: f64) -> (f64, f64) {
     let diagonal = std::f64::consts::SQRT_2 * side;
@@ -644,85 +659,42 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 
 /// The terrain lattice, the second start-centred bound of the backward searches. The ring
 /// bound knows only the least belief value of the whole grid, so it prices every cell as
-/// the cheapest bedrock; the lattice sees where the sand and rock fields are. On the
-/// bench's 800 x 800 map the surrogate probe settles 101 648 cells with both bounds
-/// against 248 687 with the rings alone (`wheretomap bench rover`).
+/// the cheapest bedrock; the lattice sees where the sand and rock fields are, so the
+/// surrogate probe settles far fewer cells (`wheretomap bench rover` prints the count).
 ///
-/// **Construction.** The grid is cut into `B x B` blocks (`B` = [`BLOCK`]). Each block
-/// `A` gets a density `kappa(A) = res m (alpha + res m beta)`: `(alpha, beta)` are the
-/// weighting's coefficients of the least mean and the least variance over the passable
-/// cells within one cell of `A`, and `m` is the ring table's least step coefficient
-/// beyond the Euclidean distance from the start to those cells. The lattice of block
-/// corners is searched (Dijkstra, 8-connected) from the start block's four corners: a
-/// side of a block weighs `B min(kappa)` of the (up to) two blocks beside it, a diagonal
-/// across block `A` weighs `sqrt 2 B kappa(A)`. Each block is cut into four triangles,
-/// its centre joined to its corners (a fan), and the bound at a cell is the linear
-/// interpolation, on the triangle holding the cell's centre, of the corner distances `D`
-/// and a value `m_A` chosen for the centre (below).
+/// **Construction.** The grid is cut into `B x B` blocks (`B` = [`BLOCK`]). Block `A` gets
+/// a density `kappa(A) = res m (alpha + res m beta)`: `(alpha, beta)` are the weighting's
+/// coefficients of the least mean and variance over the passable cells within one cell of
+/// `A`, and `m` is the ring table's least step coefficient beyond the Euclidean distance
+/// from the start to those cells. The block corners are searched (Dijkstra, 8-connected)
+/// from the start block's four corners: a block side weighs `B min(kappa)` of the (up to)
+/// two blocks beside it, a diagonal across `A` weighs `sqrt 2 B kappa(A)`. Each block is a
+/// fan of four triangles (its centre joined to its corners), and the bound at a cell is the
+/// linear interpolation, on the triangle holding the cell's centre, of the corner distances
+/// and a centre value `m_A`: the largest that keeps every triangle's slope along each move
+/// direction within `kappa(A)` ([`fan_centre_interval`], never empty). The start's block
+/// gets `m_A = 0`, so the bound is 0 at the start.
 ///
-/// **The centre.** On the triangle over side `(p, q)` (length `B`) the interpolant's
-/// slope along the side is `(q - p) / B` and across it `(2 m_A - p - q) / B`. A move
-/// direction `e` (one of the eight, `|e| = 1`) sees a slope of at most `kappa(A)` exactly
-/// when the gradient lies in the octagon `|g_x|, |g_y| <= kappa`, `|g_x| + |g_y| <= sqrt 2
-/// kappa`, so the triangle is within the density when `|2 m_A - p - q| <= r = min(B kappa,
-/// sqrt 2 B kappa - |q - p|)` (the side's own slope is within `kappa` by the side's edge).
-/// That is an interval for `m_A` per side, and `m_A` is the largest value in all four.
-/// **They always intersect** (by Helly's theorem in one dimension, when every two do),
-/// for any corners whose sides differ by at most `L = B kappa` and diagonals by at most
-/// `sqrt 2 L`, which the lattice distances satisfy (its edges). With `L = 1`,
-/// `r(t) = min(1, sqrt 2 - |t|)`:
-/// - two sides meeting at corner `a`, to `b` and `c` (`x = |b - a|`, `y = |c - a|`): the
-///   intervals meet iff `|b - c| <= r(x) + r(y)`. If `b - a` and `c - a` have one sign,
-///   `|b - c| = |x - y|`, and with `x >= y`: `x <= sqrt 2 - 1` gives `r(x) = 1 >= x`; else
-///   `r(x) + r(y) = sqrt 2 - x + min(1, sqrt 2 - y) >= x - y` as `min(1 + y, sqrt 2) >= 1
-///   >= 2 x - sqrt 2`. Otherwise `|b - c| = x + y <= sqrt 2` (the diagonal), and
-///   `r(x) + r(y)` is `2`, `sqrt 2 + 1 - x` (`>= x + y` as `2 x + y <= 2 + (sqrt 2 - 1)`),
-///   or `2 sqrt 2 - x - y >= x + y`.
-/// - opposite sides `(a, b)` and `(c, d)` (`a` below `c`, `b` below `d`; `x = |a - b|`,
-///   `z = |c - d|`): they meet iff `S = |(a + b) - (c + d)| <= r(x) + r(z)`; negating all
-///   values if needed, `S = (a + b) - (c + d)`. If `x, z <= sqrt 2 - 1`: `S = (a - c) +
-///   (b - d) <= 2`. If `x > sqrt 2 - 1 >= z` and `a >= b` (so `b = a - x`): `S = (a - d) +
-///   (a - c) - x <= sqrt 2 + 1 - x = r(x) + r(z)`; if `b > a`: `S = (b - c) + (b - d) - x`,
-///   the same. The case `z > sqrt 2 - 1 >= x` is the mirror image. If both exceed it,
-///   `S = 2 (max(a, b) - min(c, d)) - x - z`, and `max(a, b) - min(c, d)` is a side
-///   (`<= 1`) or a diagonal (`<= sqrt 2`), so `S <= 2 sqrt 2 - x - z = r(x) + r(z)`.
+/// **Consistent.** The interpolant is continuous and piecewise linear, with slope at most
+/// `kappa(A)` along a move direction on block `A`. The segment between the centres of a
+/// move `u -> v` crosses only blocks within one cell of `v`, whose density is at most `v`'s
+/// least weight per cell of length (`a_k(t_v) >= m`, the coefficients are non-decreasing in
+/// the belief, `d_k >= res`), so the bound rises by at most `w(u, v)` along the move.
 ///
-/// The test `fan_centre_interval_is_never_empty` checks this on random and extreme
-/// corners. The start's block gets `m_A = 0` (its corners are 0, and 0 is in its
-/// intervals), so the bound is 0 at the start.
+/// **Why a fan.** The lattice distance grows like the octile norm, a cone with ridges
+/// along the diagonals through the start. A bilinear interpolant of such corners has slope
+/// `sqrt 2 kappa` along a diagonal, too steep, and a lattice flattened to fit it would
+/// price axis-parallel travel at `1 / sqrt 2` of its cost; the fan's triangles hold a ridge
+/// along either diagonal exactly.
 ///
-/// **Consistent.** The interpolant `P` is continuous (triangles share sides, blocks share
-/// corners) and piecewise linear, and on each triangle of block `A` its slope along a
-/// move direction is at most `kappa(A)` (above). The straight segment between the centres
-/// of a move `u -> v` lies in cells `u` and `v`, so every block it crosses has `v` within
-/// one cell, and that block's density is at most `v`'s least weight per cell of length:
-/// `res a_k(t_v) (alpha_v + beta_v d_k a_k(t_v))`, since `a_k(t_v)` is at least `m` (the
-/// table is non-decreasing in the radius and `v` is no nearer the start than the cells
-/// `m` was read for), the coefficients are non-decreasing in the belief, and `d_k >= res`.
-/// Integrating along the segment, `P(v) - P(u) <= (d_k / res)` times that, which is
-/// `w(u, v)`, and `P = 0` at the start.
+/// **Edge cases.** A block with no passable cell within one cell of it has infinite density
+/// and is never crossed. Unreached corners and their blocks' centres get 0 (a constant is
+/// consistent among cells that no move joins to the rest).
 ///
-/// **Why a fan.** The lattice distance from a point grows like the octile norm, a cone
-/// with ridges along the diagonals through the start; a bilinear interpolant of such
-/// corners has slope `sqrt 2 kappa` along a diagonal, too steep, so an earlier version
-/// searched a 4-connected lattice with sides weighing `B min(kappa) / sqrt 2` to keep it
-/// within the density: axis-parallel travel was priced at 71 % of its cost, and the probe
-/// settled 157 377 cells. The fan's triangles hold a ridge along either diagonal exactly.
-///
-/// **Edge cases.** A block with no passable cell within one cell of it is never crossed,
-/// so its density does not matter: it is infinite, and no edge is taken across or beside
-/// it alone. Corners the lattice search cannot reach belong only to such blocks or to
-/// blocks no legal move joins to the start's side; they get `0`, as do their blocks'
-/// centres (a constant is consistent among cells that no move joins to the rest).
-///
-/// **Cost.** Per plan, one pass over the belief; per probe, one Dijkstra over `(w / B +
-/// 1) (h / B + 1)` corners (40 401 on 800 x 800; with [`LatticeBuckets`], ~1.8 ms on the
-/// bench's VM) and one pass over the blocks for their centres. `B = 4` was measured best
-/// on the bench with the 4-connected lattice: with
-/// `B = 2` the probe settled 131 232 cells but the lattice cost more than it saved; with
-/// `B = 8` it settled 198 057. For the fan lattice a scratch evaluation on the same map
-/// gave 76 475 settled cells with `B = 2` (for four times the corners) and 143 499 with
-/// `B = 8`.
+/// **Cost.** Per plan, one pass over the belief (shared with the validation); per probe,
+/// one search over `(w / B + 1) (h / B + 1)` corners ([`LatticeBuckets`]) and one pass over
+/// the blocks. `B = 4` balances the two: `B = 2` has four times the corners for a modest
+/// tightening, `B = 8` bounds much less tightly.
 #[derive(Debug, Clone)]
 pub(crate) struct TerrainBlocks {
     blocks_x: usize,
@@ -778,7 +750,7 @@ impl TerrainBlocks {
     /// Per plan, first: forgets the last plan's least values (then [`scan_row`](Self::scan_row)
     /// for every row, then [`finish_plan`](Self::finish_plan)). The rows are fed by the
     /// planner's validation pass, so the belief is read from memory once per plan, not twice
-    /// (on 800 x 800 a separate pass cost about as much as the validation itself, ~1 ms).
+    /// (a separate pass would cost about as much as the validation itself).
     pub(crate) fn begin_plan(&mut self) {
         self.least.fill(BeliefCell { mean: f32::INFINITY, var: f32::INFINITY, corr_sd: 0.0 });
     }
@@ -792,11 +764,10 @@ impl TerrainBlocks {
     ///
     /// Four cells at a time in two `f32x4` vectors (the `wide` crate: SSE2 on x86-64,
     /// plain arrays elsewhere): blends with the mask, lane-wise minima, and the block's
-    /// side cells carried from one group to the next. Against the scalar passes it replaced
-    /// (a validation fold, then a per-block scan) callgrind counted ~10M against ~20M
-    /// instructions per 800 x 800 plan; the bench's time did not change measurably (the
-    /// pass is bound by reading the 5.8 MB of belief and mask), but a slower core would see
-    /// the instructions.
+    /// side cells carried from one group to the next. This executes far fewer instructions
+    /// than scalar passes (a validation fold, then a per-block scan); on a fast core the pass
+    /// is bound by reading the belief and mask, but a slower flight core sees the
+    /// instructions.
     pub(crate) fn scan_row(&mut self, y: usize, row: &[BeliefCell], mask: &[u8], scan: &mut BeliefScan) {
         let (bx, by) = (self.blocks_x, self.blocks_y);
         let b = BLOCK as usize;
@@ -1014,7 +985,7 @@ mod fan_tests {
         })
     }
 
-    /// The lemma in `TerrainBlocks`' docs: for corners whose sides differ by at most
+    /// The lemma in `fan_centre_interval`'s docs: for corners whose sides differ by at most
     /// `kappa` and diagonals by at most `sqrt 2 kappa`, the centre interval is not empty,
     /// and its top keeps all four triangles within the density. Checked on random corners,
     /// on corners pushed to the constraints' ends, and on every combination of the values

@@ -9,8 +9,8 @@
 //! `|t|^2`), so the cheap part of every path is near the start. A* settles the cells whose
 //! detour is below the heuristic's error at them; a bound towards the *start* errs only by
 //! a fraction of the cheap part, while a bound towards the goal errs by a fraction of the
-//! expensive part and lets the search flood the cheap region around the start (the old
-//! forward search settled ~90 % of an 800 x 800 map, the backward one ~10-30 %).
+//! expensive part and lets the search flood the cheap region around the start (a forward
+//! search settles most of the map, a backward one a small part of it).
 //!
 //! **Queue:** an exact circular bucket queue with intrusive lists through the per-cell
 //! records (see [`BucketQueue`]): push and decrease-key are O(1), capacity is exactly the
@@ -22,11 +22,11 @@
 //! **Per-cell state:** one 32-byte [`CellRecord`] per cell, aligned to its half cache line,
 //! holds everything a probe reads or writes about the cell: its weight, queue key and list
 //! links, its legal moves (rebuilt only when the passability map changes), those still open
-//! in this probe, and the move recorded with its weight. A probe is memory-bound (the open frontier's rows outgrow L1),
-//! so what counts is how many cache lines a settled cell touches: with the weight, the
-//! queue record and the move table in three arrays, as before, settling a cell and
-//! relaxing its neighbours touched three lines per cell; with one record, one. Callgrind's
-//! cache simulation of an 800 x 800 surrogate probe: 2.96M L1 misses before, 2.62M after.
+//! in this probe, and the move recorded with its weight. A probe is memory-bound (the open
+//! frontier's rows outgrow L1), so what counts is how many cache lines a settled cell
+//! touches: with the weight, the queue record and the move table in three arrays, settling
+//! a cell and relaxing its neighbours would touch three lines per cell; with one record, it
+//! touches one.
 //!
 //! **Per-cell work:** the bound at a cell is evaluated once, when the cell is first
 //! reached (a decrease-key moves the key by the weight's change); the surrogate
@@ -137,14 +137,13 @@ pub(crate) const MAX_SEARCH_CELLS: usize = LINK as usize + 1;
 const LEGAL: u16 = 0xff;
 /// ... and the recorded move (per probe) above them.
 const MOVE_SHIFT: u16 = 8;
-/// Buckets per cell of the surrogate probe's queue: its width is `span / (4 cells)`.
-/// Measured with alternating builds on the rover bench: ~0.5 ms faster than 2 per cell
-/// (fewer cells per scanned bucket outweigh the more frequent bucket moves of decrease-keys);
-/// 0.5 was ~1 ms slower and 32 overran the ring.
+/// Buckets per cell of the surrogate probe's queue: its width is `span / (4 cells)`. Fewer
+/// cells per scanned bucket outweigh the more frequent bucket moves of decrease-keys
+/// against 2 per cell; much narrower buckets overrun the ring.
 const SURROGATE_BUCKETS_PER_CELL: f64 = 4.0;
-/// Buckets per cell of the hull's probes (end probes and forward probes): 2. With 4, as
-/// for the surrogate probe, `wheretomap bench flight` counted 2.18e9 instructions in the
-/// hull search against 2.06e9, and the bench's hull search took ~120 ms against ~116 ms.
+/// Buckets per cell of the hull's probes (end probes and forward probes): 2. The
+/// surrogate probe's 4 cost the hull search more than they save (`wheretomap bench
+/// flight` counts the hull search).
 const HULL_BUCKETS_PER_CELL: f64 = 2.0;
 
 /// The search state of one cell, 32 bytes, two to a cache line (see the module docs).
@@ -356,10 +355,9 @@ impl BucketQueue {
     /// pop scans a list of a few. Keys more than the ring's `B` buckets ahead wait in the
     /// overflow list, which is re-bucketed only when the ring runs dry up to its least
     /// entry: at most once per `B` buckets of progress, each pass as long as that list.
-    /// (Spanning the largest possible step weight with the ring instead, as an earlier
-    /// version did, left the overflow idle but made the buckets of the `V`-weighted and
-    /// high-`lambda` probes hold hundreds of cells each, and their scans dominated the
-    /// hull search: `wheretomap bench flight` counted 4.9e9 instructions against 2.4e9.)
+    /// (A ring spanning the largest possible step weight would leave the overflow idle, but
+    /// the buckets of the `V`-weighted and high-`lambda` probes would then hold hundreds of
+    /// cells each, and their scans would dominate the hull search.)
     fn start(&mut self, cells: usize, origin: f64, estimate: f64, per_cell: f64) {
         self.heads.fill(NIL);
         self.bits.fill(0);
@@ -442,12 +440,9 @@ impl BucketQueue {
 
     /// Lowers an open cell's key: moves it to the new key's bucket.
     ///
-    /// An earlier version kept the node in place when the new key mapped to the same
-    /// bucket, at the price of a second bucket computation per call; with buckets this
-    /// narrow that almost never happens (43 of 88,757 decrease-keys in the bench's 800 x 800
-    /// probe), and moving always took 1.9M fewer instructions per solve and 107M fewer in
-    /// the hull search of `wheretomap bench flight` (1.984e9 -> 1.877e9, with
-    /// [`push_at`](Self::push_at) reusing the bucket computed here).
+    /// Moving the node always (rather than only when the bucket changes) avoids a second
+    /// bucket computation per call, and [`push_at`](Self::push_at) reuses the bucket
+    /// computed here; with buckets this narrow a same-bucket decrease-key is rare.
     #[inline(always)]
     fn decrease(&mut self, records: &mut [CellRecord], v: u32, key: f64) {
         let n = records[v as usize];
@@ -546,9 +541,8 @@ impl Frontier<'_> {
     /// towards unsettled neighbours: a neighbour settled earlier iterated its own open
     /// moves, which held this cell (it was not settled yet), and took its bit out here. The
     /// legal moves are symmetric, so this holds in both search directions. Settling a cell
-    /// then tests about half of its eight neighbours (the others are behind the frontier):
-    /// callgrind counts 12 % fewer instructions and 20 % fewer L1 misses per 800 x 800
-    /// probe than testing all eight for a negated weight.
+    /// then tests about half of its eight neighbours (the others are behind the frontier),
+    /// fewer instructions and cache misses than testing all eight for a negated weight.
     #[inline(always)]
     fn touch(&mut self, u: usize, back: usize) -> f64 {
         let stamp = self.stamp;
@@ -619,9 +613,9 @@ struct ProbeFrame {
 }
 
 /// Cell index to `(x, y)` for a grid of width `w`, by one multiplication instead of a
-/// division (a 32-bit `div` takes some 26 cycles, once per settled cell). On the bench's
-/// x86 VM it made no difference in time on its own (the out-of-order core hides the
-/// division behind the rest of the loop); kept for cores that cannot.
+/// division (a 32-bit `div` takes some 26 cycles, once per settled cell). A wide
+/// out-of-order core hides the division behind the rest of the loop; this is for cores
+/// that cannot.
 ///
 /// Exact for every `u32` index and every width `w >= 2` with `M = floor(2^64 / w) + 1`
 /// and `v / w = floor(M v / 2^64)` (Lemire, Kaser and Kurz, "Faster remainder by direct
@@ -670,9 +664,8 @@ fn prefetch<T>(slice: &[T], i: usize) {
 /// records that settling `u` will read, some hundreds of pops later while `u` waits in the
 /// queue: its neighbours in the rows above and below (three 32-byte records a row, so two
 /// cache lines; the row of `u` itself is mostly cached, since `u`'s record was just read).
-/// The 800 x 800 grid's records are 20 MB, so without this the first read of each row
-/// neighbour waited for memory. Measured with alternating builds on the rover bench (with
-/// the belief prefetch of the backward probe): the surrogate probe ~0.8 ms faster (~5 %).
+/// An 800 x 800 grid's records are 20 MB, so without this the first read of each row
+/// neighbour would wait for memory.
 #[inline(always)]
 fn prefetch_rows(records: &[CellRecord], u: usize, row: usize) {
     prefetch(records, u.wrapping_sub(row + 1));
