@@ -142,8 +142,8 @@ impl Footprint {
         let (ix0, ix1, iy0, iy1) = (lo(self.x), hi(self.x), lo(self.y), hi(self.y));
         let (wmax, hmax) = (grid.width as f64 - 1.0, grid.height as f64 - 1.0);
         // Written so that a NaN bound (a NaN centre or side, or an infinite centre) gives
-        // `None`: with `ix0 > ix1`-style tests NaN compared false and the box clipped to the
-        // whole map, so a NaN footprint "saw" every cell. Found by tests/prop_fusion.rs.
+        // `None`: with `ix0 > ix1`-style tests NaN compares false and the box would clip to
+        // the whole map, so a NaN footprint would "see" every cell (tests/prop_fusion.rs).
         let hits = ix1 >= 0.0 && iy1 >= 0.0 && ix0 <= wmax && iy0 <= hmax && ix0 <= ix1 && iy0 <= iy1;
         if !hits {
             return None;
@@ -157,7 +157,7 @@ impl Footprint {
         // A rotated square's bounding box, computed by division, can miss a row or column
         // whose centres `contains` accepts on an edge (e.g. yaw pi/2, where cos is 6e-17,
         // not 0). Scan the box of a square one cell larger all round; `contains` decides.
-        // Found by tests/prop_fusion.rs. (Yaw 0 keeps the exact box: the planner uses it.)
+        // Checked by tests/prop_fusion.rs. (Yaw 0 keeps the exact box: the planner uses it.)
         let padded = Footprint::new(self.x, self.y, self.side_m + 2.0 * grid.resolution_m, self.yaw);
         let b = if axis_aligned { self.cell_box(grid) } else { padded.cell_box(grid) };
         let Some((ix0, iy0, ix1, iy1)) = b else { return };

@@ -229,7 +229,7 @@ pub fn validate_readings(readings: &[CellReading], cells: usize) -> Result<(), B
         // A subnormal noise variance (below f32::MIN_POSITIVE) is refused with zero and
         // negative ones: `v w / (v + w)` then rounds to a subnormal or to 0 in f32, so two
         // such readings of one cell drive its variance to exactly 0 (an invalid belief that
-        // no later reading can move). Found by tests/prop_fusion.rs.
+        // no later reading can move). Checked by tests/prop_fusion.rs.
         if !(r.noise_var.is_normal() && r.noise_var > 0.0) {
             return Err(BeliefError::BadNoiseVariance { position, index: r.index, noise_var: r.noise_var });
         }

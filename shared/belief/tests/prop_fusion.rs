@@ -410,8 +410,8 @@ proptest! {
     }
 }
 
-/// Found by `invalid_reading_leaves_belief_untouched`: subnormal noise variances were
-/// accepted, and two of them zero a cell's variance.
+/// Pinned from `invalid_reading_leaves_belief_untouched`: subnormal noise variances are
+/// refused, since two of them would zero a cell's variance.
 #[test]
 fn subnormal_noise_is_refused() {
     let tiny = f32::from_bits(1);
@@ -430,8 +430,8 @@ fn subnormal_noise_is_refused() {
     assert!(cells[0].var > 0.0);
 }
 
-/// Found by `footprint_cells_match_brute_force`: a footprint with a NaN centre or side
-/// saw every cell of the map.
+/// Pinned from `footprint_cells_match_brute_force`: a footprint with a NaN centre or side
+/// sees no cell (rather than every cell of the map).
 #[test]
 fn non_finite_footprints_see_nothing() {
     let grid = Grid::new(5, 4, 0.2).expect("valid grid");

@@ -171,16 +171,16 @@ const MAX_NPY_HEADER_DEPTH: usize = 2;
 /// Checks the claims of an `.npy` header that npyz trusts, then rewinds the file.
 ///
 /// npyz allocates as many bytes as the header-length field says before reading them (a
-/// 4 GiB claim in a 100-byte file allocated 4 GiB), and multiplies the shape without an
-/// overflow check (a header with shape `(2^63, 4)` panicked in debug builds and wrapped in
+/// 4 GiB claim in a 100-byte file allocates 4 GiB), and multiplies the shape without an
+/// overflow check (a header with shape `(2^63, 4)` panics in debug builds and wraps in
 /// release). So: the header must fit in the file and in [`MAX_NPY_HEADER`], and the
 /// product of every integer written in it (shape and sub-array dimensions among them) must
 /// fit in 64 bits; a valid raster's header, at most `4 x (u32::MAX cells)`, always does.
-/// Found by tests/prop_raster.rs. And the header may nest brackets at most
+/// Checked by tests/prop_raster.rs. And the header may nest brackets at most
 /// [`MAX_NPY_HEADER_DEPTH`] deep: npyz's header parser (py_literal, a PEG grammar) parses
 /// a bracket's contents again for each alternative that fails, so its time doubles or
-/// quadruples per level (a 300-byte header with 14 nested `[` took seconds, 30 would take
-/// days, and 4 nested `{` already took 0.3 s; found by the raster_npy fuzz target).
+/// quadruples per level (a short header with a dozen nested `[` takes seconds, a few more
+/// levels days; `{` grows faster still; the raster_npy fuzz target exercises this).
 /// Anything else about the format is left to npyz.
 fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
     use std::io::{Read, Seek};

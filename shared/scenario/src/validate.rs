@@ -234,8 +234,8 @@ impl Scenario {
                 )));
             }
             // The synthetic generator scales the texture by up to MAX_TEXTURE_MODULATION; a
-            // class texture near f32::MAX became infinite there (found by
-            // tests/prop_scenario.rs with texture = 3.14e38).
+            // class texture near f32::MAX would become infinite there (tests/prop_scenario.rs
+            // tries texture = 3.14e38).
             let max_texture = f64::from(f32::MAX / crate::synth::MAX_TEXTURE_MODULATION);
             if c.texture > max_texture {
                 return Err(ScenarioError::range(
@@ -252,7 +252,7 @@ impl Scenario {
             // positive f64 below f32's normal range (e.g. 1e-50) rounds to 0 (or to a
             // subnormal that a texture modulation rounds to 0), a prior mean of 0 breaks
             // `m_i > 0`. (A tiny prior_var is raised to f32::MIN_POSITIVE by Site::build.)
-            // Found by tests/prop_scenario.rs.
+            // Checked by tests/prop_scenario.rs.
             for (field, v) in [("prior_mean", c.prior_mean), ("texture", c.texture)] {
                 if v < f32::MIN_POSITIVE as f64 {
                     return Err(ScenarioError::range(

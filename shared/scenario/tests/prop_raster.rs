@@ -349,9 +349,9 @@ proptest! {
 
 /// An `.npy` header that nests brackets deeper than a plain array's (2) is refused before
 /// npyz parses it: its parser's time doubles or quadruples per level, so without the check
-/// this header (20 levels) takes over a minute and 30 levels would take days. Found by the
-/// raster_npy fuzz target (fuzz/seeds/raster_npy/regression-nested-*.npy). A structured
-/// dtype (3 levels) gets the same error, and a plain header still loads.
+/// this header (20 levels) would take over a minute and 30 levels days. The raster_npy fuzz
+/// target keeps such headers as seeds (fuzz/seeds/raster_npy/regression-nested-*.npy). A
+/// structured dtype (3 levels) gets the same error, and a plain header still loads.
 #[test]
 fn deeply_nested_npy_header_is_refused_before_parsing() {
     let dir = TempDir::new();

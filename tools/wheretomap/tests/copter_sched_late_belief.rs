@@ -2,8 +2,8 @@
 //! copter-sched gets each publisher's history only when that publisher next updates its
 //! connections, so the newest rover path can reach it before the fused belief it was planned
 //! on. It must plan once the belief arrives, without another path: rover-nav plans only on a
-//! new belief, so a dropped path stalls the iteration (seen as a 120 s hang of the process
-//! set). The test plays map-fusion and rover-nav itself, so the order is forced: the path
+//! new belief, so a dropped path stalls the iteration (the process set hangs). The test
+//! plays map-fusion and rover-nav itself, so the order is forced: the path
 //! first, the belief 600 ms later.
 
 mod common;
@@ -143,8 +143,8 @@ fn a_path_that_arrives_before_its_belief_is_planned_on_when_the_belief_comes() {
         std::thread::sleep(Duration::from_millis(20));
     }
     // Stop copter-sched (reaped by the drop), drop this test's ports and node, then remove
-    // the domain: nothing of it may stay in /dev/shm (before this, the test's own live node
-    // made the cleanup refuse, and each run left the domain's node-counter segment behind).
+    // the domain: nothing of it may stay in /dev/shm (while the test's own node lives, the
+    // cleanup refuses, and the domain's node-counter segment would stay behind).
     drop(_copter);
     drop((plan_sub, plan_service, path_notify, path_pub, path_service, belief_pub, belief_service));
     drop(node);

@@ -110,7 +110,8 @@ fn a_stalled_launcher_misses_no_rover_path() {
     }
     // SAFETY: kill(2) on our own child's pid.
     unsafe { libc::kill(pid, libc::SIGSTOP) };
-    // The iteration takes ~50 ms here; the heartbeat deadlines are 2 s.
+    // The small scenario's iteration is far shorter than the stop; the heartbeat deadlines
+    // are 2 s.
     std::thread::sleep(Duration::from_millis(800));
     // SAFETY: as above.
     unsafe { libc::kill(pid, libc::SIGCONT) };

@@ -1,8 +1,7 @@
 //! With independent cells (`correlation_m = 0`) the planners give, bit for bit, the numbers
-//! of the implementation before the belief's errors were correlated: the same rover paths,
-//! images, `M`, `V`, `J` and reduction rates. The expected values were recorded with that
-//! implementation on the same scenarios (the default and the small one, their priors as
-//! now, the correlation key left out).
+//! of the model without correlated errors: the same rover paths, images, `M`, `V`, `J` and
+//! reduction rates. The expected values are that model's on the same scenarios (the default
+//! and the small one, with their priors, the correlation key left out).
 
 use std::path::{Path, PathBuf};
 

@@ -318,8 +318,8 @@ proptest! {
     }
 }
 
-/// Found by `one_number_replaced_never_panics`: a prior mean (or texture) that is positive
-/// in f64 but rounds to 0 in f32 was accepted and gave prior cells `N(0, var)`.
+/// Pinned from `one_number_replaced_never_panics`: a prior mean (or texture) that is
+/// positive in f64 but rounds to 0 in f32 is refused (it would give prior cells `N(0, var)`).
 #[test]
 fn prior_mean_that_rounds_to_zero_in_f32_is_refused() {
     for (from, to) in [("prior_mean = 0.5 ", "prior_mean = 1e-50 "), ("texture = 0.6 ", "texture = 1e-300 ")]

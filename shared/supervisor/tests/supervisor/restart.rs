@@ -43,8 +43,8 @@ fn crashed_process_is_restarted_with_backoff_and_heartbeats_resume() {
         when(&|e| matches!(e, SupervisorEvent::Spawned { name, restart: 1, .. } if name == "alpha"))
             .expect("spawn");
     // The backoff is 50 ms from the death's detection, which lies after `died.start`; the
-    // respawn lies before `respawned.end`. (Measured between the steps' ends, the gap was
-    // once 43 ms under load: the detecting step went on cleaning the dead node.)
+    // respawn lies before `respawned.end`. (Between the steps' ends the gap can be shorter
+    // under load: the detecting step goes on cleaning the dead node.)
     let gap = respawned.end - died.start;
     assert!(gap >= Duration::from_millis(50), "restarted within {gap:?} of the crash");
 
