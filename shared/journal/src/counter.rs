@@ -6,10 +6,11 @@
 //! Format: two 16-byte slots, each `count` (u64 LE), the CRC-32 of those 8 bytes (u32 LE) and
 //! the magic `WTMC`. Value `n` is written to slot `n % 2` with one `pwrite` and an
 //! `fdatasync`, so a write torn by a crash damages only the slot being written and the other
-//! still holds `n - 1`; reading takes the larger of the valid slots. (A first version checked
-//! `count ^ constant`, which a flip of the same bit in both halves passes; the `journal_open`
-//! fuzz target found that.) A missing or empty file is 0; a file with no valid
-//! slot is reported (the count restarts at 0, the journal itself is unaffected).
+//! still holds `n - 1`; reading takes the larger of the valid slots. (A CRC rather than a
+//! check like `count ^ constant`, which a flip of the same bit in both halves passes; the
+//! `journal_open` fuzz target damages this file too.) A missing or empty file is 0; a file
+//! with no valid slot is reported (the count restarts at 0, the journal itself is
+//! unaffected).
 
 use std::fs::File;
 use std::os::unix::fs::FileExt;
