@@ -1,7 +1,7 @@
 #!/usr/bin/env python3
 """belief_client.py - read the wheretomap belief and rover path live, from Python.
 
-A client in another language (issue 3, item 10): it joins the iceoryx2 domain of a running
+A client in another language: it joins the iceoryx2 domain of a running
 process set through iceoryx2's Python bindings (PyPI ``iceoryx2==0.10.0``), subscribes to
 
 * ``wheretomap/belief`` - a slice of ``Cell {mean: f32, var: f32, corr_sd: f32}`` with the

@@ -14,8 +14,8 @@
 //!   `CopterPlanner::plan` solve, `predict_belief` and [`stage_iteration`] (the whole
 //!   `Mission::run`). The stages nest: the rover solves include the hull search, and the
 //!   iteration includes the three planning stages.
-//! - **Flight computers:** instructions / 300 MIPS for a RAD750-class computer (the issue's
-//!   figure: a RAD750 at 200 MHz does 240-366 MIPS), and instructions / (2.26 GHz x
+//! - **Flight computers:** instructions / 300 MIPS for a RAD750-class computer (a RAD750
+//!   at 200 MHz does 240-366 MIPS), and instructions / (2.26 GHz x
 //!   [`SNAPDRAGON_IPC`]) for one Snapdragon 801 (Krait 400) core like Ingenuity's. Callgrind
 //!   counts x86-64 instructions; a PowerPC or ARMv7 build needs a similar number of
 //!   instructions (both are RISC load/store machines with more registers than x86's 16),
@@ -41,7 +41,7 @@ pub const SNAPDRAGON_HZ: f64 = 2.26e9;
 /// and floating point over arrays larger than its 2 MB L2): 1.0, about half of Krait 400's
 /// 3-wide peak.
 pub const SNAPDRAGON_IPC: f64 = 1.0;
-/// The images per flight of the full bench (the n = 3).
+/// The images per flight of the full bench (n = 3, the paper's largest in Table I).
 pub const IMAGES: usize = 3;
 
 /// The stages, in report order: name, the function callgrind attributes it to (demangled

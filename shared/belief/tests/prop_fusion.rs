@@ -1,6 +1,6 @@
 //! Property tests of the belief: Gaussian fusion, measurement validation, the footprint's
-//! cell iteration, the camera noise model and `Grid::cell_at` (issue 5, item 6: "bad input
-//! gets a clear error, never a panic, never a corrupted belief").
+//! cell iteration, the camera noise model and `Grid::cell_at` (README, "Faults and bad
+//! input": bad input gets a clear error, never a panic, never a corrupted belief).
 //!
 //! What is checked, and why:
 //! - Any sequence of valid measurements (finite values, including huge and negative ones;
@@ -14,7 +14,7 @@
 //!   refused and leaves the belief byte for byte unchanged (same fingerprint): a bad
 //!   measurement can never half-apply.
 //! - Fusing readings one by one equals fusing them as one measurement, bit for bit, and
-//!   fusion is deterministic: the journal replay of issue 5 relies on it.
+//!   fusion is deterministic: map-fusion's journal replay relies on it.
 //! - The update is commutative in information form (precisions add), so `z1` then `z2`
 //!   gives the same variance as `z2` then `z1` up to f32 rounding (and the same mean
 //!   while `gaussian_update`'s projection onto mean >= 0 is inactive): each step rounds its

@@ -1,5 +1,5 @@
 //! Property tests of the raster loaders `read_npy_f32`, `read_npy_u8` and `read_class_png`
-//! (issue 5, item 6: bad input gets a clear error, never a panic).
+//! (README, "Faults and bad input": bad input gets a clear error, never a panic).
 //!
 //! What is checked, and why:
 //! - Valid files written by the crate's writers (and RGB PNGs by the png crate) round-trip

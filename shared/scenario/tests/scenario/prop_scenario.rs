@@ -1,6 +1,6 @@
 //! Property tests of the scenario parser and the site builder on mutated scenario text
-//! (issue 5, item 6: "a malformed, incomplete or contradictory scenario, out-of-range
-//! numbers, oversize grids get a clear error, never a panic").
+//! (README, "Faults and bad input": a malformed, incomplete or contradictory scenario,
+//! out-of-range numbers, oversize grids get a clear error, never a panic).
 //!
 //! What is checked, and why: `config/small.toml` is mutated 1 to 4 times (delete or
 //! duplicate a line; replace a number by a random finite, NaN, infinite, negative, tiny or
