@@ -399,7 +399,7 @@ pub struct DomainCleanup {
 ///    created leaves the node's monitor files (`<prefix><node id>.node_monitor`, `_context`,
 ///    `_owner_lock`) and its `<node id>/` directory of tags, but not yet the node's details;
 ///    `Node::list` reports such a node as dead, and its `try_remove_stale_resources` fails
-///    without the details, every time (seen after SIGKILLs in the chaos test). With no live
+///    without the details, every time (the chaos test's SIGKILLs can leave these). With no live
 ///    node left and no process of the domain starting (see below), every remaining node file
 ///    with the domain's prefix is such a leftover;
 /// 5. removes, through iceoryx2's concept layer (`iceoryx2-cal`'s `list_cfg` / `remove_cfg`,
@@ -407,7 +407,7 @@ pub struct DomainCleanup {
 ///    segments and connections of the domain still left: a process killed while it was
 ///    creating a port leaves its segment before the port is registered anywhere, so neither
 ///    the dead-node cleanup nor the service removal finds it (a listener's `.event_mgmt`,
-///    seen once in a run of 110 kills).
+///    for one; rare).
 ///
 /// Call it after every process of the domain has exited (the supervisor, last thing before
 /// it exits; tests, at their end). After it the domain has no file in `/dev/shm` or under

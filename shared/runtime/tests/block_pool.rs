@@ -107,7 +107,7 @@ fn block_pool_serves_small_requests_after_startup() {
     drop(kept);
     // Compared after a settling wait: the pool is process-wide, and the test harness's own
     // threads (and a finishing spawned thread's runtime) can hold a small block for a
-    // moment (seen once in CI: one block, under load). A leaked block never comes back.
+    // moment under load. A leaked block never comes back.
     let settle = std::time::Instant::now() + std::time::Duration::from_secs(2);
     while pool_blocks_in_use() != in_use_before && std::time::Instant::now() < settle {
         std::thread::sleep(std::time::Duration::from_millis(5));

@@ -466,8 +466,8 @@ impl RoverPlanner {
     /// The quantile part of [`plan`](Self::plan): the two hull end probes and the
     /// dichotomic `lambda` search, with the surrogate path's cost as the incumbent. Returns
     /// the best path's full cost, whether it is proven optimal (within the [`HullStop`]
-    /// tolerance), and the searches and settled cells it took. Kept out of line so instruction counts (`wheretomap bench flight`) can
-    /// attribute it.
+    /// tolerance), and the searches and settled cells it took. Kept out of line so
+    /// instruction counts (`wheretomap bench flight`) can attribute it.
     #[inline(never)]
     fn hull_search(
         &mut self,
