@@ -606,11 +606,11 @@ const FAN: [[f64; 5]; (BLOCK * BLOCK) as usize] = fan_weights();
 ///   y`, and `r(x) >= x` if `x <= sqrt 2 - 1`, else `r(x) + r(y) >= x - y` as `min(1 + y,
 ///   sqrt 2) >= 2 x - sqrt 2`. Otherwise `|b - c| = x + y <= sqrt 2` (the diagonal), and
 ///   `r(x) + r(y)` is `2`, `sqrt 2 + 1 - x` or `2 sqrt 2 - x - y`, each `>= x + y`.
-/// - Opposite sides `(a, b)`, `(c, d)` (`x = |a - b|`, `z = |c - d|`) meet iff `S = (a + b)
-///   - (c + d) <= r(x) + r(z)` (negating all values if needed). With `x, z <= sqrt 2 - 1`,
-///   `S <= 2`; with only `x` above it, `S` is a side plus a diagonal less `x`, `<= sqrt 2 +
-///   1 - x` (mirrored for `z`); with both above it, `S = 2 (max(a, b) - min(c, d)) - x - z <= 2
-///   sqrt 2 - x - z`.
+/// - Opposite sides `(a, b)`, `(c, d)` (`x = |a - b|`, `z = |c - d|`) meet iff
+///   `S = (a + b) - (c + d) <= r(x) + r(z)` (negating all values if needed). With
+///   `x, z <= sqrt 2 - 1`, `S <= 2`; with only `x` above it, `S` is a side plus a diagonal
+///   less `x`, so `S <= sqrt 2 + 1 - x` (mirrored for `z`); with both above it,
+///   `S = 2 (max(a, b) - min(c, d)) - x - z <= 2 sqrt 2 - x - z`.
 ///
 /// The test `fan_centre_interval_is_never_empty` checks this, where the cases meet too.
 #[inline(always)]
@@ -665,36 +665,27 @@ const fn fan_weights() -> [[f64; 5]; (BLOCK * BLOCK) as usize] {
 /// **Construction.** The grid is cut into `B x B` blocks (`B` = [`BLOCK`]). Block `A` gets
 /// a density `kappa(A) = res m (alpha + res m beta)`: `(alpha, beta)` are the weighting's
 /// coefficients of the least mean and variance over the passable cells within one cell of
-/// `A`, and `m` is the ring table's least step coefficient beyond the Euclidean distance
-/// from the start to those cells. The block corners are searched (Dijkstra, 8-connected)
-/// from the start block's four corners: a block side weighs `B min(kappa)` of the (up to)
-/// two blocks beside it, a diagonal across `A` weighs `sqrt 2 B kappa(A)`. Each block is a
-/// fan of four triangles (its centre joined to its corners), and the bound at a cell is the
-/// linear interpolation, on the triangle holding the cell's centre, of the corner distances
-/// and a centre value `m_A`: the largest that keeps every triangle's slope along each move
-/// direction within `kappa(A)` ([`fan_centre_interval`], never empty). The start's block
-/// gets `m_A = 0`, so the bound is 0 at the start.
+/// `A`, `m` the ring table's least step coefficient beyond their distance from the start
+/// (infinite if there are none: the block is never crossed). Dijkstra over the block
+/// corners, 8-connected, from the start block's four: a block side weighs `B min(kappa)` of
+/// the blocks beside it, a diagonal across `A` `sqrt 2 B kappa(A)`. Unreached corners and
+/// their blocks' centres get 0 (a constant is consistent where no move joins the rest).
+/// Each block is a fan of four triangles (centre to corners); the bound at a cell
+/// interpolates, on the triangle holding its centre, the corner distances and a centre value
+/// `m_A`, the largest that keeps every triangle's slope along each move direction within
+/// `kappa(A)` ([`fan_centre_interval`], never empty); `m_A = 0` on the start's block.
 ///
 /// **Consistent.** The interpolant is continuous and piecewise linear, with slope at most
 /// `kappa(A)` along a move direction on block `A`. The segment between the centres of a
 /// move `u -> v` crosses only blocks within one cell of `v`, whose density is at most `v`'s
 /// least weight per cell of length (`a_k(t_v) >= m`, the coefficients are non-decreasing in
-/// the belief, `d_k >= res`), so the bound rises by at most `w(u, v)` along the move.
+/// the belief, `d_k >= res`), so the bound rises by at most `w(u, v)`; it is 0 at the start.
 ///
-/// **Why a fan.** The lattice distance grows like the octile norm, a cone with ridges
-/// along the diagonals through the start. A bilinear interpolant of such corners has slope
-/// `sqrt 2 kappa` along a diagonal, too steep, and a lattice flattened to fit it would
-/// price axis-parallel travel at `1 / sqrt 2` of its cost; the fan's triangles hold a ridge
-/// along either diagonal exactly.
-///
-/// **Edge cases.** A block with no passable cell within one cell of it has infinite density
-/// and is never crossed. Unreached corners and their blocks' centres get 0 (a constant is
-/// consistent among cells that no move joins to the rest).
-///
-/// **Cost.** Per plan, one pass over the belief (shared with the validation); per probe,
-/// one search over `(w / B + 1) (h / B + 1)` corners ([`LatticeBuckets`]) and one pass over
-/// the blocks. `B = 4` balances the two: `B = 2` has four times the corners for a modest
-/// tightening, `B = 8` bounds much less tightly.
+/// **Why a fan, and `B = 4`.** The lattice distance grows like the octile norm, with ridges
+/// along the diagonals; a bilinear interpolant has slope `sqrt 2 kappa` along them, too
+/// steep, and a lattice flattened to fit would price axis-parallel travel at `1 / sqrt 2` of
+/// its cost, while the fan's triangles hold a ridge along either diagonal exactly. `B = 2`
+/// has four times the corners for a modest tightening; `B = 8` bounds much less tightly.
 #[derive(Debug, Clone)]
 pub(crate) struct TerrainBlocks {
     blocks_x: usize,
@@ -939,7 +930,7 @@ impl TerrainBlocks {
             *d = SCALE * d.abs();
         }
         // Each block's centre: the largest value in the four intervals that keep its fan
-        // triangles within its density (never empty, see the type's docs), from the
+        // triangles within its density (never empty, see `fan_centre_interval`), from the
         // potentials and densities both scaled by `SCALE`, so the slack that absorbs
         // rounding stays. A block whose density is infinite has no passable cell (never
         // evaluated); one whose corners the search did not reach (all or none of a finite
