@@ -1,6 +1,6 @@
 //! Property tests of the belief: Gaussian fusion, measurement validation, the footprint's
-//! cell iteration, the camera noise model and `Grid::cell_at` (issue 5, item 6: "bad input
-//! gets a clear error, never a panic, never a corrupted belief").
+//! cell iteration, the camera noise model and `Grid::cell_at` (README, "Faults and bad
+//! input": bad input gets a clear error, never a panic, never a corrupted belief).
 //!
 //! What is checked, and why:
 //! - Any sequence of valid measurements (finite values, including huge and negative ones;
@@ -14,7 +14,7 @@
 //!   refused and leaves the belief byte for byte unchanged (same fingerprint): a bad
 //!   measurement can never half-apply.
 //! - Fusing readings one by one equals fusing them as one measurement, bit for bit, and
-//!   fusion is deterministic: the journal replay of issue 5 relies on it.
+//!   fusion is deterministic: map-fusion's journal replay relies on it.
 //! - The update is commutative in information form (precisions add), so `z1` then `z2`
 //!   gives the same variance as `z2` then `z1` up to f32 rounding (and the same mean
 //!   while `gaussian_update`'s projection onto mean >= 0 is inactive): each step rounds its
@@ -410,8 +410,8 @@ proptest! {
     }
 }
 
-/// Found by `invalid_reading_leaves_belief_untouched`: subnormal noise variances were
-/// accepted, and two of them zero a cell's variance.
+/// Pinned from `invalid_reading_leaves_belief_untouched`: subnormal noise variances are
+/// refused, since two of them would zero a cell's variance.
 #[test]
 fn subnormal_noise_is_refused() {
     let tiny = f32::from_bits(1);
@@ -430,8 +430,8 @@ fn subnormal_noise_is_refused() {
     assert!(cells[0].var > 0.0);
 }
 
-/// Found by `footprint_cells_match_brute_force`: a footprint with a NaN centre or side
-/// saw every cell of the map.
+/// Pinned from `footprint_cells_match_brute_force`: a footprint with a NaN centre or side
+/// sees no cell (rather than every cell of the map).
 #[test]
 fn non_finite_footprints_see_nothing() {
     let grid = Grid::new(5, 4, 0.2).expect("valid grid");

@@ -1,5 +1,5 @@
 //! Property tests of the raster loaders `read_npy_f32`, `read_npy_u8` and `read_class_png`
-//! (issue 5, item 6: bad input gets a clear error, never a panic).
+//! (README, "Faults and bad input": bad input gets a clear error, never a panic).
 //!
 //! What is checked, and why:
 //! - Valid files written by the crate's writers (and RGB PNGs by the png crate) round-trip
@@ -349,9 +349,9 @@ proptest! {
 
 /// An `.npy` header that nests brackets deeper than a plain array's (2) is refused before
 /// npyz parses it: its parser's time doubles or quadruples per level, so without the check
-/// this header (20 levels) takes over a minute and 30 levels would take days. Found by the
-/// raster_npy fuzz target (fuzz/seeds/raster_npy/regression-nested-*.npy). A structured
-/// dtype (3 levels) gets the same error, and a plain header still loads.
+/// this header (20 levels) would take over a minute and 30 levels days. The raster_npy fuzz
+/// target keeps such headers as seeds (fuzz/seeds/raster_npy/regression-nested-*.npy). A
+/// structured dtype (3 levels) gets the same error, and a plain header still loads.
 #[test]
 fn deeply_nested_npy_header_is_refused_before_parsing() {
     let dir = TempDir::new();

@@ -1,6 +1,6 @@
 //! Property tests of the scenario parser and the site builder on mutated scenario text
-//! (issue 5, item 6: "a malformed, incomplete or contradictory scenario, out-of-range
-//! numbers, oversize grids get a clear error, never a panic").
+//! (README, "Faults and bad input": a malformed, incomplete or contradictory scenario,
+//! out-of-range numbers, oversize grids get a clear error, never a panic).
 //!
 //! What is checked, and why: `config/small.toml` is mutated 1 to 4 times (delete or
 //! duplicate a line; replace a number by a random finite, NaN, infinite, negative, tiny or
@@ -318,8 +318,8 @@ proptest! {
     }
 }
 
-/// Found by `one_number_replaced_never_panics`: a prior mean (or texture) that is positive
-/// in f64 but rounds to 0 in f32 was accepted and gave prior cells `N(0, var)`.
+/// Pinned from `one_number_replaced_never_panics`: a prior mean (or texture) that is
+/// positive in f64 but rounds to 0 in f32 is refused (it would give prior cells `N(0, var)`).
 #[test]
 fn prior_mean_that_rounds_to_zero_in_f32_is_refused() {
     for (from, to) in [("prior_mean = 0.5 ", "prior_mean = 1e-50 "), ("texture = 0.6 ", "texture = 1e-300 ")]
