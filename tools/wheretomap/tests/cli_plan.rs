@@ -243,8 +243,8 @@ fn bad_requests_get_clear_errors() {
 
 /// `wheretomap clean` as a user runs it: a named domain with nothing in it reports an empty
 /// sweep as JSON; a dry run of the automatic sweep prints one line per domain found (or
-/// that there is none; that it removes nothing is checked in `supervisor_stale.rs`); a bad
-/// domain name is refused by name.
+/// that there is none; that it removes nothing is checked in
+/// `shared/supervisor/tests/supervisor/stale.rs`); a bad domain name is refused by name.
 #[test]
 fn clean_reports_and_refuses_bad_names() {
     let domain = wtm_ipc::unique_domain_name();
