@@ -31,7 +31,8 @@ static BUILD: Once = Once::new();
 
 /// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are
 /// built from the current sources (they belong to other packages, which `cargo test -p
-/// wheretomap` does not build; an up-to-date build is a no-op).
+/// wheretomap` does not build; an up-to-date build is a no-op), in the profile of the
+/// wheretomap binary: the name of its directory (`debug` is the dev profile's).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
         let mut cmd = Command::new(env!("CARGO"));
@@ -48,8 +49,14 @@ pub fn ensure_process_binaries() {
             "-p",
             "rover-drive",
         ]);
-        if !cfg!(debug_assertions) {
-            cmd.arg("--release");
+        let profile = wheretomap()
+            .parent()
+            .and_then(|d| d.file_name())
+            .and_then(|n| n.to_str())
+            .map(str::to_owned)
+            .expect("the wheretomap binary is in target/<profile>/");
+        if profile != "debug" {
+            cmd.args(["--profile", &profile]);
         }
         let status = cmd.status().expect("cargo runs");
         assert!(status.success(), "building the process binaries failed");
