@@ -17,6 +17,10 @@
 //! a working cycle's only allocations are the loans' control blocks: this test checks, between
 //! two quiet points with every reader already connected, that no process made a single
 //! heap allocation and that pool allocations grew by exactly the loans.
+//!
+//! The processes are those beside the test binary (its own profile's), or with
+//! `WTM_PROCESS_PROFILE=release` (a cargo profile name) that profile's: `tools/test.sh` runs
+//! this test again on release-built processes that way, the test binary staying a dev one.
 
 mod common;
 
@@ -89,9 +93,15 @@ struct Seen {
 
 #[test]
 fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
-    ensure_process_binaries();
+    let bin_dir = match std::env::var("WTM_PROCESS_PROFILE") {
+        Ok(profile) => binaries_in(&profile),
+        Err(_) => {
+            ensure_process_binaries();
+            wheretomap().parent().map(Path::to_path_buf).expect("binary directory")
+        }
+    };
+    eprintln!("processes from {}", bin_dir.display());
     let domain = domain("alloc");
-    let bin_dir = wheretomap().parent().map(Path::to_path_buf).expect("binary directory");
     let mut opts =
         SupervisorOptions::from_config_file(&root().join("config/processes.toml")).expect("processes.toml");
     opts.domain = Some(domain.clone());

@@ -27,40 +27,47 @@ pub fn wtm_supervisor() -> PathBuf {
     wheretomap().with_file_name("wtm-supervisor")
 }
 
+/// The profile the test binaries were built in: the name of the wheretomap binary's
+/// directory (`debug` is the dev profile's).
+pub fn test_profile() -> String {
+    wheretomap()
+        .parent()
+        .and_then(|d| d.file_name())
+        .and_then(|n| n.to_str())
+        .map(str::to_owned)
+        .expect("the wheretomap binary is in target/<profile>/")
+}
+
 static BUILD: Once = Once::new();
 
 /// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are
-/// built from the current sources (they belong to other packages, which `cargo test -p
-/// wheretomap` does not build; an up-to-date build is a no-op), in the profile of the
-/// wheretomap binary: the name of its directory (`debug` is the dev profile's).
+/// built from the current sources: they belong to other packages, which `cargo test -p
+/// wheretomap` does not build.
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(root()).args([
-            "build",
-            "-p",
-            "map-fusion",
-            "-p",
-            "rover-nav",
-            "-p",
-            "copter-sched",
-            "-p",
-            "supervisor",
-            "-p",
-            "rover-drive",
-        ]);
-        let profile = wheretomap()
-            .parent()
-            .and_then(|d| d.file_name())
-            .and_then(|n| n.to_str())
-            .map(str::to_owned)
-            .expect("the wheretomap binary is in target/<profile>/");
-        if profile != "debug" {
-            cmd.args(["--profile", &profile]);
-        }
-        let status = cmd.status().expect("cargo runs");
-        assert!(status.success(), "building the process binaries failed");
+        binaries_in(&test_profile());
     });
+}
+
+/// The workspace's binaries (the flight processes and `wtm-supervisor` among them) built in
+/// cargo profile `profile` (`debug` for the dev profile) from the current sources, and the
+/// directory they are in. It builds every binary and example of the workspace: their
+/// dependencies' features are then those of `cargo test --workspace` (examples, like tests,
+/// turn on the dev-dependencies' features), so the build after that command (or after
+/// `cargo test --workspace --release`) reuses what it built, and is a no-op in its profile.
+pub fn binaries_in(profile: &str) -> PathBuf {
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--examples"]);
+    if profile != "debug" {
+        cmd.args(["--profile", profile]);
+    }
+    let status = cmd.status().expect("cargo runs");
+    assert!(status.success(), "building the binaries in profile {profile} failed");
+    wheretomap()
+        .parent()
+        .and_then(Path::parent)
+        .map(|target| target.join(profile))
+        .expect("the wheretomap binary is in target/<profile>/")
 }
 
 /// A domain name no other test uses.
