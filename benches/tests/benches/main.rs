@@ -24,19 +24,14 @@ mod common {
     static BUILD: Once = Once::new();
 
     /// Makes sure the process binaries beside `wtm-bench` are built from the current sources
-    /// (they belong to other packages; an up-to-date build is a no-op).
+    /// (they belong to other packages; an up-to-date build is a no-op). It builds the
+    /// workspace's binaries and examples, whose dependencies' features are those of `cargo
+    /// test --workspace` (examples turn on the dev-dependencies' features as tests do): a
+    /// narrower selection would resolve other features and compile the dependencies again.
     pub fn ensure_process_binaries() {
         BUILD.call_once(|| {
             let mut cmd = Command::new(env!("CARGO"));
-            cmd.current_dir(root()).args([
-                "build",
-                "-p",
-                "map-fusion",
-                "-p",
-                "rover-nav",
-                "-p",
-                "copter-sched",
-            ]);
+            cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--examples"]);
             if !cfg!(debug_assertions) {
                 cmd.arg("--release");
             }

@@ -19,8 +19,8 @@
 //! heap allocation and that pool allocations grew by exactly the loans.
 //!
 //! The processes are those beside the test binary (its own profile's), or with
-//! `WTM_PROCESS_PROFILE=release` (a cargo profile name) that profile's: `tools/test.sh` runs
-//! this test again on release-built processes that way, the test binary staying a dev one.
+//! `WTM_PROCESS_PROFILE=NAME` those of cargo profile NAME: `tools/test.sh` runs this test
+//! again on optimised processes (`release-test`) that way, the test binary staying a dev one.
 
 mod common;
 
