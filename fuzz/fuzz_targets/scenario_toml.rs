@@ -5,6 +5,7 @@
 #![no_main]
 
 use libfuzzer_sys::fuzz_target;
+use wtm_mission::ScenarioPlanning;
 use wtm_scenario::Scenario;
 
 fuzz_target!(|data: &[u8]| {
