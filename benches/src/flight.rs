@@ -401,7 +401,7 @@ impl fmt::Display for FlightBenchReport {
         }
         writeln!(
             f,
-            "  whole iteration {} instructions vs target {:.0e}: {} ({:.1} % of it); whole child program {}",
+            "  whole iteration {} instructions vs target {:.1e}: {} ({:.1} % of it); whole child program {}",
             self.iteration_instructions,
             self.target_instructions,
             if self.within_target { "within target" } else { "OVER target" },
