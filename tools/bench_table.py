@@ -67,15 +67,17 @@ def rows(benches):
         ))
     ipc = benches.get("ipc")
     if ipc:
+        transport = ipc.get("transport", {})
+        path = ipc.get("end_to_end", {}).get("measurement_to_rover_path", {})
         figures = []
-        for key, label in [
-            ("full_over_small_p50", "full belief / 4 KiB p50 {:.2f}x"),
-            ("socket_over_iceoryx_p50", "Unix socket {:.1f}x slower p50"),
-            ("replan_p50_ms", "measurement to replanned path p50 {:.0f} ms"),
-        ]:
-            if ipc.get(key) is not None:
-                figures.append(label.format(ipc[key]))
-        out.append(("`bench ipc`", "iceoryx2 zero-copy belief; the set's latency", "; ".join(figures), ""))
+        if transport.get("iceoryx2_full_over_small_p50") is not None:
+            figures.append(f"full belief / 4 KiB p50 {transport['iceoryx2_full_over_small_p50']:.2f}x")
+        if transport.get("socket_over_iceoryx2_full_p50") is not None:
+            figures.append(f"Unix socket {transport['socket_over_iceoryx2_full_p50']:.1f}x slower p50")
+        if path.get("p50_us") is not None:
+            figures.append(f"measurement to replanned path p50 {path['p50_us'] / 1e3:.0f} ms")
+        out.append(("`bench ipc`", "iceoryx2 zero-copy belief; the set's latency", "; ".join(figures),
+                    "<= 1.5x; >= 20x"))
     return out
 
 
