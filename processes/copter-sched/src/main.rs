@@ -127,15 +127,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         // Hold the newest fused belief. One sample may be borrowed at a time, so the held one
         // is released only when a newer one is waiting.
-        while belief_sub.has_samples().unwrap_or(false) {
-            belief = None;
-            match belief_sub.receive() {
-                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
-                    belief = Some(s);
-                }
-                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
-                _ => break,
-            }
+        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, grid.cells(), |_| {});
+        if ignored > 0 {
+            wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         let mut on_path = |path: &RoverPath, cycle: &mut wtm_runtime::Cycle| -> Handled {
             cycle.set_state(process_state::BUSY);
@@ -258,15 +252,9 @@ fn run_campaign(
         if matches!(wake, Wake::Heartbeat) {
             wtm_ipc::update_connections(&[&belief_sub, &state_sub, &sortie_pub, &sortie_notify]);
         }
-        while belief_sub.has_samples().unwrap_or(false) {
-            belief = None;
-            match belief_sub.receive() {
-                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
-                    belief = Some(s);
-                }
-                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
-                _ => break,
-            }
+        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, grid.cells(), |_| {});
+        if ignored > 0 {
+            wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         while let Ok(Some(s)) = state_sub.receive() {
             let rs: &RoverState = s.payload();

@@ -146,17 +146,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             ]);
         }
         // The newest fused belief; one sample may be borrowed at a time.
-        while belief_sub.has_samples().unwrap_or(false) {
-            belief = None;
-            match belief_sub.receive() {
-                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == cells => {
-                    let h = s.user_header();
-                    log.record(h.seq, h.source_measurement_seq);
-                    belief = Some(s);
-                }
-                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
-                _ => break,
-            }
+        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, cells, |s| {
+            let h = s.user_header();
+            log.record(h.seq, h.source_measurement_seq);
+        });
+        if ignored > 0 {
+            wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         if failed.is_some() {
             // Drain the inputs and wait for the launcher to stop the set.

@@ -177,15 +177,9 @@ fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn
         if matches!(wake, Wake::Heartbeat) {
             wtm_ipc::update_connections(&[&belief_sub, &state_sub, &path_pub, &path_notify]);
         }
-        while belief_sub.has_samples().unwrap_or(false) {
-            belief = None;
-            match belief_sub.receive() {
-                Ok(Some(s)) if wtm_ipc::check_belief(&s).is_ok() && s.payload().len() == grid.cells() => {
-                    belief = Some(s);
-                }
-                Ok(Some(_)) => wtm_log!(NAME, "ignored a belief with a wrong version or size"),
-                _ => break,
-            }
+        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, grid.cells(), |_| {});
+        if ignored > 0 {
+            wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         while let Ok(Some(s)) = state_sub.receive() {
             let rs: &RoverState = s.payload();

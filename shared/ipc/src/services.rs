@@ -358,6 +358,32 @@ pub fn check_belief(sample: &BeliefSample) -> Result<(), IpcError> {
     Ok(())
 }
 
+/// Holds the newest valid belief `sub` has waiting in `held`: one whose [`check_belief`]
+/// passes and whose slice has `cells` cells. A subscriber may borrow one sample at a time, so
+/// the held one is released only when a newer one is waiting. `taken` sees every sample
+/// taken, in order; the return value counts those ignored (wrong version or size), for the
+/// caller to log.
+pub fn hold_newest_belief(
+    sub: &BeliefSubscriber,
+    held: &mut Option<BeliefSample>,
+    cells: usize,
+    mut taken: impl FnMut(&BeliefSample),
+) -> usize {
+    let mut ignored = 0;
+    while sub.has_samples().unwrap_or(false) {
+        *held = None;
+        match sub.receive() {
+            Ok(Some(s)) if check_belief(&s).is_ok() && s.payload().len() == cells => {
+                taken(&s);
+                *held = Some(s);
+            }
+            Ok(Some(_)) => ignored += 1,
+            _ => break,
+        }
+    }
+    ignored
+}
+
 /// Opens or creates a fixed-size service with payload `T` and no user header.
 pub fn open_service<T: Debug + ZeroCopySend>(
     node: &IpcNode,
