@@ -5,6 +5,8 @@
 #                                          all) for a few seconds from the checked-in seeds
 #   tools/fuzz.sh --minutes N [TARGET...]  long run: N minutes per target, on a corpus kept
 #                                          between runs
+#   tools/fuzz.sh --build                  installs cargo-fuzz and builds the targets, runs none
+#                                          (tools/test.sh builds them while other tests run)
 #
 # Both print one line per target with the inputs executed, and fail if any target crashed:
 # the crashing input is in fuzz/artifacts/<target>/, and the report printed ends with
@@ -18,8 +20,9 @@
 # Sanitizer: AddressSanitizer where the toolchain ships its runtime (rust-std of Linux x86_64
 # and aarch64). `-Zsanitizer=address` is an unstable flag, which stable rustc accepts with
 # RUSTC_BOOTSTRAP=1, as OSS-Fuzz does; the targets build into fuzz/target/asan/. Elsewhere
-# they run with `--sanitizer none` (fuzz/target/), and the output says so. Both modes use the
-# same build, so a long run after the smoke builds nothing.
+# they run with `--sanitizer none` (fuzz/target/), and the output says so. Every mode uses
+# the same build (cargo-fuzz's release: opt-level 3, one codegen unit per crate), so a long
+# run after the smoke builds nothing.
 #
 # Smoke: SMOKE_SECONDS per target, from libFuzzer seed 1, with the seeds as the corpus; new
 # inputs go to a scratch corpus that is deleted afterwards, so every smoke starts from the
@@ -41,7 +44,7 @@ since() {
 }
 
 usage() {
-    sed -n '2,7p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 }
 
@@ -49,6 +52,7 @@ usage() {
 # disturbed when this file changes under it.
 main() {
     minutes=""
+    build_only=""
     targets=()
     while [ $# -gt 0 ]; do
         case "$1" in
@@ -59,6 +63,10 @@ main() {
                 ;;
             --minutes=*)
                 minutes="${1#--minutes=}"
+                shift
+                ;;
+            --build)
+                build_only=yes
                 shift
                 ;;
             -h | --help) usage ;;
@@ -115,7 +123,9 @@ main() {
         echo "fuzz: no AddressSanitizer runtime in this toolchain, running without a sanitizer"
         build_args=(--sanitizer none)
     fi
-    if [ -n "$minutes" ]; then
+    if [ -n "$build_only" ]; then
+        mode=build
+    elif [ -n "$minutes" ]; then
         mode=long
     else
         mode=smoke
@@ -150,6 +160,9 @@ main() {
     }
     printf 'fuzz %s: built %d targets (sanitizer %s) in %.0f s\n' "$mode" ${#all_targets[@]} "$sanitizer" \
         "$(since "$start")"
+    if [ "$mode" = build ]; then
+        return 0
+    fi
 
     revision="$(git -C "$root" describe --always --dirty=+ 2>/dev/null || echo unknown)"
     failed=()

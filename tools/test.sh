@@ -4,20 +4,57 @@
 # 1. Every test of the workspace in the dev profile: debug assertions on, optimised enough
 #    (opt-level 1, dependencies 2) that the 800 x 800 plans and the process-set tests run
 #    in seconds.
-# 2. The tests whose subject changes with the optimiser, again optimised (profile
-#    release-test: release without link-time optimisation, see Cargo.toml): every
+# 2. The tests whose subject changes with the optimiser, again on an optimised build: every
 #    allocation-counting test (the hot loops must allocate nothing in the flight build too),
-#    and the process set's allocation figures on optimised processes.
-# 3. The fuzz targets' smoke run (tools/fuzz.sh).
+#    and the process set's allocation figures on optimised processes. The workspace's crates
+#    are compiled as the release profile compiles them (opt-level 3, no debug assertions, no
+#    overflow checks, no debug info) by overriding the dev profile's settings; the
+#    dependencies' settings are pinned in Cargo.toml, so this build links the dependencies
+#    of step 1 instead of compiling them all again. It leaves out release's link-time
+#    optimisation: LTO only inlines more, which can remove an allocation but never adds one,
+#    so a hot loop that allocates nothing here allocates nothing in the flight build. The
+#    next dev build puts the dev binaries back in place (cargo keeps both builds).
+# 3. The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
+#    The targets (their own workspace and target directory) build at the lowest priority
+#    while the tests of steps 1 and 2 run, which leave a core idle much of the time.
 set -euo pipefail
 cd "$(dirname "$0")/.."
+
+# Stops process $1 and everything it started.
+stop_tree() {
+    local child
+    for child in $(pgrep -P "$1" || true); do
+        stop_tree "$child"
+    done
+    kill "$1" 2>/dev/null || true
+}
+
+cargo test --workspace --all-targets --no-run
+
+fuzz_log=target/fuzz-build.log
+nice -n 19 bash tools/fuzz.sh --build >"$fuzz_log" 2>&1 &
+fuzz_build=$!
+trap '[ -z "$fuzz_build" ] || stop_tree "$fuzz_build"' EXIT
+
 cargo test --workspace --all-targets
-# `--workspace` and test-target filters: the dependencies' features are the workspace's, so
-# the optimised build of the binaries below reuses this one's.
-cargo test --profile release-test --workspace --test alloc --test block_pool --test harness --test no_alloc \
-    --test copter_alloc --test rover_large
-# The process set's allocation figures on optimised processes (the test binary is the dev one
-# built above: only the processes' profile matters).
-WTM_PROCESS_PROFILE=release-test cargo test --workspace --test process_alloc
-# The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
+
+(
+    export CARGO_PROFILE_DEV_OPT_LEVEL=3 CARGO_PROFILE_DEV_DEBUG_ASSERTIONS=false \
+        CARGO_PROFILE_DEV_OVERFLOW_CHECKS=false CARGO_PROFILE_DEV_DEBUG=false \
+        CARGO_PROFILE_DEV_INCREMENTAL=false CARGO_PROFILE_DEV_CODEGEN_UNITS=16
+    cargo test --workspace --test alloc --test block_pool --test harness --test no_alloc \
+        --test copter_alloc --test rover_large
+    # The system harness builds the processes with the same settings (the environment is
+    # inherited) before it measures them. `--workspace`, not `-p`: the dependencies'
+    # features are then those of the builds above, which this one reuses.
+    cargo test --workspace --test system process_alloc
+)
+
+status=0
+wait "$fuzz_build" || status=$?
+fuzz_build=""
+cat "$fuzz_log"
+if [ "$status" -ne 0 ]; then
+    exit "$status"
+fi
 bash tools/fuzz.sh

@@ -7,7 +7,7 @@
 //!
 //! **The block pool.** iceoryx2 0.10 allocates one 48-byte control block (an `Rc`) inside
 //! every sample loan, and no publisher setting or service variant avoids it (see
-//! `tools/wheretomap/tests/process_alloc.rs`). Flight software does not call the system
+//! `tests/system/process_alloc.rs`). Flight software does not call the system
 //! heap after initialisation, so once start-up is over ([`enable_block_pool`], called by
 //! `Harness::startup_complete`) every request of at most [`POOL_BLOCK_BYTES`] bytes is served
 //! from a pool of [`POOL_BLOCKS`] fixed blocks reserved in the binary's static memory:

@@ -4,13 +4,11 @@
 //! on; a launcher stalled while the set runs its iteration misses nothing; shutdown leaves
 //! no shared memory behind.
 
-mod common;
-
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
 use wtm_supervisor::{domain_shm_files, read_status_with};
+use wtm_system_tests::common::*;
 
 fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
     ensure_process_binaries();

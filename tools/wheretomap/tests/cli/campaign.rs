@@ -3,14 +3,11 @@
 //! `omega_true` is recomputed), the picture, a small Monte Carlo, and clear errors.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
+
+use super::wheretomap;
 
 use wtm_belief::Grid;
 use wtm_geometry::{Mat6, Pose, transport_covariance};
-
-fn wheretomap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wheretomap")).args(args).output().expect("runs")
-}
 
 fn small() -> PathBuf {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/small.toml")

@@ -2,11 +2,8 @@
 //! export, and clear errors for bad requests.
 
 use std::path::{Path, PathBuf};
-use std::process::{Command, Output};
 
-fn wheretomap(args: &[&str]) -> Output {
-    Command::new(env!("CARGO_BIN_EXE_wheretomap")).args(args).output().expect("runs")
-}
+use super::wheretomap;
 
 fn small() -> String {
     Path::new(env!("CARGO_MANIFEST_DIR")).join("../../config/small.toml").display().to_string()

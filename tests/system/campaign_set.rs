@@ -6,15 +6,13 @@
 //! of the campaign (crash-only: nothing lost, nothing applied twice), with no shared memory
 //! left behind.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::{Launcher, domain, ensure_process_binaries, root, small, wheretomap};
 use rand::{Rng, SeedableRng};
 use wtm_supervisor::domain_shm_files;
+use wtm_system_tests::common::{Launcher, domain, ensure_process_binaries, root, small, wheretomap};
 
 fn temp_dir(name: &str) -> PathBuf {
     let d = std::env::temp_dir().join(format!("wtm-campaign-set-{name}-{}", std::process::id()));

@@ -3,12 +3,9 @@
 //! (map-fusion works through its queue a bounded share per cycle and heartbeats in between)
 //! and nothing restarts. The rate reached and map-fusion's longest cycle are printed.
 
-mod common;
-mod stream_common;
-
 use std::time::Duration;
 
-use stream_common::*;
+use wtm_system_tests::stream::*;
 
 const COUNT: u64 = 10_000;
 

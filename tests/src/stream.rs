@@ -1,12 +1,10 @@
-#![allow(dead_code)]
-//! Helpers of the measurement-stream tests: a supervised set on config/small.toml run on a
+//! The measurement-stream tests' helpers: a supervised set on config/small.toml run on a
 //! thread of the test (no mission day), the `wheretomap inject` binary, and watchers that
 //! record every fused belief and every rover path with the time they arrived.
 //!
 //! `WTM_STREAM_SCENARIO=FILE` runs the set and the streams on another scenario (to measure
 //! the figures on the default 800 x 800 one: `WTM_STREAM_SCENARIO=config/jezero.toml`).
 
-use std::path::Path;
 use std::process::{Command, Output, Stdio};
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::sync::{Arc, Mutex};
@@ -17,7 +15,7 @@ use iceoryx2::prelude::SignalHandlingMode;
 use wtm_ipc::{BELIEF, ROVER_PATH, RoverPath};
 use wtm_supervisor::{StatusReport, Supervisor, SupervisorEvent, SupervisorOptions, read_status_with};
 
-use crate::common::{domain, ensure_process_binaries, remove_journal, root, small, wheretomap};
+use crate::common::{bin_dir, domain, ensure_process_binaries, remove_journal, root, small, wheretomap};
 
 /// The scenario of the stream tests: config/small.toml, or `WTM_STREAM_SCENARIO`.
 pub fn scenario() -> String {
@@ -49,7 +47,7 @@ impl Set {
             .expect("processes.toml");
         opts.domain = Some(domain.clone());
         opts.scenario = Some(scenario().into());
-        opts.bin_dir = wheretomap().parent().map(Path::to_path_buf);
+        opts.bin_dir = Some(bin_dir());
         opts.handle_signals = false;
         opts.quiet_children = true;
         opts.log = false;

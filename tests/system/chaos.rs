@@ -6,14 +6,11 @@
 //! fault-free one is printed (bounded only generously: the target, 2x, is for the 2-core
 //! machine without other load).
 
-mod common;
-mod stream_common;
-
 use std::time::{Duration, Instant};
 
 use rand::{Rng, SeedableRng};
-use stream_common::*;
 use wtm_supervisor::domain_shm_files;
+use wtm_system_tests::stream::*;
 
 const MEASUREMENTS: u64 = 500;
 const RATE_HZ: u64 = 25;

@@ -1,6 +1,4 @@
-//! Helpers of the process-set tests: the binaries, unique domains, the small scenario.
-
-#![allow(dead_code)]
+//! The workspace's binaries, unique domains, a launcher guard and line readers.
 
 use std::path::{Path, PathBuf};
 use std::process::{Child, Command};
@@ -9,7 +7,7 @@ use std::time::{Duration, Instant};
 
 /// The workspace root.
 pub fn root() -> PathBuf {
-    Path::new(env!("CARGO_MANIFEST_DIR")).join("../..")
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("..")
 }
 
 /// `config/small.toml`.
@@ -17,57 +15,67 @@ pub fn small() -> String {
     root().join("config/small.toml").display().to_string()
 }
 
-/// The wheretomap binary.
-pub fn wheretomap() -> PathBuf {
-    PathBuf::from(env!("CARGO_BIN_EXE_wheretomap"))
+/// `target/<profile>/`: the directory of the workspace's binaries in the profile the running
+/// test binary was built in (the test binary is `target/<profile>/deps/<name>-<hash>`).
+pub fn bin_dir() -> PathBuf {
+    let exe = std::env::current_exe().expect("the test binary's path");
+    exe.parent()
+        .and_then(Path::parent)
+        .map(Path::to_path_buf)
+        .expect("a test binary is in target/<profile>/deps/")
 }
 
-/// The `wtm-supervisor` binary (the bare set), beside the wheretomap binary.
-pub fn wtm_supervisor() -> PathBuf {
-    wheretomap().with_file_name("wtm-supervisor")
-}
-
-/// The profile the test binaries were built in: the name of the wheretomap binary's
-/// directory (`debug` is the dev profile's).
+/// The profile the test binaries were built in: the name of [`bin_dir`] (`debug` is the
+/// dev profile's).
 pub fn test_profile() -> String {
-    wheretomap()
-        .parent()
-        .and_then(|d| d.file_name())
+    bin_dir()
+        .file_name()
         .and_then(|n| n.to_str())
         .map(str::to_owned)
-        .expect("the wheretomap binary is in target/<profile>/")
+        .expect("the binaries are in target/<profile>/")
+}
+
+/// The `wheretomap` binary, built from the current sources.
+pub fn wheretomap() -> PathBuf {
+    ensure_process_binaries();
+    bin_dir().join("wheretomap")
+}
+
+/// The `wtm-supervisor` binary (the bare set), built from the current sources.
+pub fn wtm_supervisor() -> PathBuf {
+    ensure_process_binaries();
+    bin_dir().join("wtm-supervisor")
 }
 
 static BUILD: Once = Once::new();
 
-/// Makes sure the process binaries (and `wtm-supervisor`) beside the wheretomap binary are
-/// built from the current sources: they belong to other packages, which `cargo test -p
-/// wheretomap` does not build.
+/// Makes sure the workspace's binaries in [`bin_dir`] (the CLI, the flight processes and
+/// `wtm-supervisor`) are built from the current sources, once per test binary: they belong
+/// to other packages, which cargo does not build for this one's tests.
+///
+/// It builds every binary and example of the workspace in the test binary's profile. Their
+/// dependencies' features are then those of `cargo test --workspace` (examples, like tests,
+/// turn on the dev-dependencies' features), so after that command the build reuses what it
+/// built and is a no-op; a narrower selection would resolve other features and compile the
+/// dependencies again. The build inherits the environment, `CARGO_PROFILE_*` overrides
+/// included (`tools/test.sh` runs the allocation tests on optimised binaries that way).
 pub fn ensure_process_binaries() {
     BUILD.call_once(|| {
-        binaries_in(&test_profile());
+        let profile = test_profile();
+        let mut cmd = Command::new(env!("CARGO"));
+        cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--examples"]);
+        match profile.as_str() {
+            "debug" => {}
+            "release" => {
+                cmd.arg("--release");
+            }
+            other => {
+                cmd.args(["--profile", other]);
+            }
+        }
+        let status = cmd.status().expect("cargo runs");
+        assert!(status.success(), "building the workspace's binaries in profile {profile} failed");
     });
-}
-
-/// The workspace's binaries (the flight processes and `wtm-supervisor` among them) built in
-/// cargo profile `profile` (`debug` for the dev profile) from the current sources, and the
-/// directory they are in. It builds every binary and example of the workspace: their
-/// dependencies' features are then those of `cargo test --workspace` (examples, like tests,
-/// turn on the dev-dependencies' features), so the build after that command (or after
-/// `cargo test --workspace --release`) reuses what it built, and is a no-op in its profile.
-pub fn binaries_in(profile: &str) -> PathBuf {
-    let mut cmd = Command::new(env!("CARGO"));
-    cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--examples"]);
-    if profile != "debug" {
-        cmd.args(["--profile", profile]);
-    }
-    let status = cmd.status().expect("cargo runs");
-    assert!(status.success(), "building the binaries in profile {profile} failed");
-    wheretomap()
-        .parent()
-        .and_then(Path::parent)
-        .map(|target| target.join(profile))
-        .expect("the wheretomap binary is in target/<profile>/")
 }
 
 /// A domain name no other test uses.

@@ -2,13 +2,10 @@
 //! (SIGKILL) in the middle of its stream is continued by `inject --resume`, with the same seqs
 //! and readings, and the set ends with the fingerprint of the uninterrupted stream.
 
-mod common;
-mod stream_common;
-
 use std::time::{Duration, Instant};
 
-use stream_common::*;
 use wheretomap::inject::StreamState;
+use wtm_system_tests::stream::*;
 
 const COUNT: u64 = 150;
 

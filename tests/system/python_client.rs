@@ -14,13 +14,10 @@
 //! and path once the set is quiet; then a Rust subscriber reads the same and the two are
 //! compared. Finally the launcher gets SIGTERM and must exit 0 leaving no shared memory.
 
-mod common;
-
 use std::path::{Path, PathBuf};
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
 use iceoryx2::prelude::*;
 use wheretomap::inject::{ImageRequest, camera_id, synthesize};
 use wtm_ipc::{
@@ -29,17 +26,14 @@ use wtm_ipc::{
 };
 use wtm_mission::{MissionSetup, Overrides};
 use wtm_supervisor::domain_shm_files;
+use wtm_system_tests::common::*;
 
 /// The iceoryx2 Python package the client needs.
 const PYPI_PACKAGE: &str = "iceoryx2==0.10.0";
 
 /// `<target dir>` (the wheretomap binary is `<target dir>/<profile>/wheretomap`).
 fn target_dir() -> PathBuf {
-    wheretomap()
-        .parent()
-        .and_then(Path::parent)
-        .map(Path::to_path_buf)
-        .unwrap_or_else(|| root().join("target"))
+    bin_dir().parent().map(Path::to_path_buf).unwrap_or_else(|| root().join("target"))
 }
 
 fn run_quiet(cmd: &mut Command) -> Result<(), String> {
@@ -226,14 +220,14 @@ fn python_client_reads_the_belief_and_rover_path() {
 
     // 1. The set, serving after its mission day.
     let mut child = Command::new(wheretomap())
-        .current_dir(env!("CARGO_MANIFEST_DIR"))
+        .current_dir(root())
         .args([
             "launch",
             "--serve",
             "--domain",
             &d,
             "--scenario",
-            "../../config/small.toml",
+            "config/small.toml",
             // Each phase of the small day takes well under a second; a short phase timeout
             // keeps a stuck day (or a phase that waits its whole timeout) from eating the
             // test's time.

@@ -5,13 +5,10 @@
 //! rebuilds). The stall is measured and printed; the test asserts counts and orderings, and
 //! bounds the stall only generously.
 
-mod common;
-mod stream_common;
-
 use std::time::{Duration, Instant};
 
-use stream_common::*;
 use wtm_ipc::MAX_UNANSWERED;
+use wtm_system_tests::stream::*;
 
 const COUNT: u64 = 200;
 const RATE_HZ: u64 = 20;

@@ -6,12 +6,9 @@
 //! plays map-fusion and rover-nav itself, so the order is forced: the path
 //! first, the belief 600 ms later.
 
-mod common;
-
 use std::process::{Child, Command, Stdio};
 use std::time::{Duration, Instant};
 
-use common::*;
 use iceoryx2::prelude::*;
 use wtm_ipc::{
     BELIEF, BeliefHeader, COPTER_PLAN, CopterPlan, ROVER_PATH, RoverPath, iteration_state, plan_status,
@@ -19,6 +16,7 @@ use wtm_ipc::{
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::{RoverObjective, RoverPlanner};
+use wtm_system_tests::common::*;
 
 /// SIGTERM and reap on drop.
 struct Process(Child);

@@ -18,18 +18,14 @@
 //! two quiet points with every reader already connected, that no process made a single
 //! heap allocation and that pool allocations grew by exactly the loans.
 //!
-//! The processes are those beside the test binary (its own profile's), or with
-//! `WTM_PROCESS_PROFILE=NAME` those of cargo profile NAME: `tools/test.sh` runs this test
-//! again on optimised processes (`release-test`) that way, the test binary staying a dev one.
-
-mod common;
+//! The processes are those of the test binary's own build (`common::bin_dir`): `tools/test.sh`
+//! runs this test in the dev build and again in the optimised one.
 
 use std::path::Path;
 use std::sync::Arc;
 use std::sync::atomic::{AtomicBool, Ordering};
 use std::time::{Duration, Instant};
 
-use common::*;
 use iceoryx2::prelude::SignalHandlingMode;
 use wheretomap::inject::{ImageRequest, Injector, Pacing};
 use wtm_ipc::{
@@ -38,6 +34,7 @@ use wtm_ipc::{
 };
 use wtm_mission::{MissionSetup, Overrides};
 use wtm_supervisor::{StatusReport, Supervisor, SupervisorOptions, read_status_with};
+use wtm_system_tests::common::*;
 
 /// Runs the supervisor on its own thread (its iceoryx2 ports stay on that thread) until
 /// `stop` is set; returns once it has started (nothing else may open the domain before: the
@@ -93,13 +90,8 @@ struct Seen {
 
 #[test]
 fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
-    let bin_dir = match std::env::var("WTM_PROCESS_PROFILE") {
-        Ok(profile) => binaries_in(&profile),
-        Err(_) => {
-            ensure_process_binaries();
-            wheretomap().parent().map(Path::to_path_buf).expect("binary directory")
-        }
-    };
+    ensure_process_binaries();
+    let bin_dir = bin_dir();
     eprintln!("processes from {}", bin_dir.display());
     let domain = domain("alloc");
     let mut opts =
