@@ -38,17 +38,16 @@ trap '[ -z "$fuzz_build" ] || stop_tree "$fuzz_build"' EXIT
 
 cargo test --workspace --all-targets
 
-(
-    export CARGO_PROFILE_DEV_OPT_LEVEL=3 CARGO_PROFILE_DEV_DEBUG_ASSERTIONS=false \
-        CARGO_PROFILE_DEV_OVERFLOW_CHECKS=false CARGO_PROFILE_DEV_DEBUG=false \
-        CARGO_PROFILE_DEV_INCREMENTAL=false CARGO_PROFILE_DEV_CODEGEN_UNITS=16
-    cargo test --workspace --test alloc --test block_pool --test harness --test no_alloc \
-        --test copter_alloc --test rover_large
-    # The system harness builds the processes with the same settings (the environment is
-    # inherited) before it measures them. `--workspace`, not `-p`: the dependencies'
-    # features are then those of the builds above, which this one reuses.
-    cargo test --workspace --test system process_alloc
-)
+# Step 2's settings for the workspace's crates (the dependencies' are pinned in Cargo.toml).
+optimised=(CARGO_PROFILE_DEV_OPT_LEVEL=3 CARGO_PROFILE_DEV_DEBUG_ASSERTIONS=false
+    CARGO_PROFILE_DEV_OVERFLOW_CHECKS=false CARGO_PROFILE_DEV_DEBUG=false
+    CARGO_PROFILE_DEV_INCREMENTAL=false CARGO_PROFILE_DEV_CODEGEN_UNITS=16)
+env "${optimised[@]}" cargo test --workspace --test alloc --test block_pool --test harness \
+    --test no_alloc --test copter_alloc --test rover_large
+# process_alloc measures the processes, not itself: its dev test binary (step 1's) builds the
+# flight processes with these settings before it starts them. `--workspace`, not `-p`: the
+# dependencies' features stay those of the builds above, which this one reuses.
+WTM_PROCESS_BUILD_ENV="${optimised[*]}" cargo test --workspace --test system process_alloc
 
 status=0
 wait "$fuzz_build" || status=$?

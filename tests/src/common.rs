@@ -47,35 +47,74 @@ pub fn wtm_supervisor() -> PathBuf {
     bin_dir().join("wtm-supervisor")
 }
 
-static BUILD: Once = Once::new();
+/// The flight processes that `config/processes.toml` starts.
+pub const FLIGHT_PROCESSES: [&str; 3] = ["map-fusion", "rover-nav", "copter-sched"];
 
 /// Makes sure the workspace's binaries in [`bin_dir`] (the CLI, the flight processes and
 /// `wtm-supervisor`) are built from the current sources, once per test binary: they belong
 /// to other packages, which cargo does not build for this one's tests.
 ///
-/// It builds every binary and example of the workspace in the test binary's profile. Their
+/// It builds every binary and example of the workspace in the test binary's profile. The
 /// dependencies' features are then those of `cargo test --workspace` (examples, like tests,
 /// turn on the dev-dependencies' features), so after that command the build reuses what it
-/// built and is a no-op; a narrower selection would resolve other features and compile the
+/// built; a selection of packages would resolve other features and compile the
 /// dependencies again. The build inherits the environment, `CARGO_PROFILE_*` overrides
 /// included (`tools/test.sh` runs the allocation tests on optimised binaries that way).
 pub fn ensure_process_binaries() {
+    static BUILD: Once = Once::new();
+    BUILD.call_once(|| build(&["--bins"]));
+}
+
+/// The variable naming extra environment (`NAME=VALUE`, separated by spaces) for the build of
+/// [`ensure_flight_binaries`]: `tools/test.sh` sets it to the dev profile's overrides of its
+/// optimised run, so that `process_alloc` (a dev test binary) measures optimised processes.
+pub const PROCESS_BUILD_ENV: &str = "WTM_PROCESS_BUILD_ENV";
+
+/// Makes sure the [`FLIGHT_PROCESSES`] in [`bin_dir`] are built from the current sources,
+/// once per test binary, and nothing else of the workspace's binaries: for a test that runs
+/// the supervisor in-process (a no-op after [`ensure_process_binaries`], unless
+/// [`PROCESS_BUILD_ENV`] asks for other settings).
+pub fn ensure_flight_binaries() {
+    static BUILD: Once = Once::new();
     BUILD.call_once(|| {
-        let profile = test_profile();
-        let mut cmd = Command::new(env!("CARGO"));
-        cmd.current_dir(root()).args(["build", "--workspace", "--bins", "--examples"]);
-        match profile.as_str() {
-            "debug" => {}
-            "release" => {
-                cmd.arg("--release");
-            }
-            other => {
-                cmd.args(["--profile", other]);
-            }
+        let mut args = Vec::new();
+        for name in FLIGHT_PROCESSES {
+            args.extend(["--bin", name]);
         }
-        let status = cmd.status().expect("cargo runs");
-        assert!(status.success(), "building the workspace's binaries in profile {profile} failed");
+        let extra = std::env::var(PROCESS_BUILD_ENV).unwrap_or_default();
+        let env: Vec<(&str, &str)> = extra
+            .split_whitespace()
+            .map(|pair| {
+                pair.split_once('=')
+                    .unwrap_or_else(|| panic!("{PROCESS_BUILD_ENV}: '{pair}' is not NAME=VALUE"))
+            })
+            .collect();
+        build_with(&args, &env);
     });
+}
+
+/// `cargo build --workspace --examples` with `targets`, in the test binary's profile.
+fn build(targets: &[&str]) {
+    build_with(targets, &[]);
+}
+
+/// [`build`] with extra environment for cargo.
+fn build_with(targets: &[&str], env: &[(&str, &str)]) {
+    let profile = test_profile();
+    let mut cmd = Command::new(env!("CARGO"));
+    cmd.current_dir(root()).args(["build", "--workspace", "--examples"]).args(targets);
+    cmd.envs(env.iter().copied());
+    match profile.as_str() {
+        "debug" => {}
+        "release" => {
+            cmd.arg("--release");
+        }
+        other => {
+            cmd.args(["--profile", other]);
+        }
+    }
+    let status = cmd.status().expect("cargo runs");
+    assert!(status.success(), "building the workspace's binaries ({targets:?}) in profile {profile} failed");
 }
 
 /// A domain name no other test uses.

@@ -18,8 +18,9 @@
 //! two quiet points with every reader already connected, that no process made a single
 //! heap allocation and that pool allocations grew by exactly the loans.
 //!
-//! The processes are those of the test binary's own build (`common::bin_dir`): `tools/test.sh`
-//! runs this test in the dev build and again in the optimised one.
+//! The processes are those of the test binary's own profile (`common::bin_dir`), built with
+//! the settings of `WTM_PROCESS_BUILD_ENV` when it is set: `tools/test.sh` runs this test on
+//! the dev processes, then on optimised ones that way (the test binary staying a dev one).
 
 use std::path::Path;
 use std::sync::Arc;
@@ -90,7 +91,7 @@ struct Seen {
 
 #[test]
 fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
-    ensure_process_binaries();
+    ensure_flight_binaries();
     let bin_dir = bin_dir();
     eprintln!("processes from {}", bin_dir.display());
     let domain = domain("alloc");
