@@ -3,7 +3,10 @@
 #
 # 1. Every test of the workspace in the dev profile: debug assertions on, optimised enough
 #    (opt-level 1, dependencies 2) that the 800 x 800 plans and the process-set tests run
-#    in seconds.
+#    in seconds. `--tests` is every target with `test = true`: the targets that have no unit
+#    tests say `test = false` in their Cargo.toml, and get no empty test binary (cargo's
+#    `--all-targets` would build one for each). The system tests build the binaries and the
+#    examples (clippy checks them all).
 # 2. The tests whose subject changes with the optimiser, again on an optimised build: every
 #    allocation-counting test (the hot loops must allocate nothing in the flight build too),
 #    and the process set's allocation figures on optimised processes. The workspace's crates
@@ -29,14 +32,14 @@ stop_tree() {
     kill "$1" 2>/dev/null || true
 }
 
-cargo test --workspace --all-targets --no-run
+cargo test --workspace --tests --no-run
 
 fuzz_log=target/fuzz-build.log
 nice -n 19 bash tools/fuzz.sh --build >"$fuzz_log" 2>&1 &
 fuzz_build=$!
 trap '[ -z "$fuzz_build" ] || stop_tree "$fuzz_build"' EXIT
 
-cargo test --workspace --all-targets
+cargo test --workspace --tests
 
 # Step 2's settings for the workspace's crates (the dependencies' are pinned in Cargo.toml).
 optimised=(CARGO_PROFILE_DEV_OPT_LEVEL=3 CARGO_PROFILE_DEV_DEBUG_ASSERTIONS=false

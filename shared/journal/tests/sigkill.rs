@@ -1,13 +1,20 @@
 //! `kill -9` at random moments: a worker process (this test binary re-executed) appends in a
 //! loop and reports each seq on a pipe once `append` has returned; after SIGKILL, recovery
 //! must hold every reported seq, and the belief must equal the replay of the recovered prefix.
+//!
+//! A test binary of its own: spawning a process copies every open file descriptor into the
+//! child until it execs, a journal's lock among them, so a sibling test that closed and
+//! reopened its journal in that moment would find it still locked.
+
+#[path = "common/mod.rs"]
+mod common;
 
 use std::io::{BufRead, BufReader, Write};
 use std::process::{Command, Stdio};
 use std::sync::mpsc;
 use std::time::{Duration, Instant};
 
-use crate::common::{Meas, Rng, TempDir, measurement, prior, replay, same_bits};
+use common::{Meas, Rng, TempDir, measurement, prior, replay, same_bits};
 use wtm_journal::{Journal, JournalOptions, RecordProblem};
 
 const ENV_DIR: &str = "WTM_JOURNAL_SIGKILL_WORKER_DIR";
@@ -57,7 +64,7 @@ fn sigkill_at_random_moments_loses_no_acknowledged_record() {
     let rounds = 16;
     for round in 0..rounds {
         let mut child = Command::new(&exe)
-            .args(["sigkill::sigkill_worker", "--exact", "--nocapture", "--test-threads=1"])
+            .args(["sigkill_worker", "--exact", "--nocapture", "--test-threads=1"])
             .env(ENV_DIR, tmp.journal())
             .stdout(Stdio::piped())
             .stderr(Stdio::inherit())
