@@ -7,8 +7,11 @@
 #                                          between runs
 #   tools/fuzz.sh --build                  installs cargo-fuzz and builds the targets, runs none
 #                                          (tools/test.sh builds them while other tests run)
+#   --jobs N                               targets run side by side, N at a time (default: one
+#                                          per core)
 #
-# Both print one line per target with the inputs executed, and fail if any target crashed:
+# Smoke and long run print one line per target with the inputs executed, and fail if any
+# target crashed:
 # the crashing input is in fuzz/artifacts/<target>/, and the report printed ends with
 # cargo-fuzz's command to reproduce it. Once fixed, the input goes into fuzz/seeds/<target>/,
 # from which every run starts (and which no run writes).
@@ -31,7 +34,7 @@
 # outcome, commit); the line printed ends with the log's total.
 #
 # The journal and raster targets write files under TMPDIR, which points at a scratch
-# directory on /dev/shm (tmpfs) when there is one.
+# directory of the target's own on /dev/shm (tmpfs) when there is one.
 set -euo pipefail
 
 CARGO_FUZZ_VERSION=0.13.2
@@ -44,7 +47,7 @@ since() {
 }
 
 usage() {
-    sed -n '2,9p' "$0" | sed 's/^# \{0,1\}//'
+    sed -n '2,11p' "$0" | sed 's/^# \{0,1\}//'
     exit 2
 }
 
@@ -53,6 +56,7 @@ usage() {
 main() {
     minutes=""
     build_only=""
+    jobs=""
     targets=()
     while [ $# -gt 0 ]; do
         case "$1" in
@@ -63,6 +67,15 @@ main() {
                 ;;
             --minutes=*)
                 minutes="${1#--minutes=}"
+                shift
+                ;;
+            --jobs)
+                [ $# -ge 2 ] || usage
+                jobs="$2"
+                shift 2
+                ;;
+            --jobs=*)
+                jobs="${1#--jobs=}"
                 shift
                 ;;
             --build)
@@ -79,6 +92,10 @@ main() {
     done
     if [ -n "$minutes" ] && ! [[ "$minutes" =~ ^[1-9][0-9]*$ ]]; then
         echo "fuzz: --minutes takes a whole number of minutes, got '$minutes'" >&2
+        exit 2
+    fi
+    if [ -n "$jobs" ] && ! [[ "$jobs" =~ ^[1-9][0-9]*$ ]]; then
+        echo "fuzz: --jobs takes a whole number of targets, got '$jobs'" >&2
         exit 2
     fi
 
@@ -148,9 +165,9 @@ main() {
     else
         scratch="$(mktemp -d)"
     fi
-    trap 'rm -rf "$scratch"' EXIT
+    # The targets running side by side stop with this script.
+    trap 'kill $(jobs -p) 2>/dev/null || true; rm -rf "$scratch"' EXIT
     trap 'exit 130' INT TERM
-    mkdir -p "$scratch/tmp"
 
     start=$EPOCHREALTIME
     "$cargo_fuzz" fuzz build "${build_args[@]}" >"$scratch/build.log" 2>&1 || {
@@ -165,58 +182,91 @@ main() {
     fi
 
     revision="$(git -C "$root" describe --always --dirty=+ 2>/dev/null || echo unknown)"
+    # The targets run side by side, one per core (libFuzzer runs one thread).
+    if [ -z "$jobs" ]; then
+        jobs="$(nproc 2>/dev/null || echo 1)"
+    fi
+    running=0
+    for target in "${targets[@]}"; do
+        if [ "$running" -ge "$jobs" ]; then
+            wait -n || true
+            running=$((running - 1))
+        fi
+        run_target "$target" &
+        running=$((running + 1))
+    done
+    wait || true
+
+    # Each target's line, in the order given, after its crash report if it crashed.
     failed=()
     for target in "${targets[@]}"; do
-        if [ "$mode" = smoke ]; then
-            corpus="$scratch/corpus-$target"
-            budget=(-max_total_time="$SMOKE_SECONDS" -seed=1)
-        else
-            corpus="$fuzz_dir/corpus/$target"
-            budget=(-max_total_time=$((minutes * 60)))
+        if [ -s "$scratch/$target.report" ]; then
+            cat "$scratch/$target.report"
         fi
-        mkdir -p "$corpus" "$fuzz_dir/artifacts/$target"
-        log="$scratch/$target.log"
-        start=$EPOCHREALTIME
-        status=0
-        TMPDIR="$scratch/tmp" "$cargo_fuzz" fuzz run "${build_args[@]}" "$target" "$corpus" "seeds/$target" -- \
-            "${budget[@]}" -timeout=30 -print_final_stats=1 >"$log" 2>&1 || status=$?
-        seconds="$(since "$start")"
-        execs="$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)"
-        execs="${execs:-0}"
-        rate="$(awk -v n="$execs" -v s="$seconds" 'BEGIN { printf "%d", (s > 0 ? n / s : 0) }')"
-        if [ "$status" -eq 0 ]; then
-            # libFuzzer's last status line: "#N DONE cov: C ft: F corp: K/size ...".
-            cov="$(awk '/DONE/ { for (i = 1; i < NF; i++) { if ($i == "cov:") c = $(i + 1); if ($i == "corp:") k = $(i + 1) } }
-                END { split(k, a, "/"); printf "%s edges, %s inputs", c, a[1] }' "$log")"
-            outcome="coverage $cov, no crash"
-            result="no crash"
+        if [ -s "$scratch/$target.line" ]; then
+            echo "fuzz $mode: $(cat "$scratch/$target.line")"
         else
-            outcome="CRASH (exit $status, report above), input in fuzz/artifacts/$target/"
-            result=crash
+            echo "fuzz $mode: $target: did not finish"
+        fi
+        if ! [ -e "$scratch/$target.ok" ]; then
             failed+=("$target")
-            # libFuzzer's report (a panic, sanitizer error, timeout or out-of-memory) up to the
-            # end of cargo-fuzz's summary, which names the input and how to reproduce it.
-            awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on { print } /^Error: Fuzz target exited/ { exit }' \
-                "$log" | head -n 150
         fi
-        line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
-            "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
-        if [ "$mode" = long ]; then
-            runs_log="$fuzz_dir/corpus/$target.runs"
-            # date, executions, seconds, sanitizer, outcome, the commit it ran (+ when the
-            # work tree had changes)
-            printf '%s\t%s\t%.0f\t%s\t%s\t%s\n' "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$execs" "$seconds" \
-                "$sanitizer" "$result" "$revision" >>"$runs_log"
-            total="$(awk -F '\t' '{ s += $2 } END { printf "%d", s }' "$runs_log")"
-            line="$line; $total execs in total on fuzz/corpus/$target"
-        fi
-        echo "fuzz $mode: $line"
     done
 
     if [ ${#failed[@]} -gt 0 ]; then
         echo "fuzz $mode: crashed: ${failed[*]}"
         exit 1
     fi
+}
+
+# Runs target $1 in the mode of `main` and writes its line to $scratch/$1.line, a crash's
+# report to $scratch/$1.report, and $scratch/$1.ok when it did not crash.
+run_target() {
+    local target="$1" corpus budget log start status seconds execs rate cov outcome result line
+    if [ "$mode" = smoke ]; then
+        corpus="$scratch/corpus-$target"
+        budget=(-max_total_time="$SMOKE_SECONDS" -seed=1)
+    else
+        corpus="$fuzz_dir/corpus/$target"
+        budget=(-max_total_time=$((minutes * 60)))
+    fi
+    mkdir -p "$corpus" "$fuzz_dir/artifacts/$target" "$scratch/tmp-$target"
+    log="$scratch/$target.log"
+    start=$EPOCHREALTIME
+    status=0
+    TMPDIR="$scratch/tmp-$target" "$cargo_fuzz" fuzz run "${build_args[@]}" "$target" "$corpus" \
+        "seeds/$target" -- "${budget[@]}" -timeout=30 -print_final_stats=1 >"$log" 2>&1 || status=$?
+    seconds="$(since "$start")"
+    execs="$(sed -n 's/^stat::number_of_executed_units: *//p' "$log" | tail -n 1)"
+    execs="${execs:-0}"
+    rate="$(awk -v n="$execs" -v s="$seconds" 'BEGIN { printf "%d", (s > 0 ? n / s : 0) }')"
+    if [ "$status" -eq 0 ]; then
+        # libFuzzer's last status line: "#N DONE cov: C ft: F corp: K/size ...".
+        cov="$(awk '/DONE/ { for (i = 1; i < NF; i++) { if ($i == "cov:") c = $(i + 1); if ($i == "corp:") k = $(i + 1) } }
+            END { split(k, a, "/"); printf "%s edges, %s inputs", c, a[1] }' "$log")"
+        outcome="coverage $cov, no crash"
+        result="no crash"
+        touch "$scratch/$target.ok"
+    else
+        outcome="CRASH (exit $status, report above), input in fuzz/artifacts/$target/"
+        result=crash
+        # libFuzzer's report (a panic, sanitizer error, timeout or out-of-memory) up to the
+        # end of cargo-fuzz's summary, which names the input and how to reproduce it.
+        awk '/panicked at|==[0-9]+==ERROR|ERROR: libFuzzer/ { on = 1 } on { print } /^Error: Fuzz target exited/ { exit }' \
+            "$log" | head -n 150 >"$scratch/$target.report"
+    fi
+    line="$(printf '%s: %d execs in %.0f s (%d exec/s, sanitizer %s), %s' \
+        "$target" "$execs" "$seconds" "$rate" "$sanitizer" "$outcome")"
+    if [ "$mode" = long ]; then
+        local runs_log="$fuzz_dir/corpus/$target.runs" total
+        # date, executions, seconds, sanitizer, outcome, the commit it ran (+ when the work
+        # tree had changes)
+        printf '%s\t%s\t%.0f\t%s\t%s\t%s\n' "$(date -u +%Y-%m-%dT%H:%M:%SZ)" "$execs" "$seconds" \
+            "$sanitizer" "$result" "$revision" >>"$runs_log"
+        total="$(awk -F '\t' '{ s += $2 } END { printf "%d", s }' "$runs_log")"
+        line="$line; $total execs in total on fuzz/corpus/$target"
+    fi
+    echo "$line" >"$scratch/$target.line"
 }
 
 main "$@"

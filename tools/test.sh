@@ -19,7 +19,8 @@
 #    next dev build puts the dev binaries back in place (cargo keeps both builds).
 # 3. The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
 #    The targets (their own workspace and target directory) build at the lowest priority
-#    while the tests of steps 1 and 2 run, which leave a core idle much of the time.
+#    from the start, in the time steps 1 and 2 leave a core idle (a build's serial stretches,
+#    tests that wait on processes).
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -32,8 +33,7 @@ stop_tree() {
     kill "$1" 2>/dev/null || true
 }
 
-cargo test --workspace --tests --no-run
-
+mkdir -p target
 fuzz_log=target/fuzz-build.log
 nice -n 19 bash tools/fuzz.sh --build >"$fuzz_log" 2>&1 &
 fuzz_build=$!

@@ -32,13 +32,14 @@
 use std::process::ExitCode;
 
 use copter_sched::{OnPath, PathMeta, Schedule};
-use wtm_campaign::ipc::{read_state, write_decision};
-use wtm_campaign::{Campaign, CampaignArgs, CampaignSettings, CampaignState, Policy};
+use wtm_campaign::ipc::write_decision;
+use wtm_campaign::requests::{RequestInputs, answer_decision};
+use wtm_campaign::{Campaign, CampaignArgs, CampaignSettings, CampaignState, Phase, Policy};
 use wtm_ipc::{
     BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath,
     Versioned, cells_as_belief, iteration_state, plan_status, process_id, process_state,
 };
-use wtm_ipc::{ROVER_STATE, RoverState, SORTIE, SortieDecision, rover_phase};
+use wtm_ipc::{SORTIE, SortieDecision};
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::{CopterPlan as Plan, CopterPlanner, CopterProblem, PlanStatus};
 use wtm_planner::iteration::IterationStep;
@@ -229,61 +230,29 @@ fn run_campaign(
 ) -> Result<(), Box<dyn std::error::Error>> {
     let grid = *setup.grid();
     let node = harness.node();
-    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
-    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
-    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
-    let state_service = wtm_ipc::open_service::<RoverState>(node, &ROVER_STATE)?;
-    let state_sub = wtm_ipc::create_subscriber(&state_service, &ROVER_STATE)?;
-    let state_listen =
-        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_STATE.name)?, ROVER_STATE.name)?;
+    let (mut inputs, listeners) = RequestInputs::open(node, Phase::Decide, grid.cells())?;
     let sortie_service = wtm_ipc::open_service::<SortieDecision>(node, &SORTIE)?;
     let sortie_pub = wtm_ipc::create_publisher(&sortie_service, &SORTIE)?;
     let sortie_notify = wtm_ipc::create_notifier(&wtm_ipc::open_event(node, SORTIE.name)?, SORTIE.name)?;
 
     let mut campaign = Campaign::new(&setup, &settings)?;
     let mut state = CampaignState::new(&setup, &settings, policy, 0);
-    let mut request = wtm_ipc::boxed_zeroed::<RoverState>();
-    let mut pending = false;
-    let mut belief: Option<BeliefSample> = None;
     let mut decisions = 0u64;
     harness.startup_complete();
 
-    let exit = harness.run(&[&belief_listen, &state_listen], |cycle, wake| {
+    let exit = harness.run(&listeners.each_ref(), |cycle, wake| {
         if matches!(wake, Wake::Heartbeat) {
-            wtm_ipc::update_connections(&[&belief_sub, &state_sub, &sortie_pub, &sortie_notify]);
+            inputs.update_connections();
+            wtm_ipc::update_connections(&[&sortie_pub, &sortie_notify]);
         }
-        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, grid.cells(), |_| {});
+        let (ignored, ready) = inputs.receive();
         if ignored > 0 {
             wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
-        while let Ok(Some(s)) = state_sub.receive() {
-            let rs: &RoverState = s.payload();
-            if rs.is_current_version() {
-                pending = rs.phase == rover_phase::DECIDE;
-                if pending {
-                    *request = *rs;
-                }
-            }
-        }
-        let Some(b) = &belief else { return Flow::Continue };
-        if !pending || b.user_header().source_measurement_seq != request.belief_version {
-            return Flow::Continue;
-        }
-        pending = false;
+        let Some((b, request)) = ready else { return Flow::Continue };
         cycle.set_state(process_state::BUSY);
-        let decided = read_state(&request, &setup, &mut state).map_err(|e| e.to_string()).and_then(|_| {
-            if state.policy != policy {
-                return Err(format!(
-                    "a request of policy {}, this copter-sched runs {}",
-                    state.policy.name(),
-                    policy.name()
-                ));
-            }
-            campaign.forget_sorties();
-            campaign
-                .decide(&setup, &settings, &state, cells_as_belief(b.payload()))
-                .map_err(|e| e.to_string())
-        });
+        let belief = cells_as_belief(b.payload());
+        let decided = answer_decision(&mut campaign, &setup, &settings, policy, request, &mut state, belief);
         match decided {
             Ok(d) => match wtm_ipc::loan_zeroed(&sortie_pub) {
                 Ok(mut out) => match write_decision(request.request, state.sol, &d, out.payload_mut()) {

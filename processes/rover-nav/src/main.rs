@@ -12,18 +12,18 @@
 //! rover-drive asks for: on a plan request of `wheretomap/rover_state` it plans from the
 //! rover's current cell to the goal, with the cost model continued from the rover's
 //! covariance so far, on the fused belief of the request's measurements
-//! (`wtm_campaign::plan_rover`), and publishes the path as above. A request is answered
+//! (`wtm_campaign::requests`), and publishes the path as above. A request is answered
 //! every time it is received (a restarted rover-drive publishes it again).
 
 use std::process::ExitCode;
 
 use rover_nav::{BeliefMeta, Freshness, PlannedOn, write_path};
-use wtm_campaign::{CampaignArgs, CampaignSettings, CampaignState, Policy, campaign_mask, plan_rover};
+use wtm_campaign::requests::{RequestError, RequestInputs, answer_plan};
+use wtm_campaign::{CampaignArgs, CampaignSettings, CampaignState, Phase, Policy, campaign_mask};
 use wtm_ipc::{
     BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
     process_id, process_state,
 };
-use wtm_ipc::{ROVER_STATE, RoverState, Versioned, rover_phase};
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
 use wtm_planner::rover::RoverPlanner;
@@ -150,13 +150,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
 fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn std::error::Error>> {
     let grid = *setup.grid();
     let node = harness.node();
-    let belief_service = wtm_ipc::open_belief_service(node, &BELIEF)?;
-    let belief_sub = wtm_ipc::belief_subscriber(&belief_service, &BELIEF)?;
-    let belief_listen = wtm_ipc::create_listener(&wtm_ipc::open_event(node, BELIEF.name)?, BELIEF.name)?;
-    let state_service = wtm_ipc::open_service::<RoverState>(node, &ROVER_STATE)?;
-    let state_sub = wtm_ipc::create_subscriber(&state_service, &ROVER_STATE)?;
-    let state_listen =
-        wtm_ipc::create_listener(&wtm_ipc::open_event(node, ROVER_STATE.name)?, ROVER_STATE.name)?;
+    let (mut inputs, listeners) = RequestInputs::open(node, Phase::Plan, grid.cells())?;
     let path_service = wtm_ipc::open_service::<RoverPath>(node, &ROVER_PATH)?;
     let path_pub = wtm_ipc::create_publisher(&path_service, &ROVER_PATH)?;
     let path_notify =
@@ -167,48 +161,35 @@ fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn
     // Any settings do to hold a state: only its track and sol are read here.
     let settings = CampaignSettings::new(&setup, None, None)?;
     let mut state = CampaignState::new(&setup, &settings, Policy::Never, 0);
-    let mut request = wtm_ipc::boxed_zeroed::<RoverState>();
-    let mut pending = false;
-    let mut belief: Option<BeliefSample> = None;
     let mut seq = 0u64;
     harness.startup_complete();
 
-    let exit = harness.run(&[&belief_listen, &state_listen], |cycle, wake| {
+    let exit = harness.run(&listeners.each_ref(), |cycle, wake| {
         if matches!(wake, Wake::Heartbeat) {
-            wtm_ipc::update_connections(&[&belief_sub, &state_sub, &path_pub, &path_notify]);
+            inputs.update_connections();
+            wtm_ipc::update_connections(&[&path_pub, &path_notify]);
         }
-        let ignored = wtm_ipc::hold_newest_belief(&belief_sub, &mut belief, grid.cells(), |_| {});
+        let (ignored, ready) = inputs.receive();
         if ignored > 0 {
             wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
-        while let Ok(Some(s)) = state_sub.receive() {
-            let rs: &RoverState = s.payload();
-            if rs.is_current_version() {
-                pending = rs.phase == rover_phase::PLAN;
-                if pending {
-                    *request = *rs;
-                }
-            }
-        }
-        let Some(b) = &belief else { return Flow::Continue };
-        let h = *b.user_header();
-        if !pending || h.source_measurement_seq != request.belief_version {
-            return Flow::Continue;
-        }
-        pending = false;
+        let Some((b, request)) = ready else { return Flow::Continue };
         cycle.set_state(process_state::BUSY);
-        if let Err(e) = wtm_campaign::ipc::read_state(&request, &setup, &mut state) {
-            wtm_log!(NAME, "ignored plan request {}: {e}", request.request);
-            cycle.set_state(process_state::IDLE);
-            return Flow::Continue;
+        let result =
+            answer_plan(&mut planner, &setup, &mask, request, &mut state, cells_as_belief(b.payload()));
+        match &result {
+            // A request that does not read is not one to answer (rover-drive wrote it: a
+            // fault there, logged here).
+            Err(e @ RequestError::Payload(_)) => {
+                wtm_log!(NAME, "ignored plan request {}: {e}", request.request);
+                cycle.set_state(process_state::IDLE);
+                return Flow::Continue;
+            }
+            Err(e) => wtm_log!(NAME, "no rover path for plan request {}: {e}", request.request),
+            Ok(_) => {}
         }
         seq += 1;
-        let result =
-            plan_rover(&mut planner, &setup, &mask, cells_as_belief(b.payload()), &state.track, state.sol)
-                .map_err(|e| e.to_string());
-        if let Err(e) = &result {
-            wtm_log!(NAME, "no rover path for plan request {}: {e}", request.request);
-        }
+        let h = b.user_header();
         match wtm_ipc::loan_zeroed(&path_pub) {
             Ok(mut out) => {
                 let on = PlannedOn { predicted: h.predicted, belief_seq: h.seq, belief_plan_seq: h.plan_seq };

@@ -16,6 +16,8 @@ pub mod energy;
 pub mod ipc;
 pub mod policy;
 pub mod readings;
+#[cfg(feature = "ipc")]
+pub mod requests;
 
 pub use args::{CampaignArgs, CampaignArgsError};
 pub use campaign::{
