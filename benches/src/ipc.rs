@@ -49,7 +49,7 @@ use wtm_belief::BeliefCell;
 use wtm_ipc::{
     BELIEF, BeliefHeader, BeliefPublisher, BeliefSubscriber, COPTER_PLAN, CopterMeasurement, CopterPlan,
     IpcCell, IpcError, IpcNode, IpcService, MEASUREMENTS, PubSubQos, ROVER_PATH, RoverPath, ServiceSpec,
-    TypedPublisher, TypedSubscriber, Versioned, iteration_state, plan_status,
+    TypedPublisher, TypedSubscriber, Versioned,
 };
 use wtm_mission::{MissionError, MissionSetup, Overrides};
 use wtm_runtime::clock::monotonic_ns;
@@ -548,16 +548,14 @@ fn measure_end_to_end(
             let Some((base, fused)) = start else { return Ok(None) };
             while let Some(s) = ports.path_sub.receive().map_err(|source| IpcError::Receive { source })? {
                 seen_path.set(true);
-                if s.payload().status != plan_status::OK {
+                if !s.payload().is_planned() {
                     return Err(IpcBenchError::NoRoverPath(s.payload().belief_seq));
                 }
             }
             let mut done = false;
             while let Some(s) = ports.plan_sub.receive().map_err(|source| IpcError::Receive { source })? {
                 let p: &CopterPlan = s.payload();
-                done |= p.is_current_version()
-                    && p.belief_seq == base
-                    && p.iteration_state != iteration_state::CONTINUE;
+                done |= p.is_current_version() && p.belief_seq == base && p.is_final();
             }
             Ok(done.then_some((base, fused)))
         },
@@ -626,7 +624,7 @@ fn measure_end_to_end(
                 while let Some(s) = ports.path_sub.receive().map_err(|source| IpcError::Receive { source })? {
                     let p: &RoverPath = s.payload();
                     if p.is_current_version() && p.predicted == 0 && p.belief_seq == fused_seq {
-                        if p.status != plan_status::OK {
+                        if !p.is_planned() {
                             return Err(IpcBenchError::NoRoverPath(fused_seq));
                         }
                         found = Some(t0.elapsed());
@@ -652,9 +650,7 @@ fn measure_end_to_end(
                 while let Some(s) = ports.plan_sub.receive().map_err(|source| IpcError::Receive { source })? {
                     let p: &CopterPlan = s.payload();
                     last_activity = Instant::now();
-                    done |= p.is_current_version()
-                        && p.belief_seq == fused_seq
-                        && p.iteration_state != iteration_state::CONTINUE;
+                    done |= p.is_current_version() && p.belief_seq == fused_seq && p.is_final();
                 }
                 while ports.path_sub.receive().map_err(|source| IpcError::Receive { source })?.is_some() {
                     last_activity = Instant::now();

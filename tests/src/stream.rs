@@ -13,7 +13,9 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::SignalHandlingMode;
 use wtm_ipc::{BELIEF, ROVER_PATH, RoverPath};
-use wtm_supervisor::{StatusReport, Supervisor, SupervisorEvent, SupervisorOptions, read_status_with};
+use wtm_supervisor::{
+    StatusReport, SupervisedState, Supervisor, SupervisorEvent, SupervisorOptions, read_status_with,
+};
 
 use crate::common::{bin_dir, domain, ensure_process_binaries, remove_journal, root, small, wheretomap};
 
@@ -80,14 +82,14 @@ impl Set {
                 let now: Vec<(String, u32)> = status
                     .processes
                     .iter()
-                    .filter(|p| p.state.as_str() == "running")
+                    .filter(|p| p.state == SupervisedState::Running)
                     .filter_map(|p| Some((p.name.clone(), p.pid?)))
                     .collect();
                 if let Ok(mut r) = seen.lock() {
                     *r = now;
                 }
                 if let Ok(mut q) = quiet.lock() {
-                    for p in status.processes.iter().filter(|p| p.state.as_str() == "running") {
+                    for p in status.processes.iter().filter(|p| p.state == SupervisedState::Running) {
                         let ms = p.since_heartbeat_ms.unwrap_or(0);
                         match q.iter_mut().find(|(n, _)| *n == p.name) {
                             Some(e) => e.1 = e.1.max(ms),
@@ -107,7 +109,7 @@ impl Set {
         let set = Self { domain, stop, thread: Some(thread), running, silence };
         set.wait_status("the set to run", Duration::from_secs(120), |s| {
             s.processes.len() == 3
-                && s.processes.iter().all(|p| p.state.as_str() == "running")
+                && s.processes.iter().all(|p| p.state == SupervisedState::Running)
                 && s.belief.is_some()
                 && s.measurements_fused.is_some()
         });
@@ -343,7 +345,7 @@ impl PathWatch {
 /// runs; returns (belief seq, fingerprint, total restarts).
 pub fn settle(set: &Set, last: u64, timeout: Duration) -> (u64, String, u64) {
     let s = set.wait_status(&format!("measurement {last} to be decided"), timeout, |s| {
-        s.processes.iter().all(|p| p.state.as_str() == "running")
+        s.processes.iter().all(|p| p.state == SupervisedState::Running)
             && s.belief.as_ref().is_some_and(|b| !b.predicted && b.source_measurement_seq >= last)
     });
     let b = s.belief.expect("a belief");

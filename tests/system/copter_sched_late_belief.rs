@@ -11,7 +11,7 @@ use std::time::{Duration, Instant};
 
 use iceoryx2::prelude::*;
 use wtm_ipc::{
-    BELIEF, BeliefHeader, COPTER_PLAN, CopterPlan, ROVER_PATH, RoverPath, iteration_state, plan_status,
+    BELIEF, BeliefHeader, COPTER_PLAN, CopterPlan, IterationState, PlanOutcome, ROVER_PATH, RoverPath,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
@@ -91,7 +91,7 @@ fn a_path_that_arrives_before_its_belief_is_planned_on_when_the_belief_comes() {
         p.predicted = 0;
         p.seq = 1;
         p.belief_seq = BELIEF_SEQ;
-        p.status = plan_status::OK;
+        p.status = PlanOutcome::Ok.wire();
         p.mean_m = sol.cost.mean;
         p.var = sol.cost.var;
         p.var_plan = sol.cost.var_plan;
@@ -130,7 +130,7 @@ fn a_path_that_arrives_before_its_belief_is_planned_on_when_the_belief_comes() {
             let plan: &CopterPlan = s.payload();
             assert_eq!(plan.rover_path_seq, 1, "the plan answers the kept path");
             assert_eq!(plan.belief_seq, BELIEF_SEQ, "on the belief that came late");
-            assert_eq!(plan.iteration_state, iteration_state::CONTINUE);
+            assert_eq!(plan.iteration_state, IterationState::Continue.wire());
             assert_eq!(plan.iteration, 1);
             break;
         }

@@ -34,7 +34,7 @@ use wtm_ipc::{
     process_id,
 };
 use wtm_mission::{MissionSetup, Overrides};
-use wtm_supervisor::{StatusReport, Supervisor, SupervisorOptions, read_status_with};
+use wtm_supervisor::{StatusReport, SupervisedState, Supervisor, SupervisorOptions, read_status_with};
 use wtm_system_tests::common::*;
 
 /// Runs the supervisor on its own thread (its iceoryx2 ports stay on that thread) until
@@ -108,7 +108,7 @@ fn process_allocations_after_startup_are_exactly_the_iceoryx2_loans() {
 
     let running = |s: &StatusReport| {
         s.processes.len() == 3
-            && s.processes.iter().all(|p| p.state.as_str() == "running" && p.heartbeat.is_some())
+            && s.processes.iter().all(|p| p.state == SupervisedState::Running && p.heartbeat.is_some())
             && s.belief.is_some()
     };
     wait_status(&domain, "the set to run", Duration::from_secs(60), running);

@@ -7,7 +7,7 @@
 use std::process::{Command, Stdio};
 use std::time::{Duration, Instant};
 
-use wtm_supervisor::{domain_shm_files, read_status_with};
+use wtm_supervisor::{SupervisedState, domain_shm_files, read_status_with};
 use wtm_system_tests::common::*;
 
 fn launch_json(tag: &str, extra: &[&str]) -> serde_json::Value {
@@ -200,7 +200,7 @@ fn inject(domain: &str, args: &[&str]) -> String {
 fn killed_process_is_restarted_and_the_set_carries_on() {
     let set = Served::start("kill");
     let all_running = |s: &wtm_supervisor::StatusReport| {
-        s.processes.len() == 3 && s.processes.iter().all(|p| p.state.as_str() == "running")
+        s.processes.len() == 3 && s.processes.iter().all(|p| p.state == SupervisedState::Running)
     };
     set.wait_status("the set to run", Duration::from_secs(60), |s| all_running(s) && s.belief.is_some());
     for victim in ["rover-nav", "map-fusion", "copter-sched"] {
@@ -267,7 +267,7 @@ fn bare_set_serves_inject_and_status() {
         let set = Served::start_with(tag, program, args);
         set.wait_status(&format!("{tag}: the bare set to run"), Duration::from_secs(60), |s| {
             s.processes.len() == 3
-                && s.processes.iter().all(|p| p.state.as_str() == "running")
+                && s.processes.iter().all(|p| p.state == SupervisedState::Running)
                 && s.belief.is_some()
         });
         let out = inject(set.launcher.domain(), &["--at", "20,20,4"]);

@@ -6,6 +6,7 @@
 //! bounds the stall only generously.
 
 use std::time::{Duration, Instant};
+use wtm_supervisor::SupervisedState;
 
 use wtm_ipc::MAX_UNANSWERED;
 use wtm_system_tests::stream::*;
@@ -58,7 +59,7 @@ fn fusion_resumes_right_after_a_map_fusion_restart() {
                 }
             }
             let back = s.processes.iter().any(|p| p.name == "map-fusion" && p.restarts >= 1)
-                && s.processes.iter().all(|p| p.state.as_str() == "running");
+                && s.processes.iter().all(|p| p.state == SupervisedState::Running);
             if back {
                 break;
             }

@@ -36,8 +36,8 @@ use wtm_campaign::ipc::write_decision;
 use wtm_campaign::requests::{RequestInputs, answer_decision};
 use wtm_campaign::{Campaign, CampaignArgs, CampaignSettings, CampaignState, Phase, Policy};
 use wtm_ipc::{
-    BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, MAX_FLIGHT_POINTS, MAX_IMAGES, ROVER_PATH, RoverPath,
-    Versioned, cells_as_belief, iteration_state, plan_status, process_id, process_state,
+    BELIEF, BeliefSample, COPTER_PLAN, CopterPlan, IterationState, MAX_FLIGHT_POINTS, MAX_IMAGES,
+    PlanOutcome, ProcessState, ROVER_PATH, RoverPath, Versioned, cells_as_belief, process_id,
 };
 use wtm_ipc::{SORTIE, SortieDecision};
 use wtm_mission::MissionSetup;
@@ -66,8 +66,8 @@ fn write_plan(out: &mut CopterPlan, plan: &Plan) {
     out.version = CopterPlan::VERSION;
     out.value = plan.value;
     out.status = match plan.status {
-        PlanStatus::Planned | PlanStatus::NoImagesRequested => plan_status::OK,
-        PlanStatus::NoCandidates | PlanStatus::NoFeasiblePlan => plan_status::INFEASIBLE,
+        PlanStatus::Planned | PlanStatus::NoImagesRequested => PlanOutcome::Ok.wire(),
+        PlanStatus::NoCandidates | PlanStatus::NoFeasiblePlan => PlanOutcome::Infeasible.wire(),
     };
     let obs = plan.observations();
     out.count = obs.len().min(MAX_IMAGES) as u32;
@@ -133,15 +133,15 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         let mut on_path = |path: &RoverPath, cycle: &mut wtm_runtime::Cycle| -> Handled {
-            cycle.set_state(process_state::BUSY);
-            if !path.is_current_version() || path.status != plan_status::OK {
+            cycle.set_state(ProcessState::Busy);
+            if !path.is_current_version() || !path.is_planned() {
                 return Handled::Done;
             }
             let meta = PathMeta {
                 predicted: path.predicted != 0,
                 belief_seq: path.belief_seq,
                 belief_plan_seq: path.belief_plan_seq,
-                usable: path.is_current_version() && path.status == plan_status::OK,
+                usable: path.is_current_version() && path.is_planned(),
             };
             let held = belief.as_ref().map(|b| b.user_header().seq);
             let (plan, state, made) = match schedule.on_path(&meta, held) {
@@ -150,7 +150,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 OnPath::Final { iteration } => {
                     let Some(plan) = schedule.last_plan().copied() else { return Handled::Done };
                     seq += 1;
-                    (plan, iteration_state::CAP_REACHED, iteration)
+                    (plan, IterationState::CapReached.wire(), iteration)
                 }
                 OnPath::Plan(made_for) => {
                     let Some(b) = &belief else { return Handled::WaitForBelief };
@@ -170,9 +170,9 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                             seq += 1;
                             let announce = schedule.record(made_for, *p, seq);
                             let state = match announce.step {
-                                IterationStep::Continue => iteration_state::CONTINUE,
-                                IterationStep::Converged => iteration_state::CONVERGED,
-                                IterationStep::CapReached => iteration_state::CAP_REACHED,
+                                IterationStep::Continue => IterationState::Continue.wire(),
+                                IterationStep::Converged => IterationState::Converged.wire(),
+                                IterationStep::CapReached => IterationState::CapReached.wire(),
                             };
                             (*p, state, announce.iteration)
                         }
@@ -214,7 +214,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 *pending = *path;
             }
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {seq} copter plans");
@@ -250,7 +250,7 @@ fn run_campaign(
             wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         let Some((b, request)) = ready else { return Flow::Continue };
-        cycle.set_state(process_state::BUSY);
+        cycle.set_state(ProcessState::Busy);
         let belief = cells_as_belief(b.payload());
         let decided = answer_decision(&mut campaign, &setup, &settings, policy, request, &mut state, belief);
         match decided {
@@ -271,7 +271,7 @@ fn run_campaign(
                 wtm_log!(NAME, "no decision for request {} (sol {}): {e}", request.request, request.sol)
             }
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {decisions} campaign decision(s)");

@@ -24,8 +24,8 @@ use map_fusion::{Fusion, default_journal_location};
 use wtm_belief::BeliefCell;
 use wtm_ipc::{
     AckStatus, BELIEF, BeliefHeader, BeliefPublisher, COPTER_PLAN, CopterMeasurement, CopterPlan,
-    MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF, TypedPublisher, Versioned,
-    iteration_state, process_id, process_state,
+    MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF, ProcessState, TypedPublisher, Versioned,
+    process_id,
 };
 use wtm_journal::JournalOptions;
 use wtm_mission::MissionSetup;
@@ -102,7 +102,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     let setup = MissionSetup::for_process(args.scenario.as_deref(), args.seed, &rest)?;
     let cells = setup.grid().cells();
     // Until the journal is replayed the counts are not known: say so rather than report 0.
-    harness.announce_state(process_state::REPLAYING)?;
+    harness.announce_state(ProcessState::Replaying)?;
     let (mut f, recovery) = Fusion::open(setup, &journal_top, &journal_dir, JournalOptions::default())?;
     if recovery.records_replayed > 0 || !recovery.is_clean() || !recovery.warnings.is_empty() {
         wtm_log!(NAME, "recovered from {}: {recovery}", journal_dir.display());
@@ -189,7 +189,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 break;
             }
             let Ok(Some(sample)) = measurement_sub.receive() else { break };
-            cycle.set_state(process_state::BUSY);
+            cycle.set_state(ProcessState::Busy);
             let m: &CopterMeasurement = sample.payload();
             let answer = f.handle_deferred(m);
             if answer.status == AckStatus::Rejected {
@@ -240,13 +240,10 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             let plan: &CopterPlan = sample.payload();
             // Only a plan made on the current fused belief that continues the iteration gets
             // an answer; the rest are stale or final.
-            if !plan.is_current_version()
-                || plan.iteration_state != iteration_state::CONTINUE
-                || plan.belief_seq != fused_seq
-            {
+            if !plan.is_current_version() || plan.is_final() || plan.belief_seq != fused_seq {
                 continue;
             }
-            cycle.set_state(process_state::BUSY);
+            cycle.set_state(ProcessState::Busy);
             let mut obs = [Observation { x: 0.0, y: 0.0, z: 0.0, footprint_side_m: 0.0, noise_var: 0.0 };
                 wtm_ipc::MAX_IMAGES];
             let n = plan.planned().len();
@@ -279,7 +276,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 Err(e) => wtm_log!(NAME, "cannot predict from plan {}: {e}", plan.seq),
             }
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
         let waiting = measurement_sub.has_samples().unwrap_or(false);
         if f.snapshot_due() || ((more || handled == MAX_PER_CYCLE) && waiting) {
             Flow::Pending

@@ -25,9 +25,9 @@ use wtm_belief::CellReading;
 use wtm_campaign::ipc::{check_capacity, read_decision, write_rover_state};
 use wtm_campaign::{CampaignArgs, CampaignSettings, Phase, Progress, truth_for};
 use wtm_ipc::{
-    BELIEF, BeliefSample, CopterMeasurement, MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, ROVER_PATH,
-    ROVER_STATE, RoverPath, RoverState, SORTIE, SortieDecision, Versioned, cells_as_belief, plan_status,
-    process_id, process_state,
+    BELIEF, BeliefSample, CopterMeasurement, MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, ProcessState,
+    ROVER_PATH, ROVER_STATE, RoverPath, RoverState, SORTIE, SortieDecision, Versioned, cells_as_belief,
+    process_id,
 };
 use wtm_mission::{MissionSetup, Overrides};
 use wtm_runtime::{CommonArgs, Flow, Harness, Wake, wtm_log};
@@ -178,12 +178,12 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             wtm_log!(NAME, "the campaign stops: {e}");
             failed = Some(e);
             publish(&progress, true);
-            cycle.set_state(process_state::FAULT);
+            cycle.set_state(ProcessState::Fault);
             return Flow::Continue;
         }
         let after = (progress.request, progress.phase, progress.state.belief_version, progress.images_fused);
         if after != before {
-            cycle.set_state(process_state::BUSY);
+            cycle.set_state(ProcessState::Busy);
             // Durable before anyone sees it.
             if let Err(e) = saved.save(&progress) {
                 wtm_log!(NAME, "cannot save the progress ({e}); exiting so that a restart carries on");
@@ -238,7 +238,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
         if after != before { Flow::Pending } else { Flow::Continue }
     })?;
     wtm_log!(
@@ -305,7 +305,7 @@ fn step(
         if version != progress.state.belief_version {
             return Ok(false);
         }
-        if p.status != plan_status::OK {
+        if !p.is_planned() {
             return Err(format!(
                 "rover-nav found no path from cell {} on the belief of {version} measurement(s)",
                 progress.state.track.cell()

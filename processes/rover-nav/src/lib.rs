@@ -2,7 +2,7 @@
 //! made from a plan.
 #![deny(missing_docs)]
 
-use wtm_ipc::{RoverPath, plan_status};
+use wtm_ipc::{PlanOutcome, RoverPath};
 use wtm_planner::rover::RoverSolution;
 
 /// What a belief says of itself (its sample header).
@@ -65,7 +65,7 @@ pub fn write_path(out: &mut RoverPath, seq: u64, on: PlannedOn, plan: Option<&Ro
             out.j_plan = sol.cost.j_plan;
             out.paper_j = sol.cost.paper_j;
             out.surrogate_j = sol.surrogate_cost.map_or(sol.cost.j, |c| c.j);
-            out.status = plan_status::OK;
+            out.status = PlanOutcome::Ok.wire();
             out.len = sol.path.len() as u32;
             out.cells[..sol.path.len()].copy_from_slice(sol.path);
         }
@@ -77,7 +77,7 @@ pub fn write_path(out: &mut RoverPath, seq: u64, on: PlannedOn, plan: Option<&Ro
             out.j_plan = 0.0;
             out.paper_j = 0.0;
             out.surrogate_j = 0.0;
-            out.status = plan_status::INFEASIBLE;
+            out.status = PlanOutcome::Infeasible.wire();
             out.len = 0;
         }
     }
@@ -123,11 +123,11 @@ mod tests {
             (out.version, out.seq, out.predicted, out.belief_seq, out.belief_plan_seq),
             (RoverPath::VERSION, 9, 1, 42, 7)
         );
-        assert_eq!((out.status, out.len), (plan_status::OK, 3));
+        assert_eq!((out.status, out.len), (PlanOutcome::Ok.wire(), 3));
         assert_eq!(out.path(), &cells);
         assert_eq!((out.j, out.surrogate_j, out.paper_j), (1.8, 1.8, 2.5));
         write_path(&mut out, 10, on, None);
-        assert_eq!((out.status, out.len, out.j), (plan_status::INFEASIBLE, 0, 0.0));
+        assert_eq!((out.status, out.len, out.j), (PlanOutcome::Infeasible.wire(), 0, 0.0));
         assert!(out.path().is_empty());
     }
 }

@@ -21,8 +21,8 @@ use rover_nav::{BeliefMeta, Freshness, PlannedOn, write_path};
 use wtm_campaign::requests::{RequestError, RequestInputs, answer_plan};
 use wtm_campaign::{CampaignArgs, CampaignSettings, CampaignState, Phase, Policy, campaign_mask};
 use wtm_ipc::{
-    BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ROVER_PATH, RoverPath, cells_as_belief,
-    process_id, process_state,
+    BELIEF, BeliefSample, MAX_PATH_CELLS, PREDICTED_BELIEF, ProcessState, ROVER_PATH, RoverPath,
+    cells_as_belief, process_id,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::iteration::landing_keep_out;
@@ -83,7 +83,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
     harness.startup_complete();
 
     let mut plan_on = |sample: &BeliefSample, cycle: &mut wtm_runtime::Cycle| {
-        cycle.set_state(process_state::BUSY);
+        cycle.set_state(ProcessState::Busy);
         let h = *sample.user_header();
         let cells = cells_as_belief(sample.payload());
         seq += 1;
@@ -109,7 +109,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
             }
             Err(e) => wtm_log!(NAME, "cannot loan a rover path sample: {e}"),
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
     };
 
     // Every wake-up, the heartbeat's too, looks at both inputs: a sample can arrive without a
@@ -174,7 +174,7 @@ fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn
             wtm_log!(NAME, "ignored {ignored} belief(s) with a wrong version or size");
         }
         let Some((b, request)) = ready else { return Flow::Continue };
-        cycle.set_state(process_state::BUSY);
+        cycle.set_state(ProcessState::Busy);
         let result =
             answer_plan(&mut planner, &setup, &mask, request, &mut state, cells_as_belief(b.payload()));
         match &result {
@@ -182,7 +182,7 @@ fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn
             // fault there, logged here).
             Err(e @ RequestError::Payload(_)) => {
                 wtm_log!(NAME, "ignored plan request {}: {e}", request.request);
-                cycle.set_state(process_state::IDLE);
+                cycle.set_state(ProcessState::Idle);
                 return Flow::Continue;
             }
             Err(e) => wtm_log!(NAME, "no rover path for plan request {}: {e}", request.request),
@@ -201,7 +201,7 @@ fn run_campaign(mut harness: Harness, setup: MissionSetup) -> Result<(), Box<dyn
             }
             Err(e) => wtm_log!(NAME, "cannot loan a rover path sample: {e}"),
         }
-        cycle.set_state(process_state::IDLE);
+        cycle.set_state(ProcessState::Idle);
         Flow::Continue
     })?;
     wtm_log!(NAME, "{exit:?} after {seq} campaign rover path(s)");

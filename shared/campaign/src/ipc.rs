@@ -6,8 +6,9 @@
 //! (no allocation within their capacity).
 
 use wtm_ipc::{
-    MAX_CAMPAIGN_SOLS, MAX_FLIGHT_POINTS, MAX_IMAGES, MAX_PATH_CELLS, Observation as IpcObservation,
-    RoverState, SolSummary, SortieDecision, Versioned, campaign_policy, rover_phase,
+    CampaignPolicy, MAX_CAMPAIGN_SOLS, MAX_FLIGHT_POINTS, MAX_IMAGES, MAX_PATH_CELLS,
+    Observation as IpcObservation, RoverPhase, RoverState, SolSummary, SortieDecision, UnknownValue,
+    Versioned,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::copter::Observation;
@@ -50,50 +51,57 @@ pub enum PayloadError {
     },
 }
 
-/// [`RoverState::phase`] of a phase.
-pub fn phase_code(phase: Phase) -> u32 {
-    match phase {
-        Phase::Plan => rover_phase::PLAN,
-        Phase::Decide => rover_phase::DECIDE,
-        Phase::Fly => rover_phase::FLY,
-        Phase::Drive => rover_phase::DRIVE,
-        Phase::Odometry => rover_phase::ODOMETRY,
-        Phase::Done => rover_phase::DONE,
+impl From<Phase> for RoverPhase {
+    fn from(phase: Phase) -> Self {
+        match phase {
+            Phase::Plan => RoverPhase::Plan,
+            Phase::Decide => RoverPhase::Decide,
+            Phase::Fly => RoverPhase::Fly,
+            Phase::Drive => RoverPhase::Drive,
+            Phase::Odometry => RoverPhase::Odometry,
+            Phase::Done => RoverPhase::Done,
+        }
     }
 }
 
-/// The phase of a [`RoverState::phase`].
-pub fn phase_of(code: u32) -> Option<Phase> {
-    Some(match code {
-        rover_phase::PLAN => Phase::Plan,
-        rover_phase::DECIDE => Phase::Decide,
-        rover_phase::FLY => Phase::Fly,
-        rover_phase::DRIVE => Phase::Drive,
-        rover_phase::ODOMETRY => Phase::Odometry,
-        rover_phase::DONE => Phase::Done,
-        _ => return None,
-    })
-}
-
-/// [`RoverState::policy`] of a policy.
-pub fn policy_code(policy: Policy) -> u32 {
-    match policy {
-        Policy::Never => campaign_policy::NEVER,
-        Policy::OneShot => campaign_policy::ONE_SHOT,
-        Policy::Greedy => campaign_policy::GREEDY,
-        Policy::WhenToMap => campaign_policy::WHEN_TO_MAP,
+impl From<RoverPhase> for Phase {
+    fn from(phase: RoverPhase) -> Self {
+        match phase {
+            RoverPhase::Plan => Phase::Plan,
+            RoverPhase::Decide => Phase::Decide,
+            RoverPhase::Fly => Phase::Fly,
+            RoverPhase::Drive => Phase::Drive,
+            RoverPhase::Odometry => Phase::Odometry,
+            RoverPhase::Done => Phase::Done,
+        }
     }
 }
 
-/// The policy of a [`RoverState::policy`].
-pub fn policy_of(code: u32) -> Option<Policy> {
-    Some(match code {
-        campaign_policy::NEVER => Policy::Never,
-        campaign_policy::ONE_SHOT => Policy::OneShot,
-        campaign_policy::GREEDY => Policy::Greedy,
-        campaign_policy::WHEN_TO_MAP => Policy::WhenToMap,
-        _ => return None,
-    })
+impl From<Policy> for CampaignPolicy {
+    fn from(policy: Policy) -> Self {
+        match policy {
+            Policy::Never => CampaignPolicy::Never,
+            Policy::OneShot => CampaignPolicy::OneShot,
+            Policy::Greedy => CampaignPolicy::Greedy,
+            Policy::WhenToMap => CampaignPolicy::WhenToMap,
+        }
+    }
+}
+
+impl From<CampaignPolicy> for Policy {
+    fn from(policy: CampaignPolicy) -> Self {
+        match policy {
+            CampaignPolicy::Never => Policy::Never,
+            CampaignPolicy::OneShot => Policy::OneShot,
+            CampaignPolicy::Greedy => Policy::Greedy,
+            CampaignPolicy::WhenToMap => Policy::WhenToMap,
+        }
+    }
+}
+
+/// A wire value no enum variant has, as the payload error naming its field.
+fn invalid(what: &'static str) -> impl FnOnce(UnknownValue) -> PayloadError {
+    move |e| PayloadError::Invalid { what, value: e.value as u64 }
 }
 
 fn check(what: &'static str, got: usize, max: usize) -> Result<(), PayloadError> {
@@ -179,10 +187,10 @@ pub fn write_rover_state(p: &Progress, failed: bool, out: &mut RoverState) -> Re
     check("plan cells", s.plan.len(), MAX_PATH_CELLS)?;
     check("sols", s.records.len(), MAX_CAMPAIGN_SOLS)?;
     out.version = RoverState::VERSION;
-    out.phase = phase_code(p.phase);
+    out.phase = RoverPhase::from(p.phase).wire();
     out.request = p.request;
     out.sol = s.sol;
-    out.policy = policy_code(s.policy);
+    out.policy = CampaignPolicy::from(s.policy).wire();
     out.draw = s.draw;
     out.belief_version = s.belief_version;
     out.plan_version = s.plan_version;
@@ -252,9 +260,8 @@ pub fn read_state(
             expected: RoverState::VERSION,
         });
     }
-    let phase = phase_of(rs.phase).ok_or(PayloadError::Invalid { what: "phase", value: rs.phase as u64 })?;
-    let policy =
-        policy_of(rs.policy).ok_or(PayloadError::Invalid { what: "policy", value: rs.policy as u64 })?;
+    let phase = Phase::from(rs.rover_phase().map_err(invalid("phase"))?);
+    let policy = Policy::from(rs.campaign_policy().map_err(invalid("policy"))?);
     check("driven cells", rs.driven_len as usize, MAX_PATH_CELLS)?;
     check("plan cells", rs.plan_len as usize, MAX_PATH_CELLS)?;
     check("sols", rs.sols_len as usize, MAX_CAMPAIGN_SOLS)?;

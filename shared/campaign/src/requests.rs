@@ -18,15 +18,15 @@
 use wtm_belief::BeliefCell;
 use wtm_ipc::iceoryx2::port::listener::Listener;
 use wtm_ipc::{
-    BELIEF, BeliefSample, BeliefSubscriber, IpcError, IpcNode, IpcService, ROVER_STATE, RoverState,
-    TypedSubscriber, Versioned,
+    BELIEF, BeliefSample, BeliefSubscriber, IpcError, IpcNode, IpcService, ROVER_STATE, RoverPhase,
+    RoverState, TypedSubscriber, Versioned,
 };
 use wtm_mission::MissionSetup;
 use wtm_planner::rover::{RoverPlanner, RoverSolution};
 
 use crate::campaign::{Campaign, CampaignError, CampaignSettings, CampaignState, Decision, plan_rover};
 use crate::driver::Phase;
-use crate::ipc::{PayloadError, phase_code, read_state};
+use crate::ipc::{PayloadError, read_state};
 use crate::policy::Policy;
 
 /// Why a request was not answered.
@@ -51,7 +51,7 @@ pub enum RequestError {
 /// The request of one phase waiting to be answered (module docs).
 #[derive(Debug, Clone)]
 pub struct PendingRequest {
-    phase: u32,
+    phase: RoverPhase,
     // Boxed: a `RoverState` carries the whole track (tens of kilobytes).
     request: Box<RoverState>,
     pending: bool,
@@ -60,7 +60,7 @@ pub struct PendingRequest {
 impl PendingRequest {
     /// Waits for requests of `phase`.
     pub fn new(phase: Phase) -> Self {
-        Self { phase: phase_code(phase), request: wtm_ipc::boxed_zeroed(), pending: false }
+        Self { phase: phase.into(), request: wtm_ipc::boxed_zeroed(), pending: false }
     }
 
     /// Takes a state rover-drive published: one of the current version in this phase
@@ -70,7 +70,7 @@ impl PendingRequest {
         if !state.is_current_version() {
             return;
         }
-        self.pending = state.phase == self.phase;
+        self.pending = state.rover_phase() == Ok(self.phase);
         if self.pending {
             *self.request = *state;
         }
@@ -180,12 +180,11 @@ impl RequestInputs {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wtm_ipc::rover_phase;
 
-    fn state(phase: u32, belief_version: u64, request: u64) -> Box<RoverState> {
+    fn state(phase: RoverPhase, belief_version: u64, request: u64) -> Box<RoverState> {
         let mut s: Box<RoverState> = wtm_ipc::boxed_zeroed();
         s.version = RoverState::VERSION;
-        s.phase = phase;
+        s.phase = phase.wire();
         s.belief_version = belief_version;
         s.request = request;
         s
@@ -195,22 +194,22 @@ mod tests {
     fn a_request_waits_for_its_belief_and_is_answered_once() {
         let mut p = PendingRequest::new(Phase::Plan);
         assert!(p.take_if_on(0).is_none(), "nothing offered yet");
-        p.offer(&state(rover_phase::PLAN, 3, 7));
+        p.offer(&state(RoverPhase::Plan, 3, 7));
         assert!(p.is_pending());
         assert!(p.take_if_on(2).is_none(), "the belief of other measurements");
         assert!(p.is_pending(), "still waiting for its own");
         assert_eq!(p.take_if_on(3).map(|r| r.request), Some(7));
         assert!(p.take_if_on(3).is_none(), "answered once");
         // rover-drive, restarted, publishes it again: answered again.
-        p.offer(&state(rover_phase::PLAN, 3, 7));
+        p.offer(&state(RoverPhase::Plan, 3, 7));
         assert_eq!(p.take_if_on(3).map(|r| r.request), Some(7));
     }
 
     #[test]
     fn a_newer_request_replaces_a_waiting_one() {
         let mut p = PendingRequest::new(Phase::Decide);
-        p.offer(&state(rover_phase::DECIDE, 3, 7));
-        p.offer(&state(rover_phase::DECIDE, 4, 8));
+        p.offer(&state(RoverPhase::Decide, 3, 7));
+        p.offer(&state(RoverPhase::Decide, 4, 8));
         assert!(p.take_if_on(3).is_none());
         assert_eq!(p.take_if_on(4).map(|r| r.request), Some(8));
     }
@@ -218,13 +217,13 @@ mod tests {
     #[test]
     fn another_phase_withdraws_and_another_version_is_ignored() {
         let mut p = PendingRequest::new(Phase::Decide);
-        p.offer(&state(rover_phase::DECIDE, 3, 7));
-        p.offer(&state(rover_phase::FLY, 3, 7));
+        p.offer(&state(RoverPhase::Decide, 3, 7));
+        p.offer(&state(RoverPhase::Fly, 3, 7));
         assert!(!p.is_pending(), "the rover moved on");
         assert!(p.take_if_on(3).is_none());
 
-        p.offer(&state(rover_phase::DECIDE, 3, 9));
-        let mut old = state(rover_phase::FLY, 3, 10);
+        p.offer(&state(RoverPhase::Decide, 3, 9));
+        let mut old = state(RoverPhase::Fly, 3, 10);
         old.version = RoverState::VERSION + 1;
         p.offer(&old);
         assert_eq!(p.take_if_on(3).map(|r| r.request), Some(9), "a state of another layout is not read");
@@ -233,7 +232,7 @@ mod tests {
     #[test]
     fn a_plan_process_ignores_decision_requests() {
         let mut p = PendingRequest::new(Phase::Plan);
-        p.offer(&state(rover_phase::DECIDE, 3, 7));
+        p.offer(&state(RoverPhase::Decide, 3, 7));
         assert!(!p.is_pending());
     }
 }

@@ -11,7 +11,9 @@ use core::mem::{align_of, size_of};
 
 use iceoryx2::prelude::ZeroCopySend;
 
-use crate::payload::{MAX_FLIGHT_POINTS, MAX_IMAGES, MAX_PATH_CELLS, Observation, Versioned, ZeroInit};
+use crate::payload::{
+    MAX_FLIGHT_POINTS, MAX_IMAGES, MAX_PATH_CELLS, Observation, UnknownValue, Versioned, ZeroInit, wire_enum,
+};
 use crate::services::{PubSubQos, ServiceSpec};
 
 /// `CopterMeasurement::camera_id` of the rover's own odometry readings of the cells it
@@ -22,33 +24,37 @@ pub const ROVER_ODOMETRY_CAMERA: u32 = u32::MAX;
 /// Capacity of [`RoverState::sols`]: the most sols a campaign on the process set runs.
 pub const MAX_CAMPAIGN_SOLS: usize = 32;
 
-/// Values of [`RoverState::phase`]: what rover-drive waits for.
-pub mod rover_phase {
-    /// A rover plan from the rover's cell on the belief of `belief_version` measurements
-    /// (rover-nav answers with a `RoverPath`).
-    pub const PLAN: u32 = 1;
-    /// The policy's decision for the sol (copter-sched answers with a `SortieDecision`).
-    pub const DECIDE: u32 = 2;
-    /// The sortie's images being fused (map-fusion answers each).
-    pub const FLY: u32 = 3;
-    /// The belief of `belief_version` measurements, to drive on.
-    pub const DRIVE: u32 = 4;
-    /// The rover's own readings of the cells it drove being fused (map-fusion answers).
-    pub const ODOMETRY: u32 = 5;
-    /// The campaign is over; `sols` holds every sol.
-    pub const DONE: u32 = 6;
+wire_enum! {
+    /// What rover-drive waits for ([`RoverState::phase`]).
+    RoverPhase, "rover phase" {
+        /// A rover plan from the rover's cell on the belief of `belief_version` measurements
+        /// (rover-nav answers with a `RoverPath`).
+        Plan = 1, "PLAN", "plan";
+        /// The policy's decision for the sol (copter-sched answers with a `SortieDecision`).
+        Decide = 2, "DECIDE", "decide";
+        /// The sortie's images being fused (map-fusion answers each).
+        Fly = 3, "FLY", "fly";
+        /// The belief of `belief_version` measurements, to drive on.
+        Drive = 4, "DRIVE", "drive";
+        /// The rover's own readings of the cells it drove being fused (map-fusion answers).
+        Odometry = 5, "ODOMETRY", "odometry";
+        /// The campaign is over; `sols` holds every sol.
+        Done = 6, "DONE", "done";
+    }
 }
 
-/// Values of [`RoverState::policy`].
-pub mod campaign_policy {
-    /// The copter never flies.
-    pub const NEVER: u32 = 0;
-    /// One sortie on sol 1.
-    pub const ONE_SHOT: u32 = 1;
-    /// Whenever charged.
-    pub const GREEDY: u32 = 2;
-    /// The sorties planned over the remaining sols and the battery.
-    pub const WHEN_TO_MAP: u32 = 3;
+wire_enum! {
+    /// The campaign's when-to-map policy ([`RoverState::policy`]).
+    CampaignPolicy, "campaign policy" {
+        /// The copter never flies.
+        Never = 0, "NEVER", "never";
+        /// One sortie on sol 1.
+        OneShot = 1, "ONE_SHOT", "one-shot";
+        /// Whenever charged.
+        Greedy = 2, "GREEDY", "greedy";
+        /// The sorties planned over the remaining sols and the battery.
+        WhenToMap = 3, "WHEN_TO_MAP", "when-to-map";
+    }
 }
 
 /// One finished sol, as [`RoverState::sols`] carries it (the fields of
@@ -122,10 +128,10 @@ impl SolSummary {
 /// The campaign's state as rover-drive holds it, and its current request (service
 /// `wheretomap/rover_state`).
 ///
-/// With `phase` [`rover_phase::PLAN`], rover-nav plans from the rover's cell on a fused
+/// With `phase` [`RoverPhase::Plan`], rover-nav plans from the rover's cell on a fused
 /// belief whose `source_measurement_seq` is `belief_version`, with the cost model continued
 /// from `p` (docs/campaign.md), and publishes the path as a `RoverPath`; with
-/// [`rover_phase::DECIDE`], copter-sched decides on such a belief and answers with a
+/// [`RoverPhase::Decide`], copter-sched decides on such a belief and answers with a
 /// [`SortieDecision`] naming `request`.
 #[repr(C)]
 #[derive(Debug, Clone, Copy, ZeroCopySend)]
@@ -133,14 +139,14 @@ impl SolSummary {
 pub struct RoverState {
     /// Must equal [`RoverState::VERSION`].
     pub version: u32,
-    /// One of [`rover_phase`].
+    /// A [`RoverPhase`] (read with [`RoverState::rover_phase`]).
     pub phase: u32,
     /// The current request's number; it grows by one with each plan or decision asked for,
     /// over the whole campaign and across restarts.
     pub request: u64,
     /// The current sol, from 1.
     pub sol: u32,
-    /// One of [`campaign_policy`].
+    /// A [`CampaignPolicy`] (read with [`RoverState::campaign_policy`]).
     pub policy: u32,
     /// The truth draw (0: the scenario's own hidden truth).
     pub draw: u64,
@@ -191,6 +197,16 @@ unsafe impl ZeroInit for RoverState {}
 impl RoverState {
     /// The layout version this build writes and accepts.
     pub const VERSION: u32 = 1;
+
+    /// What rover-drive waits for (`phase`).
+    pub fn rover_phase(&self) -> Result<RoverPhase, UnknownValue> {
+        RoverPhase::try_from(self.phase)
+    }
+
+    /// The campaign's policy (`policy`).
+    pub fn campaign_policy(&self) -> Result<CampaignPolicy, UnknownValue> {
+        CampaignPolicy::try_from(self.policy)
+    }
 
     /// The valid driven cells.
     pub fn driven_cells(&self) -> &[u32] {

@@ -328,6 +328,7 @@ macro_rules! wire_enum {
         }
     };
 }
+pub(crate) use wire_enum;
 
 wire_enum! {
     /// What map-fusion did with a measurement ([`MeasurementAck::status`]).
@@ -442,16 +443,18 @@ impl MeasurementAck {
 // plans
 // ---------------------------------------------------------------------------------------------
 
-/// Values of [`RoverPath::status`] and [`CopterPlan::status`].
-pub mod plan_status {
-    /// A valid plan.
-    pub const OK: u32 = 0;
-    /// No feasible path / plan exists.
-    pub const INFEASIBLE: u32 = 1;
-    /// The result exceeded the fixed capacity and was truncated.
-    pub const TRUNCATED: u32 = 2;
-    /// The planner failed (bad input).
-    pub const ERROR: u32 = 3;
+wire_enum! {
+    /// What came of a plan ([`RoverPath::status`], [`CopterPlan::status`]).
+    PlanOutcome, "plan status" {
+        /// A valid plan.
+        Ok = 0, "OK", "planned";
+        /// No feasible path / plan exists.
+        Infeasible = 1, "INFEASIBLE", "no feasible plan";
+        /// The result exceeded the fixed capacity and was truncated.
+        Truncated = 2, "TRUNCATED", "truncated to the capacity";
+        /// The planner failed (bad input).
+        Error = 3, "ERROR", "planner error";
+    }
 }
 
 /// The rover path planned on one belief (service `wheretomap/rover_path`). About 32 KiB.
@@ -488,7 +491,7 @@ pub struct RoverPath {
     /// J of the paper's surrogate path on the same belief (equal to `j` when the surrogate
     /// objective planned this path).
     pub surrogate_j: f64,
-    /// One of [`plan_status`].
+    /// A [`PlanOutcome`] (read with `outcome()`).
     pub status: u32,
     /// Number of valid entries in `cells`.
     pub len: u32,
@@ -503,6 +506,14 @@ impl RoverPath {
     /// The valid path cells (`cells[..len]`, clamped to the capacity).
     pub fn path(&self) -> &[u32] {
         &self.cells[..(self.len as usize).min(MAX_PATH_CELLS)]
+    }
+    /// What came of the plan (`status`).
+    pub fn outcome(&self) -> Result<PlanOutcome, UnknownValue> {
+        PlanOutcome::try_from(self.status)
+    }
+    /// Whether it holds a valid path (`status` is [`PlanOutcome::Ok`]).
+    pub fn is_planned(&self) -> bool {
+        self.outcome() == Ok(PlanOutcome::Ok)
     }
 }
 
@@ -547,27 +558,30 @@ pub struct CopterPlan {
     pub observations: [Observation; MAX_IMAGES],
     /// Number of valid `flight_path` points.
     pub flight_len: u32,
-    /// One of [`plan_status`].
+    /// A [`PlanOutcome`] (read with `outcome()`).
     pub status: u32,
     /// Length of the flight path in metres.
     pub flight_length_m: f64,
     /// Flight path waypoints `[x, y, z]` in metres; only `flight_path[..flight_len]`.
     pub flight_path: [[f64; 3]; MAX_FLIGHT_POINTS],
-    /// One of [`iteration_state`]: whether the rover-copter iteration goes on after this plan.
+    /// An [`IterationState`] (read with [`CopterPlan::step`]): whether the rover-copter
+    /// iteration goes on after this plan.
     pub iteration_state: u32,
     /// Plans made in this iteration, this one included.
     pub iteration: u32,
 }
 versioned!(CopterPlan, 2);
 
-/// Values of [`CopterPlan::iteration_state`].
-pub mod iteration_state {
-    /// The plan changed: map-fusion answers it with a predicted belief, rover-nav replans.
-    pub const CONTINUE: u32 = 0;
-    /// The plan equals the previous one: the iteration has converged; nothing answers it.
-    pub const CONVERGED: u32 = 1;
-    /// The iteration cap was reached: this (re-announced) plan is final.
-    pub const CAP_REACHED: u32 = 2;
+wire_enum! {
+    /// Where the rover-copter iteration stands with a plan ([`CopterPlan::iteration_state`]).
+    IterationState, "iteration state" {
+        /// The plan changed: map-fusion answers it with a predicted belief, rover-nav replans.
+        Continue = 0, "CONTINUE", "continue";
+        /// The plan equals the previous one: the iteration has converged; nothing answers it.
+        Converged = 1, "CONVERGED", "converged";
+        /// The iteration cap was reached: this (re-announced) plan is final.
+        CapReached = 2, "CAP_REACHED", "iteration cap reached";
+    }
 }
 // SAFETY: integers and floats only.
 unsafe impl ZeroInit for CopterPlan {}
@@ -580,6 +594,24 @@ impl CopterPlan {
     /// The valid flight path points.
     pub fn flight(&self) -> &[[f64; 3]] {
         &self.flight_path[..(self.flight_len as usize).min(MAX_FLIGHT_POINTS)]
+    }
+    /// What came of the plan (`status`).
+    pub fn outcome(&self) -> Result<PlanOutcome, UnknownValue> {
+        PlanOutcome::try_from(self.status)
+    }
+    /// Whether it holds a valid plan (`status` is [`PlanOutcome::Ok`]).
+    pub fn is_planned(&self) -> bool {
+        self.outcome() == Ok(PlanOutcome::Ok)
+    }
+    /// Where the iteration stands with this plan (`iteration_state`).
+    pub fn step(&self) -> Result<IterationState, UnknownValue> {
+        IterationState::try_from(self.iteration_state)
+    }
+    /// Whether the iteration ends with this plan (converged or capped): no predicted belief
+    /// answers it. An unknown value counts as final too, so that nothing answers a plan it
+    /// cannot read.
+    pub fn is_final(&self) -> bool {
+        self.step() != Ok(IterationState::Continue)
     }
 }
 
@@ -601,21 +633,30 @@ pub mod process_id {
     pub const ROVER_DRIVE: u32 = 4;
 }
 
-/// Values of [`Heartbeat::state`].
-pub mod process_state {
-    /// Initialising (building buffers, opening services).
-    pub const STARTING: u32 = 0;
-    /// Waiting for input.
-    pub const IDLE: u32 = 1;
-    /// Working on a cycle.
-    pub const BUSY: u32 = 2;
-    /// Shutting down.
-    pub const STOPPING: u32 = 3;
-    /// An unrecoverable error; about to exit.
-    pub const FAULT: u32 = 4;
-    /// Rebuilding its state (map-fusion: replaying the journal); the figures are not
-    /// meaningful yet.
-    pub const REPLAYING: u32 = 5;
+wire_enum! {
+    /// What a process is doing ([`Heartbeat::state`]).
+    ProcessState, "process state" {
+        /// Initialising (building buffers, opening services).
+        Starting = 0, "STARTING", "starting";
+        /// Waiting for input.
+        Idle = 1, "IDLE", "idle";
+        /// Working on a cycle.
+        Busy = 2, "BUSY", "busy";
+        /// Shutting down.
+        Stopping = 3, "STOPPING", "stopping";
+        /// An unrecoverable error; about to exit.
+        Fault = 4, "FAULT", "fault";
+        /// Rebuilding its state (map-fusion: replaying the journal); the figures are not
+        /// meaningful yet.
+        Replaying = 5, "REPLAYING", "replaying";
+    }
+}
+
+/// A process starts out starting.
+impl Default for ProcessState {
+    fn default() -> Self {
+        Self::Starting
+    }
 }
 
 /// Liveness and load figures of one process (service `wheretomap/heartbeat`).
@@ -629,7 +670,7 @@ pub struct Heartbeat {
     pub process_id: u32,
     /// OS process id.
     pub pid: u32,
-    /// One of [`process_state`].
+    /// A [`ProcessState`] (read with [`Heartbeat::process_state`]).
     pub state: u32,
     /// Completed work cycles since start.
     pub cycle_count: u64,
@@ -670,6 +711,13 @@ versioned!(Heartbeat, 4);
 // SAFETY: integers only.
 unsafe impl ZeroInit for Heartbeat {}
 
+impl Heartbeat {
+    /// What the process is doing (`state`).
+    pub fn process_state(&self) -> Result<ProcessState, UnknownValue> {
+        ProcessState::try_from(self.state)
+    }
+}
+
 // ---------------------------------------------------------------------------------------------
 // supervisor status
 // ---------------------------------------------------------------------------------------------
@@ -679,20 +727,22 @@ pub const MAX_SUPERVISED: usize = 8;
 /// Capacity of [`SupervisedProcess::name`] (bytes, UTF-8, not NUL-terminated).
 pub const MAX_PROCESS_NAME: usize = 32;
 
-/// Values of [`SupervisedProcess::state`].
-pub mod supervised_state {
-    /// Not running and not to be restarted (stopped by the supervisor).
-    pub const STOPPED: u32 = 0;
-    /// Spawned, no heartbeat yet.
-    pub const STARTING: u32 = 1;
-    /// Heartbeating within its deadline.
-    pub const RUNNING: u32 = 2;
-    /// Died (crash, hang, exit); waiting for its restart backoff.
-    pub const BACKOFF: u32 = 3;
-    /// Restart limit reached; given up.
-    pub const FAILED: u32 = 4;
-    /// Being stopped (SIGTERM sent).
-    pub const STOPPING: u32 = 5;
+wire_enum! {
+    /// A supervised process as the supervisor sees it ([`SupervisedProcess::state`]).
+    SupervisedState, "supervised state" {
+        /// Not running and not to be restarted (stopped by the supervisor).
+        Stopped = 0, "STOPPED", "stopped";
+        /// Spawned, no heartbeat yet.
+        Starting = 1, "STARTING", "starting";
+        /// Heartbeating within its deadline.
+        Running = 2, "RUNNING", "running";
+        /// Died (crash, hang, exit); waiting for its restart backoff.
+        Backoff = 3, "BACKOFF", "backoff";
+        /// Restart limit reached; given up.
+        Failed = 4, "FAILED", "failed";
+        /// Being stopped (SIGTERM sent).
+        Stopping = 5, "STOPPING", "stopping";
+    }
 }
 
 /// One supervised process in [`SupervisorStatus`].
@@ -702,7 +752,7 @@ pub mod supervised_state {
 pub struct SupervisedProcess {
     /// Index in the configured process list.
     pub index: u32,
-    /// One of [`supervised_state`].
+    /// A [`SupervisedState`] (read with [`SupervisedProcess::supervised_state`]).
     pub state: u32,
     /// OS pid of the current instance (0 when none).
     pub pid: u32,
@@ -728,6 +778,13 @@ pub struct SupervisedProcess {
 
 // SAFETY: integers, a byte array and a ZeroInit struct only.
 unsafe impl ZeroInit for SupervisedProcess {}
+
+impl SupervisedProcess {
+    /// The process as the supervisor sees it (`state`).
+    pub fn supervised_state(&self) -> Result<SupervisedState, UnknownValue> {
+        SupervisedState::try_from(self.state)
+    }
+}
 
 /// The supervisor's view of the set (service `wheretomap/supervisor_status`), published
 /// periodically and on every state change.

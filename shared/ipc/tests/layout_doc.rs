@@ -318,34 +318,51 @@ macro_rules! consts {
     ($m:ident; $($c:ident),* $(,)?) => { [$(($m::$c, stringify!($c))),*] };
 }
 
+/// An enum's `(wire value, name)` pairs, in wire order.
+macro_rules! wire {
+    ($t:ty) => {
+        <$t>::ALL.iter().map(|v| (v.wire(), v.name())).collect::<Vec<(u32, &str)>>()
+    };
+}
+
+/// Every value of an enum reads back from the wire, and the value after the largest does not.
+macro_rules! round_trip {
+    ($($t:ty),* $(,)?) => {$(
+        for v in <$t>::ALL {
+            assert_eq!(<$t>::try_from(v.wire()), Ok(*v), "{}", stringify!($t));
+        }
+        let past = <$t>::ALL.iter().map(|v| v.wire()).max().unwrap_or(0) + 1;
+        assert!(<$t>::try_from(past).is_err(), "{} accepts {past}", stringify!($t));
+    )*};
+}
+
 #[test]
 fn every_enum_table_matches_the_code() {
-    let status: Vec<(u32, &str)> = AckStatus::ALL.iter().map(|s| (s.wire(), s.name())).collect();
-    check_values("AckStatus", &status);
-    let reasons: Vec<(u32, &str)> = AckReason::ALL.iter().map(|r| (r.wire(), r.name())).collect();
-    check_values("AckReason", &reasons);
-    check_values("Plan status", &consts!(plan_status; OK, INFEASIBLE, TRUNCATED, ERROR));
-    check_values("Iteration state", &consts!(iteration_state; CONTINUE, CONVERGED, CAP_REACHED));
+    check_values("AckStatus", &wire!(AckStatus));
+    check_values("AckReason", &wire!(AckReason));
+    check_values("Plan status", &wire!(PlanOutcome));
+    check_values("Iteration state", &wire!(IterationState));
     check_values(
         "Process id",
         &consts!(process_id; SUPERVISOR, MAP_FUSION, ROVER_NAV, COPTER_SCHED, ROVER_DRIVE),
     );
-    check_values("Rover phase", &consts!(rover_phase; PLAN, DECIDE, FLY, DRIVE, ODOMETRY, DONE));
-    check_values("Campaign policy", &consts!(campaign_policy; NEVER, ONE_SHOT, GREEDY, WHEN_TO_MAP));
-    check_values("Process state", &consts!(process_state; STARTING, IDLE, BUSY, STOPPING, FAULT, REPLAYING));
-    check_values(
-        "Supervised state",
-        &consts!(supervised_state; STOPPED, STARTING, RUNNING, BACKOFF, FAILED, STOPPING),
-    );
+    check_values("Rover phase", &wire!(RoverPhase));
+    check_values("Campaign policy", &wire!(CampaignPolicy));
+    check_values("Process state", &wire!(ProcessState));
+    check_values("Supervised state", &wire!(SupervisedState));
     // The wire values round-trip, and nothing else is accepted.
-    for s in AckStatus::ALL {
-        assert_eq!(AckStatus::try_from(s.wire()), Ok(*s));
-    }
-    for r in AckReason::ALL {
-        assert_eq!(AckReason::try_from(r.wire()), Ok(*r));
-    }
-    assert!(AckStatus::try_from(0).is_err() && AckStatus::try_from(6).is_err());
-    assert!(AckReason::try_from(AckReason::ALL.len() as u32).is_err());
+    round_trip!(
+        AckStatus,
+        AckReason,
+        PlanOutcome,
+        IterationState,
+        RoverPhase,
+        CampaignPolicy,
+        ProcessState,
+        SupervisedState
+    );
+    assert!(AckStatus::try_from(0).is_err(), "AckStatus starts at 1");
+    assert!(RoverPhase::try_from(0).is_err(), "RoverPhase starts at 1");
 }
 
 /// Every `` `NAME = value` `` of the document that names a constant of this crate.

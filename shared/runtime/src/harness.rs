@@ -11,7 +11,7 @@
 //!     h.startup_complete();                                      // allocations count from here
 //!     h.run(&[&belief_listener], |cycle, wake| {
 //!         match wake {
-//!             Wake::Event(0) => { cycle.set_state(process_state::BUSY); /* receive + plan */ }
+//!             Wake::Event(0) => { cycle.set_state(ProcessState::Busy); /* receive + plan */ }
 //!             Wake::Heartbeat => { /* periodic work, e.g. publisher.update_connections() */ }
 //!             _ => {}
 //!         }
@@ -42,8 +42,8 @@ use iceoryx2::port::listener::Listener;
 use iceoryx2::port::notifier::Notifier;
 use iceoryx2::prelude::*;
 use wtm_ipc::{
-    Config, EventService, HEARTBEAT, Heartbeat, IpcError, IpcNode, IpcService, TypedPublisher, TypedService,
-    process_state,
+    Config, EventService, HEARTBEAT, Heartbeat, IpcError, IpcNode, IpcService, ProcessState, TypedPublisher,
+    TypedService,
 };
 
 use crate::alloc::{heap_allocations, pool_allocations, pool_high_water};
@@ -133,7 +133,7 @@ pub struct MeasurementFigures {
 /// The figures the heartbeat reports, and the process's handle on them inside a cycle.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Default)]
 pub struct Cycle {
-    state: u32,
+    state: ProcessState,
     cycle_count: u64,
     worst_cycle_ns: u64,
     last_cycle_ns: u64,
@@ -142,16 +142,16 @@ pub struct Cycle {
 }
 
 impl Cycle {
-    /// Sets the state reported in the heartbeat (one of [`process_state`]); a change is
-    /// logged and published at the end of the cycle.
-    pub fn set_state(&mut self, state: u32) {
+    /// Sets the state reported in the heartbeat; a change is logged and published at the
+    /// end of the cycle.
+    pub fn set_state(&mut self, state: ProcessState) {
         if state != self.state {
             self.state = state;
             self.state_changed = true;
         }
     }
     /// The current state.
-    pub fn state(&self) -> u32 {
+    pub fn state(&self) -> ProcessState {
         self.state
     }
     /// Completed cycles (this one not yet counted).
@@ -173,19 +173,6 @@ impl Cycle {
     /// The measurement figures.
     pub fn measurements(&self) -> MeasurementFigures {
         self.measurements
-    }
-}
-
-/// Name of a [`process_state`] value for logs.
-pub fn state_name(state: u32) -> &'static str {
-    match state {
-        process_state::STARTING => "starting",
-        process_state::IDLE => "idle",
-        process_state::BUSY => "busy",
-        process_state::STOPPING => "stopping",
-        process_state::FAULT => "fault",
-        process_state::REPLAYING => "replaying",
-        _ => "unknown",
     }
 }
 
@@ -262,7 +249,7 @@ impl Harness {
             loan_baseline: 0,
             own_allocations: core::cell::Cell::new(0),
             own_pool_allocations: core::cell::Cell::new(0),
-            cycle: Cycle { state: process_state::STARTING, ..Cycle::default() },
+            cycle: Cycle::default(),
         };
         crate::wtm_log!(
             &h.name,
@@ -305,10 +292,10 @@ impl Harness {
 
     /// Sets the state and publishes the heartbeat at once, outside the loop (e.g. `REPLAYING`
     /// before a long start-up step, so the supervisor and `status` see it).
-    pub fn announce_state(&mut self, state: u32) -> Result<(), RuntimeError> {
+    pub fn announce_state(&mut self, state: ProcessState) -> Result<(), RuntimeError> {
         self.cycle.set_state(state);
         self.cycle.state_changed = false;
-        crate::wtm_log!(&self.name, "{}", state_name(state));
+        crate::wtm_log!(&self.name, "{state}");
         self.publish_heartbeat()
     }
 
@@ -317,7 +304,7 @@ impl Harness {
     /// report the heap and pool allocations counted from here; the state becomes `IDLE`
     /// (logged, heartbeat published).
     pub fn startup_complete(&mut self) {
-        self.cycle.set_state(process_state::IDLE);
+        self.cycle.set_state(ProcessState::Idle);
         self.after_cycle();
         crate::alloc::enable_block_pool();
         self.alloc_baseline = Some(heap_allocations());
@@ -368,7 +355,7 @@ impl Harness {
             version: Heartbeat::VERSION,
             process_id: self.process_id,
             pid: self.pid,
-            state: self.cycle.state,
+            state: self.cycle.state.wire(),
             cycle_count: self.cycle.cycle_count,
             worst_cycle_ns: self.cycle.worst_cycle_ns,
             last_cycle_ns: self.cycle.last_cycle_ns,
@@ -401,7 +388,7 @@ impl Harness {
     fn after_cycle(&mut self) {
         if self.cycle.state_changed {
             self.cycle.state_changed = false;
-            crate::wtm_log!(&self.name, "{}", state_name(self.cycle.state));
+            crate::wtm_log!(&self.name, "{}", self.cycle.state);
             // A failed heartbeat is not fatal: the supervisor's deadline is the backstop.
             let _ = self.publish_heartbeat();
         }
@@ -498,7 +485,7 @@ impl Harness {
                 break RunExit::Stopped;
             }
         };
-        self.cycle.set_state(process_state::STOPPING);
+        self.cycle.set_state(ProcessState::Stopping);
         self.after_cycle();
         Ok(exit)
     }

@@ -22,7 +22,7 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 use std::time::Duration;
 
-use wtm_ipc::process_state;
+use wtm_ipc::ProcessState;
 
 use crate::args::{ArgsError, CommonArgs};
 use crate::harness::{Flow, Harness, RunExit};
@@ -125,7 +125,7 @@ pub fn run(args: &TestProcessArgs) -> Result<ExitCode, crate::harness::RuntimeEr
     let mut harness = Harness::new(&args.common, &args.name, 100)?;
     std::thread::sleep(args.startup_delay);
     if !args.replay.is_zero() {
-        harness.announce_state(process_state::REPLAYING)?;
+        harness.announce_state(ProcessState::Replaying)?;
         std::thread::sleep(args.replay);
     }
     let armed = match &args.once {
@@ -167,7 +167,7 @@ pub fn run(args: &TestProcessArgs) -> Result<ExitCode, crate::harness::RuntimeEr
                 Flow::Stop
             }
             _ => {
-                cycle.set_state(process_state::IDLE);
+                cycle.set_state(ProcessState::Idle);
                 Flow::Continue
             }
         }

@@ -44,15 +44,18 @@ use serde::Serialize;
 use wtm_ipc::{
     BELIEF, BeliefService, COPTER_PLAN, CopterMeasurement, CopterPlan, EventService, HEARTBEAT, Heartbeat,
     IpcError, IpcNode, IpcService, MEASUREMENT_ACK, MEASUREMENTS, MeasurementAck, PREDICTED_BELIEF,
-    ROVER_PATH, RoverPath, SUPERVISOR_STATUS, SupervisedProcess, SupervisorStatus, TypedPublisher,
-    TypedService, TypedSubscriber, process_state,
+    ProcessState, ROVER_PATH, RoverPath, SUPERVISOR_STATUS, SupervisedProcess, SupervisorStatus,
+    TypedPublisher, TypedService, TypedSubscriber,
 };
 
 pub use config::{DEFAULT_PROCESSES_TOML, ProcessSpec, RestartPolicy, SupervisorOptions};
 pub use status::{
-    BeliefStatus, ExitInfo, HeartbeatFigures, MeasurementStatus, ProcState, ProcessStatus, SetStatus,
-    StatusError, StatusReport, read_status, read_status_with,
+    BeliefStatus, ExitInfo, HeartbeatFigures, MeasurementStatus, ProcessStatus, SetStatus, StatusError,
+    StatusReport, read_status, read_status_with,
 };
+/// A supervised process's state: the wire enum of the status payload, re-exported for the
+/// supervisor's users.
+pub use wtm_ipc::SupervisedState;
 
 const WHO: &str = "supervisor";
 /// Node name of the supervisor.
@@ -280,7 +283,7 @@ pub fn serve(
         if outcome.termination_requested {
             break StopReason::TerminationRequested;
         }
-        if !sup.procs.is_empty() && sup.procs.iter().all(|p| p.state == ProcState::Failed) {
+        if !sup.procs.is_empty() && sup.procs.iter().all(|p| p.state == SupervisedState::Failed) {
             break StopReason::AllFailed;
         }
     };
@@ -295,7 +298,7 @@ struct Managed {
     spec: ProcessSpec,
     program: PathBuf,
     child: Option<Child>,
-    state: ProcState,
+    state: SupervisedState,
     pid: u32,
     restarts: u32,
     restart_times: VecDeque<Instant>,
@@ -450,7 +453,7 @@ impl Supervisor {
                 spec: spec.clone(),
                 program,
                 child: None,
-                state: ProcState::Stopped,
+                state: SupervisedState::Stopped,
                 pid: 0,
                 restarts: 0,
                 restart_times: VecDeque::new(),
@@ -596,9 +599,9 @@ impl Supervisor {
             if p.child.is_some() {
                 // SAFETY: plain kill(2) on our own child's pid.
                 unsafe { libc::kill(p.pid as libc::pid_t, libc::SIGTERM) };
-                p.state = ProcState::Stopping;
+                p.state = SupervisedState::Stopping;
             } else {
-                p.state = ProcState::Stopped;
+                p.state = SupervisedState::Stopped;
             }
         }
         self.status_dirty = true;
@@ -614,7 +617,7 @@ impl Supervisor {
                         Ok(Some(st)) => {
                             p.last_exit = Some(exit_info(st));
                             p.child = None;
-                            p.state = ProcState::Stopped;
+                            p.state = SupervisedState::Stopped;
                             terminated.push(p.spec.name.clone());
                             if self.opts.log {
                                 wtm_runtime::wtm_log!(
@@ -641,7 +644,7 @@ impl Supervisor {
                 let _ = child.kill();
                 let st = child.wait().ok();
                 p.last_exit = st.map(exit_info);
-                p.state = ProcState::Stopped;
+                p.state = SupervisedState::Stopped;
                 killed.push(p.spec.name.clone());
                 if self.opts.log {
                     wtm_runtime::wtm_log!(
@@ -742,7 +745,7 @@ impl Supervisor {
         let p = &mut self.procs[i];
         p.child = Some(child);
         p.pid = pid;
-        p.state = ProcState::Starting;
+        p.state = SupervisedState::Starting;
         p.spawned_at = Instant::now();
         p.last_heartbeat_at = None;
         p.restart_at = None;
@@ -767,13 +770,13 @@ impl Supervisor {
             let p = &self.procs[i];
             // A process that says it is still starting (map-fusion replaying its journal)
             // has the start-up deadline; once it is idle or busy, the heartbeat deadline.
-            let starting = p
-                .heartbeat
-                .is_some_and(|h| matches!(h.state, process_state::STARTING | process_state::REPLAYING));
+            let starting = p.heartbeat.is_some_and(|h| {
+                matches!(h.process_state(), Ok(ProcessState::Starting | ProcessState::Replaying))
+            });
             let deadline = if starting { p.spec.startup_deadline } else { p.spec.heartbeat_deadline };
             let silent = match (p.state, p.last_heartbeat_at) {
-                (ProcState::Running, Some(t)) if now - t > deadline => Some(now - t),
-                (ProcState::Starting, _) if now - p.spawned_at > p.spec.startup_deadline => {
+                (SupervisedState::Running, Some(t)) if now - t > deadline => Some(now - t),
+                (SupervisedState::Starting, _) if now - p.spawned_at > p.spec.startup_deadline => {
                     Some(now - p.spawned_at)
                 }
                 _ => None,
@@ -795,7 +798,7 @@ impl Supervisor {
                 continue;
             }
             // due restarts
-            if self.procs[i].state == ProcState::Backoff
+            if self.procs[i].state == SupervisedState::Backoff
                 && self.procs[i].restart_at.is_some_and(|t| t <= now)
                 && !self.stopping
             {
@@ -835,8 +838,8 @@ impl Supervisor {
             let p = &mut self.procs[i];
             p.last_heartbeat_at = Some(now);
             p.heartbeat = Some(hb);
-            if p.state == ProcState::Starting {
-                p.state = ProcState::Running;
+            if p.state == SupervisedState::Starting {
+                p.state = SupervisedState::Running;
                 let (name, pid) = (p.spec.name.clone(), p.pid);
                 self.push(events, SupervisorEvent::Running { name, pid });
             }
@@ -876,11 +879,11 @@ impl Supervisor {
         }
         let in_window = p.restart_times.len() as u32;
         if self.stopping {
-            p.state = ProcState::Stopped;
+            p.state = SupervisedState::Stopped;
             return;
         }
         if in_window >= p.spec.restart.max_restarts {
-            p.state = ProcState::Failed;
+            p.state = SupervisedState::Failed;
             p.restart_at = None;
             let name = p.spec.name.clone();
             self.push(events, SupervisorEvent::GaveUp { name, restarts: in_window });
@@ -888,7 +891,7 @@ impl Supervisor {
         }
         p.consecutive_failures += 1;
         let delay = p.spec.restart.backoff(p.consecutive_failures);
-        p.state = ProcState::Backoff;
+        p.state = SupervisedState::Backoff;
         p.restart_at = Some(now + delay);
         let name = p.spec.name.clone();
         self.push(events, SupervisorEvent::RestartScheduled { name, delay_ms: ms(delay) });
@@ -914,7 +917,7 @@ impl Supervisor {
             dst.name[..n].copy_from_slice(&name[..n]);
             *dst = SupervisedProcess {
                 index: i as u32,
-                state: p.state.to_wire(),
+                state: p.state.wire(),
                 pid: p.pid,
                 restarts: p.restarts,
                 last_exit_code: p.last_exit.and_then(|e| e.code).unwrap_or(-1),

@@ -8,69 +8,8 @@ use iceoryx2::prelude::*;
 use serde::Serialize;
 use wtm_ipc::{
     BELIEF, BeliefHeader, Heartbeat, IpcCell, IpcService, SUPERVISOR_STATUS, SupervisedProcess,
-    SupervisorStatus, Versioned, supervised_state,
+    SupervisedState, SupervisorStatus, UnknownValue, Versioned,
 };
-
-/// State of a supervised process.
-#[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
-#[serde(rename_all = "lowercase")]
-pub enum ProcState {
-    /// Not running, not to be restarted.
-    Stopped,
-    /// Spawned, no heartbeat yet.
-    Starting,
-    /// Heartbeating within its deadline.
-    Running,
-    /// Died; waiting for the restart backoff.
-    Backoff,
-    /// Restart limit reached.
-    Failed,
-    /// SIGTERM sent, waiting for it to exit.
-    Stopping,
-}
-
-impl ProcState {
-    /// The [`supervised_state`] value.
-    pub fn to_wire(self) -> u32 {
-        match self {
-            Self::Stopped => supervised_state::STOPPED,
-            Self::Starting => supervised_state::STARTING,
-            Self::Running => supervised_state::RUNNING,
-            Self::Backoff => supervised_state::BACKOFF,
-            Self::Failed => supervised_state::FAILED,
-            Self::Stopping => supervised_state::STOPPING,
-        }
-    }
-    /// From a [`supervised_state`] value (`None` if unknown).
-    pub fn from_wire(v: u32) -> Option<Self> {
-        Some(match v {
-            supervised_state::STOPPED => Self::Stopped,
-            supervised_state::STARTING => Self::Starting,
-            supervised_state::RUNNING => Self::Running,
-            supervised_state::BACKOFF => Self::Backoff,
-            supervised_state::FAILED => Self::Failed,
-            supervised_state::STOPPING => Self::Stopping,
-            _ => return None,
-        })
-    }
-    /// Lower-case name.
-    pub fn as_str(self) -> &'static str {
-        match self {
-            Self::Stopped => "stopped",
-            Self::Starting => "starting",
-            Self::Running => "running",
-            Self::Backoff => "backoff",
-            Self::Failed => "failed",
-            Self::Stopping => "stopping",
-        }
-    }
-}
-
-impl fmt::Display for ProcState {
-    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
-        f.write_str(self.as_str())
-    }
-}
 
 /// How an instance ended.
 #[derive(Debug, Clone, Copy, PartialEq, Eq, Serialize)]
@@ -144,7 +83,7 @@ pub struct HeartbeatFigures {
 impl From<&Heartbeat> for HeartbeatFigures {
     fn from(h: &Heartbeat) -> Self {
         Self {
-            state: wtm_runtime::harness::state_name(h.state),
+            state: h.process_state().map_or("unknown", |s| s.describe()),
             cycle_count: h.cycle_count,
             worst_cycle_ns: h.worst_cycle_ns,
             last_cycle_ns: h.last_cycle_ns,
@@ -167,8 +106,9 @@ impl From<&Heartbeat> for HeartbeatFigures {
 pub struct ProcessStatus {
     /// Name.
     pub name: String,
-    /// Supervision state.
-    pub state: ProcState,
+    /// Supervision state (in JSON its lower-case name, e.g. `"running"`).
+    #[serde(serialize_with = "serialize_describe")]
+    pub state: SupervisedState,
     /// OS pid of the current instance.
     pub pid: Option<u32>,
     /// Restarts so far.
@@ -205,7 +145,7 @@ impl SetStatus {
     }
     /// True when every process is `Running`.
     pub fn all_running(&self) -> bool {
-        self.processes.iter().all(|p| p.state == ProcState::Running)
+        self.processes.iter().all(|p| p.state == SupervisedState::Running)
     }
 }
 
@@ -316,7 +256,7 @@ fn fmt_processes(f: &mut fmt::Formatter<'_>, processes: &[ProcessStatus]) -> fmt
             f,
             "{:<16} {:<9} {:>8} {:>8} {:>12} {:>10} {:>12} {:>8} {:>8} {:>8} {:>8}  {}",
             p.name,
-            p.state.as_str(),
+            p.state.describe(),
             p.pid.map(|v| v.to_string()).unwrap_or_else(|| "-".into()),
             p.restarts,
             fmt_ms(p.since_heartbeat_ms),
@@ -412,14 +352,18 @@ pub enum StatusError {
     /// A status of another layout version.
     #[error("supervisor status version {0}, expected {expected}", expected = SupervisorStatus::VERSION)]
     Version(u32),
+    /// A status whose process entry holds a state this build does not know.
+    #[error("supervisor status: {0}")]
+    UnknownValue(#[from] UnknownValue),
 }
 
 /// Converts one wire entry.
-pub(crate) fn process_from_wire(p: &SupervisedProcess) -> ProcessStatus {
+pub(crate) fn process_from_wire(p: &SupervisedProcess) -> Result<ProcessStatus, UnknownValue> {
     let n = (p.name_len as usize).min(p.name.len());
-    ProcessStatus {
+    let state = p.supervised_state()?;
+    Ok(ProcessStatus {
         name: String::from_utf8_lossy(&p.name[..n]).into_owned(),
-        state: ProcState::from_wire(p.state).unwrap_or(ProcState::Failed),
+        state,
         pid: (p.pid != 0).then_some(p.pid),
         restarts: p.restarts,
         last_exit: (p.last_exit_code >= 0 || p.last_exit_signal > 0).then_some(ExitInfo {
@@ -427,9 +371,14 @@ pub(crate) fn process_from_wire(p: &SupervisedProcess) -> ProcessStatus {
             signal: (p.last_exit_signal > 0).then_some(p.last_exit_signal),
         }),
         since_heartbeat_ms: (p.since_heartbeat_ns != u64::MAX).then_some(p.since_heartbeat_ns / 1_000_000),
-        restart_in_ms: (p.state == supervised_state::BACKOFF).then_some(p.restart_in_ns / 1_000_000),
+        restart_in_ms: (state == SupervisedState::Backoff).then_some(p.restart_in_ns / 1_000_000),
         heartbeat: (p.has_heartbeat != 0).then(|| HeartbeatFigures::from(&p.heartbeat)),
-    }
+    })
+}
+
+/// A wire enum as its lower-case description (the status JSON's form).
+fn serialize_describe<S: serde::Serializer>(state: &SupervisedState, s: S) -> Result<S::Ok, S::Error> {
+    s.serialize_str(state.describe())
 }
 
 /// [`read_status_with`] with a 2 s timeout.
@@ -472,7 +421,8 @@ pub fn read_status_with(domain: &str, timeout: Duration) -> Result<StatusReport,
         return Err(StatusError::Version(status.version));
     }
     let count = (status.count as usize).min(status.processes.len());
-    let processes: Vec<ProcessStatus> = status.processes[..count].iter().map(process_from_wire).collect();
+    let processes: Vec<ProcessStatus> =
+        status.processes[..count].iter().map(process_from_wire).collect::<Result<_, _>>()?;
     let measurements = processes
         .iter()
         .find(|p| p.name == "map-fusion")

@@ -16,7 +16,7 @@ use wtm_mission::{MissionSetup, Overrides};
 
 use crate::campaign::{CampaignJson, campaign_json, sol_line};
 use crate::mission_day::LaunchError;
-use wtm_supervisor::{ProcState, Supervisor, SupervisorError, SupervisorOptions};
+use wtm_supervisor::{SupervisedState, Supervisor, SupervisorError, SupervisorOptions};
 
 /// The campaign's process-set configuration built into the binary, used when
 /// `config/processes-campaign.toml` is not found in the working directory.
@@ -229,7 +229,7 @@ fn watch_campaign(
             break;
         }
         let status = sup.status();
-        if let Some(p) = status.processes.iter().find(|p| p.state == ProcState::Failed) {
+        if let Some(p) = status.processes.iter().find(|p| p.state == SupervisedState::Failed) {
             return Err(LaunchError::Campaign(format!(
                 "{} failed (restarted too often; its log says why); set status:\n{status}",
                 p.name

@@ -7,7 +7,7 @@ use std::path::PathBuf;
 use std::time::{Duration, Instant};
 
 use serde::Serialize;
-use wtm_ipc::{ROVER_PATH, RoverPath, TypedSubscriber, Versioned, iteration_state, plan_status};
+use wtm_ipc::{IterationState, ROVER_PATH, RoverPath, TypedSubscriber, Versioned};
 use wtm_mission::{MissionError, MissionSetup, Overrides};
 use wtm_planner::PathCost;
 use wtm_planner::copter::Observation;
@@ -221,7 +221,7 @@ impl PathWatch {
                 });
             }
             self.last_seq = p.seq;
-            if p.status != plan_status::OK {
+            if !p.is_planned() {
                 return Err(LaunchError::NoRoverPath(p.belief_seq));
             }
             self.paths.push(ReceivedPath {
@@ -417,9 +417,7 @@ fn day(
     let (base, _) = wait_for(sup, "map-fusion's first belief", timeout, || Ok(latest_fused(&beliefs)))?;
     let final_plan = wait_for(sup, "the rover-copter iteration", timeout, || {
         watch.poll()?;
-        Ok(injector
-            .latest_plan(Duration::ZERO)
-            .filter(|p| p.iteration_state != iteration_state::CONTINUE && p.belief_seq == base))
+        Ok(injector.latest_plan(Duration::ZERO).filter(|p| p.is_final() && p.belief_seq == base))
     })?;
     let converge_ms = started.elapsed().as_secs_f64() * 1e3;
     watch.poll()?;
@@ -455,8 +453,7 @@ fn day(
             max_flight_length_m: None,
             value: final_plan.value,
             solver: None,
-            status: if final_plan.status == plan_status::OK { "planned" } else { "no_feasible_plan" }
-                .to_string(),
+            status: if final_plan.is_planned() { "planned" } else { "no_feasible_plan" }.to_string(),
             candidates: None,
             proven_optimal: None,
         },
@@ -534,7 +531,7 @@ fn day(
         initial: rover_json(&grid, &initial),
         plan: plan_json,
         iterations: final_plan.iteration,
-        converged: final_plan.iteration_state == iteration_state::CONVERGED,
+        converged: (final_plan.step() == Ok(IterationState::Converged)),
         replanned: rover_json(&grid, &replanned),
         fused_measurements: report.accepted.len(),
         rejected_measurements: report.rejected.len(),
@@ -589,7 +586,7 @@ impl MissionDaySummary {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use wtm_ipc::{ROVER_PATH_BUFFER, TypedPublisher};
+    use wtm_ipc::{PlanOutcome, ROVER_PATH_BUFFER, TypedPublisher};
 
     fn publish(publisher: &TypedPublisher<RoverPath>, seq: u64, belief_seq: u64, status: u32) {
         let mut sample = wtm_ipc::loan_zeroed(publisher).expect("loan");
@@ -631,7 +628,7 @@ mod tests {
 
             // A whole buffer of paths before the first poll: every one is recorded.
             for seq in 1..=ROVER_PATH_BUFFER as u64 {
-                publish(&publisher, seq, 10 + seq, plan_status::OK);
+                publish(&publisher, seq, 10 + seq, PlanOutcome::Ok.wire());
             }
             watch.poll().expect("no path lost");
             assert_eq!(watch.paths.len(), ROVER_PATH_BUFFER);
@@ -639,14 +636,14 @@ mod tests {
 
             // A restarted rover-nav counts from 1 again: not a loss, and its path 1 is the one
             // found by number; the first instance's path 1 is still there by belief.
-            publish(&publisher, 1, 99, plan_status::OK);
+            publish(&publisher, 1, 99, PlanOutcome::Ok.wire());
             watch.poll().expect("a restart is not a loss");
             assert_eq!(watch.by_seq(1).map(|p| p.belief_seq), Some(99));
             assert_eq!(watch.on_fused(11).map(|p| p.cells.clone()), Some(vec![1]));
 
             // One path more than the buffer between two polls: the oldest is dropped, and named.
             for seq in 2..=ROVER_PATH_BUFFER as u64 + 2 {
-                publish(&publisher, seq, 200 + seq, plan_status::OK);
+                publish(&publisher, seq, 200 + seq, PlanOutcome::Ok.wire());
             }
             match watch.poll() {
                 Err(LaunchError::MissedRoverPaths { first: 2, last: 2, buffer }) => {
@@ -658,7 +655,7 @@ mod tests {
             assert_eq!(watch.by_seq(ROVER_PATH_BUFFER as u64 + 2).map(|p| p.belief_seq), Some(218));
 
             // A path rover-nav could not plan is an unreachable goal, not a lost path.
-            publish(&publisher, ROVER_PATH_BUFFER as u64 + 3, 300, plan_status::INFEASIBLE);
+            publish(&publisher, ROVER_PATH_BUFFER as u64 + 3, 300, PlanOutcome::Infeasible.wire());
             assert!(matches!(watch.poll(), Err(LaunchError::NoRoverPath(300))));
         }
     }

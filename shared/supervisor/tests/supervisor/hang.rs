@@ -5,7 +5,7 @@
 use std::time::Duration;
 
 use crate::common::*;
-use wtm_supervisor::{ProcState, Supervisor, SupervisorEvent};
+use wtm_supervisor::{SupervisedState, Supervisor, SupervisorEvent};
 
 #[test]
 fn hung_process_is_detected_by_deadline_and_restarted() {
@@ -16,7 +16,7 @@ fn hung_process_is_detected_by_deadline_and_restarted() {
     let mut sup = Supervisor::start(fast_opts(&domain, vec![spec])).expect("start");
     let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
         let p = &s.processes[0];
-        p.restarts == 1 && p.state == ProcState::Running
+        p.restarts == 1 && p.state == SupervisedState::Running
     });
     assert!(ok, "{}\n{events:?}", sup.status());
     let missed = events
@@ -38,14 +38,14 @@ fn sigstopped_process_is_detected_by_deadline_and_restarted() {
     let domain = wtm_ipc::unique_domain_name();
     let mut sup = Supervisor::start(fast_opts(&domain, vec![fast_spec("frozen", &[])])).expect("start");
     let (ok, _) =
-        run_until(&mut sup, Duration::from_secs(10), |s| s.processes[0].state == ProcState::Running);
+        run_until(&mut sup, Duration::from_secs(10), |s| s.processes[0].state == SupervisedState::Running);
     assert!(ok, "{}", sup.status());
     let pid = sup.status().processes[0].pid.expect("pid");
     // SAFETY: signalling our own grandchild test process.
     assert_eq!(unsafe { libc::kill(pid as libc::pid_t, libc::SIGSTOP) }, 0);
     let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
         let p = &s.processes[0];
-        p.restarts == 1 && p.state == ProcState::Running && p.pid != Some(pid)
+        p.restarts == 1 && p.state == SupervisedState::Running && p.pid != Some(pid)
     });
     assert!(ok, "{}\n{events:?}", sup.status());
     assert!(

@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use crate::common::*;
-use wtm_supervisor::{ProcState, Supervisor, SupervisorEvent};
+use wtm_supervisor::{SupervisedState, Supervisor, SupervisorEvent};
 
 #[test]
 fn crashed_process_is_restarted_with_backoff_and_heartbeats_resume() {
@@ -17,9 +17,9 @@ fn crashed_process_is_restarted_with_backoff_and_heartbeats_resume() {
     let (ok, events) = run_until(&mut sup, Duration::from_secs(10), |s| {
         let a = s.process("alpha").expect("alpha");
         a.restarts == 1
-            && a.state == ProcState::Running
+            && a.state == SupervisedState::Running
             && a.heartbeat.is_some_and(|h| h.cycle_count >= 5)
-            && s.process("beta").is_some_and(|b| b.state == ProcState::Running)
+            && s.process("beta").is_some_and(|b| b.state == SupervisedState::Running)
     });
     let status = sup.status();
     assert!(ok, "alpha not back: {status}\n{events:?}");
@@ -61,7 +61,7 @@ fn process_that_keeps_crashing_is_given_up_with_growing_backoff() {
     spec.restart.max_restarts = 3;
     let mut sup = Supervisor::start(fast_opts(&domain, vec![spec])).expect("start");
     let (ok, events) =
-        run_until(&mut sup, Duration::from_secs(10), |s| s.processes[0].state == ProcState::Failed);
+        run_until(&mut sup, Duration::from_secs(10), |s| s.processes[0].state == SupervisedState::Failed);
     assert!(ok, "{}", sup.status());
     let delays: Vec<u64> = events
         .iter()
@@ -85,7 +85,7 @@ fn exited_process_is_restarted() {
     let spec = fast_spec("quitter", &["--exit-after", "3", "--exit-code", "7", "--once", &once_arg]);
     let mut sup = Supervisor::start(fast_opts(&domain, vec![spec])).expect("start");
     let (ok, _) = run_until(&mut sup, Duration::from_secs(10), |s| {
-        s.processes[0].restarts == 1 && s.processes[0].state == ProcState::Running
+        s.processes[0].restarts == 1 && s.processes[0].state == SupervisedState::Running
     });
     assert!(ok, "{}", sup.status());
     assert_eq!(sup.status().processes[0].last_exit.and_then(|e| e.code), Some(7));

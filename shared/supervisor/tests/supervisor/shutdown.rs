@@ -4,7 +4,7 @@
 use std::time::Duration;
 
 use crate::common::*;
-use wtm_supervisor::{ProcState, Supervisor, read_status_with};
+use wtm_supervisor::{SupervisedState, Supervisor, read_status_with};
 
 #[test]
 fn shutdown_leaves_nothing_and_files_are_owner_only() {
@@ -47,7 +47,7 @@ fn shutdown_leaves_nothing_and_files_are_owner_only() {
     let report = reader.join().expect("reader thread").expect("status");
     assert_eq!(report.processes.len(), 2);
     assert!(
-        report.processes.iter().all(|p| p.state == ProcState::Running && p.heartbeat.is_some()),
+        report.processes.iter().all(|p| p.state == SupervisedState::Running && p.heartbeat.is_some()),
         "{report}"
     );
     assert_eq!(report.supervisor_pid, std::process::id());

@@ -8,7 +8,7 @@ use std::time::{Duration, Instant};
 
 use crate::common::*;
 use wtm_supervisor::sweep::{SweepOutcome, sweep_domains, unique_domains_in_shm};
-use wtm_supervisor::{ProcState, StopReason, Supervisor, read_status_with, run_supervisor};
+use wtm_supervisor::{StopReason, SupervisedState, Supervisor, read_status_with, run_supervisor};
 
 const CHILD_DOMAIN: &str = "WTM_SUPERVISOR_TEST_CHILD_DOMAIN";
 
@@ -24,13 +24,40 @@ fn child_supervisor() {
     assert!(report.shutdown.leftover_shm_files.is_empty(), "{:?}", report.shutdown.leftover_shm_files);
 }
 
-fn spawn_child_supervisor(domain: &str) -> Child {
-    Command::new(std::env::current_exe().expect("exe"))
+/// A child supervisor that is killed and reaped when dropped, so that a test that fails half
+/// way leaves no supervisor running (nor its set, which dies with it), holding the test run's
+/// output open.
+struct ChildSupervisor(Child);
+
+impl std::ops::Deref for ChildSupervisor {
+    type Target = Child;
+    fn deref(&self) -> &Child {
+        &self.0
+    }
+}
+
+impl std::ops::DerefMut for ChildSupervisor {
+    fn deref_mut(&mut self) -> &mut Child {
+        &mut self.0
+    }
+}
+
+impl Drop for ChildSupervisor {
+    fn drop(&mut self) {
+        // Both fail harmlessly for a child already reaped.
+        let _ = self.0.kill();
+        let _ = self.0.wait();
+    }
+}
+
+fn spawn_child_supervisor(domain: &str) -> ChildSupervisor {
+    let child = Command::new(std::env::current_exe().expect("exe"))
         .args(["--exact", "stale::child_supervisor", "--nocapture", "--test-threads=1"])
         .env(CHILD_DOMAIN, domain)
         .stdout(Stdio::null())
         .spawn()
-        .expect("spawn child supervisor")
+        .expect("spawn child supervisor");
+    ChildSupervisor(child)
 }
 
 /// Polls `read_status` until both processes run (proves the cross-process status reader).
@@ -39,7 +66,7 @@ fn wait_running(domain: &str) -> Vec<u32> {
     loop {
         if let Ok(r) = read_status_with(domain, Duration::from_millis(300))
             && r.processes.len() == 2
-            && r.processes.iter().all(|p| p.state == ProcState::Running && p.heartbeat.is_some())
+            && r.processes.iter().all(|p| p.state == SupervisedState::Running && p.heartbeat.is_some())
         {
             return r.processes.iter().filter_map(|p| p.pid).collect();
         }
@@ -147,11 +174,16 @@ fn sweep_removes_a_killed_runs_domain_and_leaves_a_running_set_alone() {
     );
     assert!(matches!(report[1].outcome, SweepOutcome::InUse { alive } if alive >= 3), "{}", report[1]);
     assert_eq!(report[2].outcome, SweepOutcome::CreatorAlive { pid: me }, "{}", report[2]);
-    // The sweep removed none of the running set's files (the set may have made new ones since:
-    // a port that connects late opens its own).
+    // The sweep removed none of the running set's files. Connections are left out: they come
+    // and go with the readers (the status reader of `wait_running` above connected to the
+    // supervisor's status service and went; its connection is removed when the publisher
+    // next updates its connections), and the set may have made new ones since.
     let after = domain_files(&format!("{live_domain}_"));
-    let removed: Vec<_> =
-        live_files.iter().filter(|(name, _)| !after.iter().any(|(n, _)| n == name)).collect();
+    let removed: Vec<_> = live_files
+        .iter()
+        .filter(|(name, _)| !name.ends_with(".connection"))
+        .filter(|(name, _)| !after.iter().any(|(n, _)| n == name))
+        .collect();
     assert!(removed.is_empty(), "the sweep removed files of the running set: {removed:?}");
 
     // The running set still runs, and stops cleanly.
