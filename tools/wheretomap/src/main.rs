@@ -62,21 +62,36 @@ struct ScenarioArgs {
     seed: Option<u64>,
 }
 
-/// Mission overrides of `launch` (passed to every process).
+/// The mission's overrides of the scenario (`plan`, `calibrate`, `launch`, `serve`; the
+/// process set passes them to every process).
 #[derive(clap::Args)]
 struct MissionArgs {
     /// Images the copter may take (n).
     #[arg(long, value_name = "N")]
     images: Option<usize>,
-    /// Camera preset.
+    /// Camera preset (e.g. high-res, low-res).
     #[arg(long, value_name = "NAME")]
     camera: Option<String>,
     /// Copter solver.
     #[arg(long, value_enum, value_name = "SOLVER")]
     copter_solver: Option<SolverArg>,
-    /// Rover objective.
+    /// Rover objective (default quantile: the exact p-quantile path).
     #[arg(long, value_enum, value_name = "OBJECTIVE")]
     rover_objective: Option<ObjectiveArg>,
+}
+
+impl MissionArgs {
+    /// These overrides with the site seed `seed`.
+    fn overrides(self, seed: Option<u64>) -> Overrides {
+        Overrides {
+            seed,
+            images: self.images,
+            camera: self.camera,
+            solver: self.copter_solver.map(solver),
+            objective: self.rover_objective.map(objective),
+            ..Overrides::default()
+        }
+    }
 }
 
 #[derive(Subcommand)]
@@ -85,18 +100,8 @@ enum Command {
     Plan {
         #[command(flatten)]
         scenario: ScenarioArgs,
-        /// Images the copter may take (n).
-        #[arg(long, value_name = "N")]
-        images: Option<usize>,
-        /// Camera preset (e.g. high-res, low-res).
-        #[arg(long, value_name = "NAME")]
-        camera: Option<String>,
-        /// Copter solver.
-        #[arg(long, value_enum, value_name = "SOLVER")]
-        copter_solver: Option<SolverArg>,
-        /// Rover objective (default quantile: the exact p-quantile path).
-        #[arg(long, value_enum, value_name = "OBJECTIVE")]
-        rover_objective: Option<ObjectiveArg>,
+        #[command(flatten)]
+        mission: MissionArgs,
         /// Rover start, metres.
         #[arg(long, value_name = "X,Y", value_parser = parse_xy)]
         rover_start: Option<[f64; 2]>,
@@ -289,18 +294,8 @@ enum Command {
     Calibrate {
         #[command(flatten)]
         scenario: ScenarioArgs,
-        /// Images the copter may take (n).
-        #[arg(long, value_name = "N")]
-        images: Option<usize>,
-        /// Camera preset.
-        #[arg(long, value_name = "NAME")]
-        camera: Option<String>,
-        /// Copter solver.
-        #[arg(long, value_enum, value_name = "SOLVER")]
-        copter_solver: Option<SolverArg>,
-        /// Rover objective.
-        #[arg(long, value_enum, value_name = "OBJECTIVE")]
-        rover_objective: Option<ObjectiveArg>,
+        #[command(flatten)]
+        mission: MissionArgs,
         /// Truth draws.
         #[arg(long, default_value_t = 1000, value_name = "N")]
         runs: usize,
@@ -380,10 +375,7 @@ fn run(cli: Cli) -> Result<(), String> {
     match cli.command {
         Command::Plan {
             scenario,
-            images,
-            camera,
-            copter_solver,
-            rover_objective,
+            mission,
             rover_start,
             rover_goal,
             copter_start,
@@ -393,15 +385,11 @@ fn run(cli: Cli) -> Result<(), String> {
             export,
         } => {
             let overrides = Overrides {
-                seed: scenario.seed,
-                images,
-                camera,
-                solver: copter_solver.map(solver),
-                objective: rover_objective.map(objective),
                 rover_start,
                 rover_goal,
                 copter_start,
                 copter_goal,
+                ..mission.overrides(scenario.seed)
             };
             let outputs = PlanOutputs { json, png, export };
             let report =
@@ -424,14 +412,7 @@ fn run(cli: Cli) -> Result<(), String> {
             truth_seed,
             sols,
         } => {
-            let overrides = Overrides {
-                seed: scenario.seed,
-                images: mission.images,
-                camera: mission.camera,
-                solver: mission.copter_solver.map(solver),
-                objective: mission.rover_objective.map(objective),
-                ..Overrides::default()
-            };
+            let overrides = mission.overrides(scenario.seed);
             if campaign {
                 let policy = match policy {
                     Some(PolicyArg::Never) => wtm_campaign::Policy::Never,
@@ -483,14 +464,7 @@ fn run(cli: Cli) -> Result<(), String> {
         Command::Serve { scenario, mission, domain, processes } => {
             let opts = LaunchOptions {
                 scenario: scenario.scenario,
-                overrides: Overrides {
-                    seed: scenario.seed,
-                    images: mission.images,
-                    camera: mission.camera,
-                    solver: mission.copter_solver.map(solver),
-                    objective: mission.rover_objective.map(objective),
-                    ..Overrides::default()
-                },
+                overrides: mission.overrides(scenario.seed),
                 domain,
                 processes,
                 log: true,
@@ -633,15 +607,8 @@ fn run(cli: Cli) -> Result<(), String> {
             print!("{text}");
             Ok(())
         }
-        Command::Calibrate { scenario, images, camera, copter_solver, rover_objective, runs, json } => {
-            let overrides = Overrides {
-                seed: scenario.seed,
-                images,
-                camera,
-                solver: copter_solver.map(solver),
-                objective: rover_objective.map(objective),
-                ..Overrides::default()
-            };
+        Command::Calibrate { scenario, mission, runs, json } => {
+            let overrides = mission.overrides(scenario.seed);
             let progress = std::io::IsTerminal::is_terminal(&std::io::stderr());
             let report = run_calibrate(scenario.scenario.as_deref(), &overrides, runs, progress)
                 .map_err(|e| e.to_string())?;
