@@ -19,8 +19,9 @@
 #    next dev build puts the dev binaries back in place (cargo keeps both builds).
 # 3. The fuzz targets' smoke run (tools/fuzz.sh: stable toolchain, installs cargo-fuzz once).
 #    The targets (their own workspace and target directory) build at the lowest priority
-#    from the start, in the time steps 1 and 2 leave a core idle (a build's serial stretches,
-#    tests that wait on processes).
+#    while the tests of steps 1 and 2 run, which leave a core idle much of the time (tests
+#    that wait on processes). Started during step 1's build instead, the fuzz build slowed
+#    that build by about a third and finished no sooner.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 
@@ -33,7 +34,8 @@ stop_tree() {
     kill "$1" 2>/dev/null || true
 }
 
-mkdir -p target
+cargo test --workspace --tests --no-run
+
 fuzz_log=target/fuzz-build.log
 nice -n 19 bash tools/fuzz.sh --build >"$fuzz_log" 2>&1 &
 fuzz_build=$!
