@@ -134,9 +134,7 @@ fn run() -> Result<(), Box<dyn std::error::Error>> {
         }
         let mut on_path = |path: &RoverPath, cycle: &mut wtm_runtime::Cycle| -> Handled {
             cycle.set_state(ProcessState::Busy);
-            if !path.is_current_version() || !path.is_planned() {
-                return Handled::Done;
-            }
+            // Schedule::on_path ignores an unusable path (another version, or no path).
             let meta = PathMeta {
                 predicted: path.predicted != 0,
                 belief_seq: path.belief_seq,
