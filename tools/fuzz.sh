@@ -33,8 +33,8 @@
 # there, and fuzz/corpus/<target>.runs logs each run (date, executions, seconds, sanitizer,
 # outcome, commit); the line printed ends with the log's total.
 #
-# The journal and raster targets write files under TMPDIR, which points at a scratch
-# directory of the target's own on /dev/shm (tmpfs) when there is one.
+# The journal target writes files under TMPDIR, which points at a scratch directory of the
+# target's own on /dev/shm (tmpfs) when there is one.
 set -euo pipefail
 
 CARGO_FUZZ_VERSION=0.13.2

@@ -1,10 +1,11 @@
 //! Any bytes as a user's terrain-class PNG (8 x 6 grid, the classes of config/small.toml):
 //! a clear error or one known class per cell, never a panic.
-//!
-//! The input is written to a file under the temporary directory (`TMPDIR`, a tmpfs in
-//! `tools/fuzz.sh`), since the readers take a path.
+//! The bytes are read from memory (`read_class_png_from`), the path only names them in
+//! errors.
 #![no_main]
 
+use std::io::Cursor;
+use std::path::Path;
 use std::sync::OnceLock;
 
 use libfuzzer_sys::fuzz_target;
@@ -21,12 +22,10 @@ fn classes() -> &'static [TerrainClass] {
 }
 
 fuzz_target!(|data: &[u8]| {
-    let path = std::env::temp_dir().join(format!("wtm-fuzz-raster-{}.png", std::process::id()));
-    if std::fs::write(&path, data).is_err() {
-        return;
-    }
     let grid = Grid::new(8, 6, 1.0).expect("grid");
-    if let Ok(v) = wtm_scenario::read_class_png(&path, &grid, classes()) {
+    if let Ok(v) =
+        wtm_scenario::read_class_png_from(Cursor::new(data), Path::new("fuzz.png"), &grid, classes())
+    {
         assert_eq!(v.len(), 48);
         assert!(v.iter().all(|&c| (c as usize) < classes().len()), "class index out of range: {v:?}");
     }

@@ -16,6 +16,7 @@
 
 mod campaign;
 mod error;
+mod npy;
 mod raster;
 mod schema;
 mod site;
@@ -25,7 +26,10 @@ mod validate;
 
 pub use campaign::{CampaignConfig, MAX_BUDGET_LEVELS, MAX_CAMPAIGN_SOLS};
 pub use error::ScenarioError;
-pub use raster::{read_class_png, read_npy_f32, read_npy_u8, write_class_png, write_npy_f32, write_npy_u8};
+pub use raster::{
+    read_class_png, read_class_png_from, read_npy_f32, read_npy_f32_from, read_npy_u8, read_npy_u8_from,
+    write_class_png, write_npy_f32, write_npy_u8,
+};
 pub use schema::{
     CameraConfig, Capacities, CopterConfig, Matrix6Spec, ModelConfig, PlannerConfig, RoverConfig, Scenario,
     SiteConfig, SiteSource, TerrainClass, TerrainConfig, TerrainRole,

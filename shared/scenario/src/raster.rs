@@ -7,13 +7,13 @@
 
 use std::collections::HashMap;
 use std::fs::File;
-use std::io::{BufReader, BufWriter};
+use std::io::{BufRead, BufReader, BufWriter, Read, Seek, Write};
 use std::path::Path;
 
-use npyz::WriterBuilder;
 use wtm_belief::Grid;
 
 use crate::ScenarioError;
+use crate::npy;
 use crate::schema::TerrainClass;
 
 type Result<T> = std::result::Result<T, ScenarioError>;
@@ -39,8 +39,17 @@ fn size_check(path: &Path, grid: &Grid, got_width: u64, got_height: u64) -> Resu
 /// equal a class `colour`; 8-bit RGBA images likewise, with every pixel opaque. The image
 /// must be exactly `grid.width x grid.height`. Row 0 of the image is the north edge.
 pub fn read_class_png(path: &Path, grid: &Grid, classes: &[TerrainClass]) -> Result<Vec<u8>> {
-    let file = File::open(path).map_err(|e| ScenarioError::io(path, e))?;
-    let mut decoder = png::Decoder::new(BufReader::new(file));
+    read_class_png_from(open_file(path)?, path, grid, classes)
+}
+
+/// [`read_class_png`] of a file's bytes from `reader`; `path` names it in errors.
+pub fn read_class_png_from(
+    reader: impl BufRead + Seek,
+    path: &Path,
+    grid: &Grid,
+    classes: &[TerrainClass],
+) -> Result<Vec<u8>> {
+    let mut decoder = png::Decoder::new(reader);
     decoder.set_transformations(png::Transformations::IDENTITY);
     let mut reader =
         decoder.read_info().map_err(|e| ScenarioError::format(path, format!("not a readable PNG: {e}")))?;
@@ -160,108 +169,19 @@ pub fn write_class_png(path: &Path, grid: &Grid, values: &[u8]) -> Result<()> {
     writer.finish().map_err(encode_err)
 }
 
-/// Longest `.npy` header accepted, bytes (NumPy itself refuses more than 10 000 by default).
-const MAX_NPY_HEADER: u64 = 1 << 16;
-
-/// Deepest nesting of brackets (`[`, `(`, `{`) accepted in an `.npy` header: a plain array's
-/// header nests 2 deep (`{'shape': (h, w)}`); only structured dtypes, which no raster has,
-/// nest deeper.
-const MAX_NPY_HEADER_DEPTH: usize = 2;
-
-/// Checks the claims of an `.npy` header that npyz trusts, then rewinds the file.
-///
-/// npyz allocates as many bytes as the header-length field says before reading them (a
-/// 4 GiB claim in a 100-byte file allocates 4 GiB), and multiplies the shape without an
-/// overflow check (a header with shape `(2^63, 4)` panics in debug builds and wraps in
-/// release). So: the header must fit in the file and in [`MAX_NPY_HEADER`], and the
-/// product of every integer written in it (shape and sub-array dimensions among them) must
-/// fit in 64 bits; a valid raster's header, at most `4 x (u32::MAX cells)`, always does.
-/// Checked by tests/prop_raster.rs. And the header may nest brackets at most
-/// [`MAX_NPY_HEADER_DEPTH`] deep: npyz's header parser (py_literal, a PEG grammar) parses
-/// a bracket's contents again for each alternative that fails, so its time doubles or
-/// quadruples per level (a short header with a dozen nested `[` takes seconds, a few more
-/// levels days; `{` grows faster still; the raster_npy fuzz target exercises this).
-/// Anything else about the format is left to npyz.
-fn precheck_npy_header(path: &Path, file: &mut File) -> Result<()> {
-    use std::io::{Read, Seek};
-    let io = |e| ScenarioError::io(path, e);
-    let file_len = file.metadata().map_err(io)?.len();
-    let mut pre = Vec::with_capacity(12);
-    file.by_ref().take(12).read_to_end(&mut pre).map_err(io)?;
-    let claimed = match (pre.get(..6), pre.get(6), pre.get(8..12)) {
-        (Some(b"\x93NUMPY"), Some(1), _) => {
-            pre.get(8..10).map(|l| (u16::from_le_bytes([l[0], l[1]]) as u64, 10))
-        }
-        (Some(b"\x93NUMPY"), Some(2 | 3), Some(l)) => {
-            Some((u32::from_le_bytes([l[0], l[1], l[2], l[3]]) as u64, 12))
-        }
-        _ => None,
-    };
-    if let Some((header_len, start)) = claimed {
-        if header_len > MAX_NPY_HEADER || start + header_len > file_len {
-            return Err(ScenarioError::format(
-                path,
-                format!(
-                    "not a readable .npy file: the header claims {header_len} bytes, the file has {file_len} (at most {MAX_NPY_HEADER} accepted)"
-                ),
-            ));
-        }
-        file.seek(std::io::SeekFrom::Start(start)).map_err(io)?;
-        let mut header = Vec::with_capacity(header_len as usize);
-        file.by_ref().take(header_len).read_to_end(&mut header).map_err(io)?;
-        let mut depth = 0usize;
-        for &b in &header {
-            match b {
-                b'[' | b'(' | b'{' => depth += 1,
-                b']' | b')' | b'}' => depth = depth.saturating_sub(1),
-                _ => {}
-            }
-            if depth > MAX_NPY_HEADER_DEPTH {
-                return Err(ScenarioError::format(
-                    path,
-                    format!(
-                        "not a readable .npy file: the header nests brackets more than {MAX_NPY_HEADER_DEPTH} deep (a plain float32 or uint8 array's header nests 2; structured dtypes are not supported)"
-                    ),
-                ));
-            }
-        }
-        let mut product = 1u64;
-        for digits in header.split(|b| !b.is_ascii_digit()).filter(|d| !d.is_empty()) {
-            let value = std::str::from_utf8(digits).ok().and_then(|d| d.parse::<u64>().ok());
-            product = match value {
-                Some(0) => product,
-                Some(v) => product.checked_mul(v).unwrap_or(0),
-                None => 0,
-            };
-            if product == 0 {
-                return Err(ScenarioError::format(
-                    path,
-                    "not a readable .npy file: the header's shape overflows 64 bits",
-                ));
-            }
-        }
-    }
-    file.rewind().map_err(io)
-}
-
-/// Opens an `.npy` file and checks its dtype (one of `dtypes`), shape `(height, width)` and
-/// C order.
-fn open_npy(path: &Path, grid: &Grid, dtypes: &[&str], hint: &str) -> Result<npyz::NpyFile<BufReader<File>>> {
-    let mut file = File::open(path).map_err(|e| ScenarioError::io(path, e))?;
-    precheck_npy_header(path, &mut file)?;
-    let npy = npyz::NpyFile::new(BufReader::new(file))
+/// Reads an `.npy` header from `reader` and checks its dtype (one of `dtypes`), shape
+/// `(height, width)` and C order, leaving `reader` at the data, and returns the dtype.
+/// `path` names the file in errors.
+fn open_npy(path: &Path, reader: &mut impl Read, grid: &Grid, dtypes: &[&str], hint: &str) -> Result<String> {
+    let header = npy::read_header(reader)
         .map_err(|e| ScenarioError::format(path, format!("not a readable .npy file: {e}")))?;
-    let dtype = match npy.dtype() {
-        npyz::DType::Plain(ts) => ts.to_string(),
-        other => other.descr(),
-    };
-    if !dtypes.contains(&dtype.as_str()) {
+    if !dtypes.contains(&header.descr.as_str()) {
         return Err(ScenarioError::format(
             path,
-            format!("dtype is '{dtype}', expected {} ({hint})", dtypes.join(" or ")),
+            format!("dtype is '{}', expected {} ({hint})", header.descr, dtypes.join(" or ")),
         ));
     }
-    let shape = npy.shape().to_vec();
+    let shape = header.shape;
     if shape.len() != 2 {
         return Err(ScenarioError::format(
             path,
@@ -272,48 +192,76 @@ fn open_npy(path: &Path, grid: &Grid, dtypes: &[&str], hint: &str) -> Result<npy
         ));
     }
     size_check(path, grid, shape[1], shape[0])?;
-    if npy.order() == npyz::Order::Fortran && grid.width > 1 && grid.height > 1 {
+    // A Fortran-ordered array with one row or one column holds its values in C order too.
+    if header.fortran_order && grid.width > 1 && grid.height > 1 {
         return Err(ScenarioError::format(
             path,
             "array is in Fortran order; save a C-ordered array (np.ascontiguousarray) with row = iy (row 0 south)",
         ));
     }
-    Ok(npy)
+    Ok(header.descr)
 }
 
-fn read_all<T: npyz::Deserialize>(
+/// Reads the grid's `width x height` values of `SIZE` bytes each, decoded by `decode`: as
+/// many bytes as the grid needs, whatever the file holds.
+fn read_values<T, const SIZE: usize>(
     path: &Path,
+    reader: &mut impl Read,
     grid: &Grid,
-    npy: npyz::NpyFile<BufReader<File>>,
+    decode: impl Fn([u8; SIZE]) -> T,
 ) -> Result<Vec<T>> {
     let n = grid.cells();
-    let reader =
-        npy.data::<T>().map_err(|e| ScenarioError::format(path, format!("cannot read data: {e}")))?;
-    let mut out = Vec::with_capacity(n);
-    for (k, v) in reader.enumerate().take(n) {
-        out.push(v.map_err(|e| {
-            ScenarioError::format(path, format!("data ends or is unreadable at value {k} of {n}: {e}"))
-        })?);
+    let mut bytes = Vec::with_capacity(n * SIZE);
+    reader
+        .take((n * SIZE) as u64)
+        .read_to_end(&mut bytes)
+        .map_err(|e| ScenarioError::format(path, format!("cannot read data: {e}")))?;
+    if bytes.len() != n * SIZE {
+        return Err(ScenarioError::format(
+            path,
+            format!("data ends after {} of {n} values", bytes.len() / SIZE),
+        ));
     }
-    if out.len() != n {
-        return Err(ScenarioError::format(path, format!("data ends after {} of {n} values", out.len())));
-    }
-    Ok(out)
+    Ok(bytes
+        .chunks_exact(SIZE)
+        .map(|c| {
+            let mut value = [0u8; SIZE];
+            value.copy_from_slice(c);
+            decode(value)
+        })
+        .collect())
+}
+
+fn open_file(path: &Path) -> Result<BufReader<File>> {
+    Ok(BufReader::new(File::open(path).map_err(|e| ScenarioError::io(path, e))?))
 }
 
 /// Reads an `f32` raster of shape `(height, width)`, C order, row = `iy` (row 0 south).
 /// Every value must be finite; an error names the `[row, col]` and the value.
 pub fn read_npy_f32(path: &Path, grid: &Grid) -> Result<Vec<f32>> {
-    let npy = open_npy(path, grid, &["<f4", ">f4"], "float32: save with arr.astype(np.float32)")?;
-    let data: Vec<f32> = read_all(path, grid, npy)?;
+    read_npy_f32_from(&mut open_file(path)?, path, grid)
+}
+
+/// [`read_npy_f32`] of a file's bytes from `reader`; `path` names it in errors.
+pub fn read_npy_f32_from(reader: &mut impl Read, path: &Path, grid: &Grid) -> Result<Vec<f32>> {
+    let descr = open_npy(path, reader, grid, &["<f4", ">f4"], "float32: save with arr.astype(np.float32)")?;
+    let big_endian = descr.starts_with('>');
+    let data = read_values(path, reader, grid, |b| {
+        if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
+    })?;
     check_values(path, grid, &data, |v| (!v.is_finite()).then_some("is not finite"))?;
     Ok(data)
 }
 
 /// Reads a `u8` raster of shape `(height, width)`, C order, row = `iy` (row 0 south).
 pub fn read_npy_u8(path: &Path, grid: &Grid) -> Result<Vec<u8>> {
-    let npy = open_npy(path, grid, &["|u1", "<u1", ">u1"], "uint8: save with arr.astype(np.uint8)")?;
-    read_all(path, grid, npy)
+    read_npy_u8_from(&mut open_file(path)?, path, grid)
+}
+
+/// [`read_npy_u8`] of a file's bytes from `reader`; `path` names it in errors.
+pub fn read_npy_u8_from(reader: &mut impl Read, path: &Path, grid: &Grid) -> Result<Vec<u8>> {
+    open_npy(path, reader, grid, &["|u1", "<u1", ">u1"], "uint8: save with arr.astype(np.uint8)")?;
+    read_values(path, reader, grid, |[b]| b)
 }
 
 /// Returns the first value `problem` objects to, as a [`ScenarioError::RasterValue`].
@@ -339,38 +287,30 @@ pub(crate) fn check_values<T: Copy + std::fmt::Display>(
     Ok(())
 }
 
-fn write_npy<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
-    path: &Path,
-    grid: &Grid,
-    data: &[T],
-) -> Result<()> {
-    if data.len() != grid.cells() {
+/// Writes `bytes`, the grid's values in dtype `descr`, as a `(height, width)` `.npy` file.
+fn write_npy(path: &Path, grid: &Grid, values: usize, descr: &str, bytes: &[u8]) -> Result<()> {
+    if values != grid.cells() {
         return Err(ScenarioError::WrongLength {
             path: path.to_path_buf(),
-            got: data.len(),
+            got: values,
             expected: grid.cells(),
         });
     }
     let io = |e| ScenarioError::io(path, e);
-    let file = File::create(path).map_err(io)?;
-    let mut writer = npyz::WriteOptions::<T>::new()
-        .default_dtype()
-        .shape(&[grid.height as u64, grid.width as u64])
-        .writer(BufWriter::new(file))
-        .begin_nd()
-        .map_err(io)?;
-    writer.extend(data.iter().copied()).map_err(io)?;
-    writer.finish().map_err(io)
+    let mut out = BufWriter::new(File::create(path).map_err(io)?);
+    npy::write(&mut out, descr, &[grid.height as u64, grid.width as u64], bytes).map_err(io)?;
+    out.flush().map_err(io)
 }
 
 /// Writes an `f32` raster as `.npy`: dtype `<f4`, shape `(height, width)`, C order,
 /// row = `iy` (row 0 south; `np.flipud` shows it north-up).
 pub fn write_npy_f32(path: &Path, grid: &Grid, data: &[f32]) -> Result<()> {
-    write_npy(path, grid, data)
+    let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
+    write_npy(path, grid, data.len(), "<f4", &bytes)
 }
 
 /// Writes a `u8` raster as `.npy`: dtype `|u1`, shape `(height, width)`, C order,
 /// row = `iy` (row 0 south).
 pub fn write_npy_u8(path: &Path, grid: &Grid, data: &[u8]) -> Result<()> {
-    write_npy(path, grid, data)
+    write_npy(path, grid, data.len(), "|u1", data)
 }

@@ -195,13 +195,9 @@ fn npy_v1(header: &str, data: &[u8]) -> Vec<u8> {
     out
 }
 
-/// A size refusal: the grid check, or the header's shape overflowing 64 bits.
+/// A size refusal: the grid check, made before any data is read.
 fn refused_early<T>(r: &Result<T, ScenarioError>) -> bool {
-    match r {
-        Err(ScenarioError::RasterSize { .. }) => true,
-        Err(ScenarioError::RasterFormat { message, .. }) => message.contains("overflows 64 bits"),
-        _ => false,
-    }
+    matches!(r, Err(ScenarioError::RasterSize { .. }))
 }
 
 /// Writes an RGB PNG (image row 0 = north) with the png crate.
@@ -347,24 +343,32 @@ proptest! {
     }
 }
 
-/// An `.npy` header that nests brackets deeper than a plain array's (2) is refused before
-/// npyz parses it: its parser's time doubles or quadruples per level, so without the check
-/// this header (20 levels) would take over a minute and 30 levels days. The raster_npy fuzz
-/// target keeps such headers as seeds (fuzz/seeds/raster_npy/regression-nested-*.npy). A
-/// structured dtype (3 levels) gets the same error, and a plain header still loads.
+/// An `.npy` header that nests brackets is refused at the first bracket where a plain
+/// array's header has none, whatever the depth: the parser reads the header once from left
+/// to right, so even the longest header accepted (64 KiB of brackets) is refused at once.
+/// The raster_npy fuzz target keeps such headers as seeds
+/// (fuzz/seeds/raster_npy/regression-nested-*.npy). A plain header still loads.
 #[test]
-fn deeply_nested_npy_header_is_refused_before_parsing() {
+fn nested_npy_headers_are_refused_with_their_reason() {
     let dir = TempDir::new();
     let grid = Grid::new(8, 6, 1.0).expect("grid");
     let plain = "{'descr': '<f4', 'fortran_order': False, 'shape': (6, 8), }";
     let nested = format!("{}{plain}", "[".repeat(20));
+    let longest = "[".repeat(65536 - 11);
     let record = "{'descr': [('a', '<f4')], 'fortran_order': False, 'shape': (6, 8), }";
-    for (name, header) in [("nested", nested.as_str()), ("record", record)] {
+    let dims = format!("{{'descr': '<f4', 'fortran_order': False, 'shape': {}6, 8), }}", "(".repeat(30));
+    let cases = [
+        ("nested", nested.as_str(), "where it needs '{'"),
+        ("longest", longest.as_str(), "where it needs '{'"),
+        ("record", record, "dtype is structured"),
+        ("dims", dims.as_str(), "a non-negative integer in 'shape'"),
+    ];
+    for (name, header, wanted) in cases {
         let p = dir.path(&format!("{name}.npy"));
         std::fs::write(&p, npy_v1(header, &[0; 192])).expect("write");
         for r in [read_npy_f32(&p, &grid).map(|_| ()), read_npy_u8(&p, &grid).map(|_| ())] {
             let m = r.expect_err("must be refused").to_string();
-            assert!(m.contains("nests brackets more than 2 deep"), "{name}: {m}");
+            assert!(m.contains(wanted), "{name}: {m}");
         }
     }
     let p = dir.path("plain.npy");

@@ -1,13 +1,13 @@
-//! PNG and .npy loaders on files written in a temp dir: every good and bad case; the
-//! `.npy` site source; export round trip.
+//! PNG and .npy loaders on files written in a temp dir and on `.npy` files NumPy wrote
+//! (tests/data/numpy, made by its make_fixtures.py): every good and bad case; the `.npy`
+//! site source; export round trip.
 
 use std::path::{Path, PathBuf};
 
-use npyz::WriterBuilder;
 use wtm_belief::Grid;
 use wtm_scenario::{
-    NO_CLASS, Scenario, ScenarioError, Site, TerrainClass, read_class_png, read_npy_f32, read_npy_u8,
-    write_class_png, write_npy_f32, write_npy_u8,
+    NO_CLASS, Scenario, ScenarioError, Site, TerrainClass, read_class_png, read_npy_f32, read_npy_f32_from,
+    read_npy_u8, write_class_png, write_npy_f32, write_npy_u8,
 };
 
 /// A fresh directory under the system temp dir, removed on drop.
@@ -130,22 +130,10 @@ fn class_png_bad_cases() {
     assert!(matches!(read_class_png(&dir.path("missing.png"), &grid, &cls), Err(ScenarioError::Io { .. })));
 }
 
-fn npy_with<T: npyz::Serialize + npyz::AutoSerialize + Copy>(
-    path: &Path,
-    shape: &[u64],
-    order: npyz::Order,
-    data: &[T],
-) {
-    let file = std::io::BufWriter::new(std::fs::File::create(path).expect("create"));
-    let mut w = npyz::WriteOptions::<T>::new()
-        .default_dtype()
-        .shape(shape)
-        .order(order)
-        .writer(file)
-        .begin_nd()
-        .expect("begin");
-    w.extend(data.iter().copied()).expect("data");
-    w.finish().expect("finish");
+/// An `.npy` file NumPy wrote: a 3 x 4 array, values `0.25 + 0.5 i` in C order unless its
+/// name says otherwise (tests/data/numpy/make_fixtures.py).
+fn numpy_file(name: &str) -> PathBuf {
+    Path::new(env!("CARGO_MANIFEST_DIR")).join("tests/data/numpy").join(name)
 }
 
 #[test]
@@ -162,16 +150,6 @@ fn npy_good_and_bad_cases() {
     assert!(msg(read_npy_f32(&p, &grid)).contains("dtype is '|u1', expected <f4 or >f4"));
     assert!(write_npy_f32(&p, &grid, &data[..5]).is_err());
 
-    let f64s: Vec<f64> = data.iter().map(|&v| v as f64).collect();
-    npy_with(&p, &[3, 4], npyz::Order::C, &f64s);
-    assert!(msg(read_npy_f32(&p, &grid)).contains("dtype is '<f8'"));
-    npy_with(&p, &[4, 3], npyz::Order::C, &data);
-    let m = msg(read_npy_f32(&p, &grid));
-    assert!(m.contains("raster is 3 x 4 (width x height), the scenario's site is 4 x 3"), "{m}");
-    npy_with(&p, &[12], npyz::Order::C, &data);
-    assert!(msg(read_npy_f32(&p, &grid)).contains("expected 2 dimensions"));
-    npy_with(&p, &[3, 4], npyz::Order::Fortran, &data);
-    assert!(msg(read_npy_f32(&p, &grid)).contains("Fortran order"));
     let mut bad = data.clone();
     bad[6] = f32::NAN; // row 1, col 2
     write_npy_f32(&p, &grid, &bad).expect("write");
@@ -183,10 +161,45 @@ fn npy_good_and_bad_cases() {
     write_npy_f32(&p, &grid, &data).expect("write");
     let bytes = std::fs::read(&p).expect("read");
     std::fs::write(&p, &bytes[..bytes.len() - 10]).expect("truncate");
-    assert!(msg(read_npy_f32(&p, &grid)).contains("of 12"));
+    assert!(msg(read_npy_f32(&p, &grid)).contains("data ends after 9 of 12 values"));
     std::fs::write(&p, b"\x93NUMPY garbage").expect("write");
     assert!(msg(read_npy_f32(&p, &grid)).contains("not a readable .npy"));
     assert!(matches!(read_npy_f32(&dir.path("none.npy"), &grid), Err(ScenarioError::Io { .. })));
+    // The same reader on bytes in memory names the path it is given.
+    let e =
+        read_npy_f32_from(&mut &b"not an npy file"[..], Path::new("memory.npy"), &grid).expect_err("not npy");
+    assert!(e.to_string().contains("memory.npy") && e.to_string().contains("magic"), "{e}");
+}
+
+#[test]
+fn npy_files_numpy_wrote() {
+    let grid = Grid::new(4, 3, 0.5).expect("grid");
+    let data: Vec<f32> = (0..12).map(|i| i as f32 * 0.5 + 0.25).collect();
+    for name in ["f4.npy", "f4_big_endian.npy", "f4_v2.npy", "f4_v3.npy"] {
+        assert_eq!(read_npy_f32(&numpy_file(name), &grid).expect(name), data, "{name}");
+    }
+    assert_eq!(read_npy_u8(&numpy_file("u1.npy"), &grid).expect("u1"), (0..12).collect::<Vec<u8>>());
+    let refusals = [
+        ("f8.npy", "dtype is '<f8', expected <f4 or >f4"),
+        ("f4_fortran.npy", "Fortran order"),
+        ("f4_shape_12.npy", "shape is [12], expected 2 dimensions"),
+        ("structured.npy", "dtype is structured"),
+    ];
+    for (name, wanted) in refusals {
+        let m = msg(read_npy_f32(&numpy_file(name), &grid));
+        assert!(m.contains(wanted) && m.contains(name), "{name}: {m}");
+    }
+    let m = msg(read_npy_f32(&numpy_file("f4.npy"), &Grid::new(3, 4, 0.5).expect("grid")));
+    assert!(m.contains("raster is 4 x 3 (width x height), the scenario's site is 3 x 4"), "{m}");
+    // What the writers write is byte for byte what NumPy wrote for the same array.
+    let dir = TempDir::new("npy-numpy");
+    let (f, u) = (dir.path("f4.npy"), dir.path("u1.npy"));
+    write_npy_f32(&f, &grid, &data).expect("write f32");
+    write_npy_u8(&u, &grid, &(0..12).collect::<Vec<u8>>()).expect("write u8");
+    for (ours, numpys) in [(f, "f4.npy"), (u, "u1.npy")] {
+        let theirs = std::fs::read(numpy_file(numpys)).expect("fixture");
+        assert!(std::fs::read(&ours).expect("ours") == theirs, "{numpys}: the bytes differ from NumPy's");
+    }
 }
 
 fn npy_scenario(dir: &TempDir, extra: &str) -> Scenario {
