@@ -13,6 +13,10 @@ use iceoryx2::port::subscriber::Subscriber;
 use iceoryx2::prelude::*;
 use iceoryx2::sample::Sample;
 use iceoryx2::sample_mut::SampleMut;
+use iceoryx2::service::builder::event::{EventOpenError, EventOpenOrCreateError};
+use iceoryx2::service::builder::publish_subscribe::{
+    PublishSubscribeCreateError, PublishSubscribeOpenError, PublishSubscribeOpenOrCreateError,
+};
 use iceoryx2::service::port_factory::event::PortFactory as EventFactory;
 use iceoryx2::service::port_factory::publish_subscribe::PortFactory as PubSubFactory;
 use wtm_belief::BeliefCell;
@@ -275,15 +279,103 @@ macro_rules! apply_qos {
     };
 }
 
+/// An open-or-create error that says the service's creation never finished.
+trait CreationHangs {
+    fn hangs_in_creation(&self) -> bool;
+}
+
+impl CreationHangs for PublishSubscribeOpenOrCreateError {
+    fn hangs_in_creation(&self) -> bool {
+        matches!(
+            self,
+            Self::PublishSubscribeOpenError(PublishSubscribeOpenError::HangsInCreation)
+                | Self::PublishSubscribeCreateError(PublishSubscribeCreateError::HangsInCreation)
+        )
+    }
+}
+
+impl CreationHangs for EventOpenOrCreateError {
+    fn hangs_in_creation(&self) -> bool {
+        matches!(self, Self::EventOpenError(EventOpenError::HangsInCreation))
+    }
+}
+
+/// Open-or-create attempts that may find a service's creation unfinished before its remains
+/// are removed (each attempt waits the domain's creation timeout first).
+const CREATION_ATTEMPTS: usize = 2;
+
+/// Runs `open` (an `open_or_create` of service `name`), recovering from an abandoned creation.
+///
+/// A process killed while it creates a service, between creating the service's static
+/// configuration (a file, mode 0600 while it is being written) and writing it, leaves the
+/// service "in creation" for good: iceoryx2 makes every later open wait the domain's
+/// creation timeout and then fail with `HangsInCreation`, and neither its dead-node cleanup
+/// nor `force_remove_service` removes an unwritten configuration (both read it as "no such
+/// service"), so restarting the processes never recovers (seen in the SIGKILL campaign
+/// test: the set restarted two processes 60 times in a minute). A creation takes
+/// microseconds, so one still unfinished after [`CREATION_ATTEMPTS`] timeouts in a row is
+/// taken as abandoned: its file is removed, if it is still unwritten, and the service is
+/// opened or created once more.
+fn open_or_recover<T, E: CreationHangs>(
+    node: &IpcNode,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+    mut open: impl FnMut() -> Result<T, E>,
+) -> Result<T, E> {
+    for _ in 0..CREATION_ATTEMPTS {
+        match open() {
+            Err(e) if e.hangs_in_creation() => continue,
+            other => return other,
+        }
+    }
+    remove_abandoned_creation(node.config(), name, pattern);
+    open()
+}
+
+/// Removes the static configuration of service `name` if it is still unwritten (mode 0600,
+/// iceoryx2's mark of a creation in progress); returns whether it did. Only for a creation
+/// known to be abandoned ([`open_or_recover`]).
+fn remove_abandoned_creation(
+    config: &iceoryx2::config::Config,
+    name: &ServiceName,
+    pattern: MessagingPattern,
+) -> bool {
+    use iceoryx2::service::Service;
+    use iceoryx2::service::service_hash::ServiceHash;
+    use iceoryx2_cal::named_concept::{NamedConceptConfiguration, NamedConceptMgmt};
+    use std::os::unix::fs::PermissionsExt;
+
+    type Static = <IpcService as Service>::StaticStorage;
+    let g = &config.global;
+    let hash = ServiceHash::new::<<IpcService as Service>::ServiceNameHasher>(name, pattern);
+    let Ok(file) = FileName::new(hash.as_str().as_bytes()) else { return false };
+    let mut dir = *g.root_path();
+    if dir.add_path_entry(&g.service.directory).is_err() {
+        return false;
+    }
+    let path = format!("{dir}/{}{}{}", g.prefix, file, g.service.static_config_storage_suffix);
+    let unwritten = std::fs::metadata(&path).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o600);
+    if !unwritten {
+        return false;
+    }
+    let cfg = <Static as NamedConceptMgmt>::Configuration::default()
+        .prefix(&g.prefix)
+        .suffix(&g.service.static_config_storage_suffix)
+        .path_hint(&dir);
+    // SAFETY: the configuration has stayed unwritten for several creation timeouts, so its
+    // creator is gone; no process can have opened a service whose configuration it cannot
+    // read.
+    unsafe { <Static as NamedConceptMgmt>::remove_cfg(&file, &cfg) }.unwrap_or(false)
+}
+
 /// Opens or creates a belief slice service (`BELIEF` or `PREDICTED_BELIEF`).
 pub fn open_belief_service(node: &IpcNode, spec: &ServiceSpec) -> Result<BeliefService, IpcError> {
-    let b = node
-        .service_builder(&service_name(spec.name)?)
-        .publish_subscribe::<[IpcCell]>()
-        .user_header::<BeliefHeader>();
-    apply_qos!(b, spec.qos)
-        .open_or_create()
-        .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
+    let name = service_name(spec.name)?;
+    open_or_recover(node, &name, MessagingPattern::PublishSubscribe, || {
+        let b = node.service_builder(&name).publish_subscribe::<[IpcCell]>().user_header::<BeliefHeader>();
+        apply_qos!(b, spec.qos).open_or_create()
+    })
+    .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
 }
 
 /// Creates a belief publisher whose samples hold exactly `cell_count` cells (the grid size),
@@ -389,10 +481,12 @@ pub fn open_service<T: Debug + ZeroCopySend>(
     node: &IpcNode,
     spec: &ServiceSpec,
 ) -> Result<TypedService<T>, IpcError> {
-    let b = node.service_builder(&service_name(spec.name)?).publish_subscribe::<T>();
-    apply_qos!(b, spec.qos)
-        .open_or_create()
-        .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
+    let name = service_name(spec.name)?;
+    open_or_recover(node, &name, MessagingPattern::PublishSubscribe, || {
+        let b = node.service_builder(&name).publish_subscribe::<T>();
+        apply_qos!(b, spec.qos).open_or_create()
+    })
+    .map_err(|e| IpcError::OpenService { service: spec.name, source: e })
 }
 
 /// Creates a publisher on a fixed-size service.
@@ -436,13 +530,16 @@ pub fn loan_zeroed<T: Debug + ZeroCopySend + ZeroInit>(
 
 /// Opens or creates the event service paired with a data service (same name).
 pub fn open_event(node: &IpcNode, name: &'static str) -> Result<EventService, IpcError> {
-    node.service_builder(&service_name(name)?)
-        .event()
-        .max_notifiers(EVENT_QOS.max_notifiers)
-        .max_listeners(EVENT_QOS.max_listeners)
-        .max_nodes(EVENT_QOS.max_nodes)
-        .open_or_create()
-        .map_err(|e| IpcError::OpenEvent { service: name, source: e })
+    let service = service_name(name)?;
+    open_or_recover(node, &service, MessagingPattern::Event, || {
+        node.service_builder(&service)
+            .event()
+            .max_notifiers(EVENT_QOS.max_notifiers)
+            .max_listeners(EVENT_QOS.max_listeners)
+            .max_nodes(EVENT_QOS.max_nodes)
+            .open_or_create()
+    })
+    .map_err(|e| IpcError::OpenEvent { service: name, source: e })
 }
 
 /// Creates a notifier on an event service.

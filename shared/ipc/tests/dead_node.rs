@@ -153,3 +153,50 @@ fn a_node_directory_without_monitor_files_is_removed() {
     assert!(foreign.exists(), "a directory holding another domain's file is left alone");
     let _ = std::fs::remove_dir_all(dir.join(&mixed));
 }
+
+/// A process killed while it creates a service leaves the service's static configuration
+/// created but never written (mode 0600, empty): iceoryx2 then fails every open with
+/// `HangsInCreation` and its dead-node cleanup cannot remove it. The open helpers take a
+/// creation still unfinished after two creation timeouts as abandoned, remove it and open
+/// the service.
+#[test]
+fn abandoned_service_creation_is_recovered() {
+    use std::os::unix::fs::PermissionsExt;
+
+    let guard = DomainGuard::unique().expect("domain");
+    let mut config = guard.config().clone();
+    config.global.creation_timeout = std::time::Duration::from_millis(20);
+    let before: Vec<String> = common::domain_files(&guard.prefix()).into_iter().map(|f| f.0).collect();
+    // Where the service's static configuration lives: create the service once, then drop it.
+    let static_config = {
+        let node = create_node(&config, "creator", SignalHandlingMode::Disabled).expect("node");
+        let _service = open_service::<RoverPath>(&node, &ROVER_PATH).expect("service");
+        let _event = open_event(&node, ROVER_PATH.name).expect("event");
+        let files = common::domain_files(&guard.prefix());
+        let new: Vec<String> = files.into_iter().map(|f| f.0).filter(|f| !before.contains(f)).collect();
+        let suffix = config.global.service.static_config_storage_suffix.to_string();
+        let statics: Vec<&String> = new.iter().filter(|f| f.ends_with(&suffix)).collect();
+        assert_eq!(statics.len(), 2, "static configurations (pub-sub and event): {new:?}");
+        statics.iter().map(|s| s.to_string()).collect::<Vec<_>>()
+    };
+    // What a SIGKILL between creating and writing them leaves behind.
+    for path in &static_config {
+        assert!(!std::path::Path::new(path).exists(), "the service outlived its node: {path}");
+        std::fs::write(path, b"").expect("write");
+        std::fs::set_permissions(path, std::fs::Permissions::from_mode(0o600)).expect("chmod");
+    }
+    let node = create_node(&config, "next", SignalHandlingMode::Disabled).expect("node");
+    let service =
+        open_service::<RoverPath>(&node, &ROVER_PATH).expect("the abandoned pub-sub creation is recovered");
+    let event = open_event(&node, ROVER_PATH.name).expect("the abandoned event creation is recovered");
+    let publisher = create_publisher(&service, &ROVER_PATH).expect("publisher");
+    let subscriber = create_subscriber(&service, &ROVER_PATH).expect("subscriber");
+    let sample = loan_zeroed(&publisher).expect("loan");
+    sample.send().expect("send");
+    assert!(subscriber.receive().expect("receive").is_some(), "the recovered service carries samples");
+    drop((subscriber, publisher, event, service, node));
+    let report = remove_domain_resources(&config).expect("remove");
+    assert_eq!(report.dead_nodes_cleaned, 0);
+    let left = common::domain_files(&guard.prefix());
+    assert!(left.is_empty(), "left behind: {left:?}");
+}
