@@ -88,8 +88,8 @@ env "${optimised[@]}" cargo test --workspace --test alloc --test block_pool --te
     --test no_alloc --test copter_alloc --test rover_large
 # process_alloc measures the processes, not itself: its dev test binary (step 1's, with
 # step 1's settings) builds the flight processes with these settings before it starts them
-# (an empty RUSTC_WORKSPACE_WRAPPER is none). `--workspace`, not `-p`: the dependencies'
-# features stay those of the builds above, which this one reuses.
+# (`RUSTC_WORKSPACE_WRAPPER=` there removes the wrapper). `--workspace`, not `-p`: the
+# dependencies' features stay those of the builds above, which this one reuses.
 env "${lint[@]}" WTM_PROCESS_BUILD_ENV="${optimised[*]} RUSTC_WORKSPACE_WRAPPER=" \
     cargo test --workspace --test system process_alloc
 

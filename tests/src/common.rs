@@ -65,9 +65,10 @@ pub fn ensure_process_binaries() {
     BUILD.call_once(|| build(&["--bins"]));
 }
 
-/// The variable naming extra environment (`NAME=VALUE`, separated by spaces) for the build of
-/// [`ensure_flight_binaries`]: `tools/test.sh` sets it to the dev profile's overrides of its
-/// optimised run, so that `process_alloc` (a dev test binary) measures optimised processes.
+/// The variable naming extra environment (`NAME=VALUE`, separated by spaces; `NAME=` removes
+/// NAME) for the build of [`ensure_flight_binaries`]: `tools/test.sh` sets it to the dev
+/// profile's overrides of its optimised run, so that `process_alloc` (a dev test binary)
+/// measures optimised processes.
 pub const PROCESS_BUILD_ENV: &str = "WTM_PROCESS_BUILD_ENV";
 
 /// Makes sure the [`FLIGHT_PROCESSES`] in [`bin_dir`] are built from the current sources,
@@ -103,7 +104,15 @@ fn build_with(targets: &[&str], env: &[(&str, &str)]) {
     let profile = test_profile();
     let mut cmd = Command::new(env!("CARGO"));
     cmd.current_dir(root()).args(["build", "--workspace", "--examples"]).args(targets);
-    cmd.envs(env.iter().copied());
+    for &(name, value) in env {
+        // `NAME=` takes NAME out of the build's environment (an empty value is not the same
+        // as none to cargo's fingerprints).
+        if value.is_empty() {
+            cmd.env_remove(name);
+        } else {
+            cmd.env(name, value);
+        }
+    }
     match profile.as_str() {
         "debug" => {}
         "release" => {
