@@ -34,9 +34,9 @@
 # `cargo clippy --workspace --all-targets -- -D warnings` checks (libraries, also as unit
 # tests, binaries, integration tests and examples; there are no bench targets, and one
 # added would have to be built in step 1 too) is compiled and linted there, and the
-# dependencies are compiled once instead of checked and then compiled. clippy-driver turns MIR optimisations off in what it compiles, so step 2's
-# optimised build, which stands for the flight build, is compiled by rustc alone; the fuzz
-# build gets neither setting.
+# dependencies are compiled once instead of checked and then compiled. clippy-driver turns
+# MIR optimisations off in what it compiles, so step 2's optimised build, which stands for
+# the flight build, is compiled by rustc alone; the fuzz build gets neither setting.
 set -euo pipefail
 cd "$(dirname "$0")/.."
 

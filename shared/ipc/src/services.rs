@@ -333,13 +333,13 @@ fn open_or_recover<T, E: CreationHangs>(
 }
 
 /// Removes the static configuration of service `name` if it is still unwritten (mode 0600,
-/// iceoryx2's mark of a creation in progress); returns whether it did. Only for a creation
-/// known to be abandoned ([`open_or_recover`]).
+/// iceoryx2's mark of a creation in progress). Only for a creation known to be abandoned
+/// ([`open_or_recover`]).
 fn remove_abandoned_creation(
     config: &iceoryx2::config::Config,
     name: &ServiceName,
     pattern: MessagingPattern,
-) -> bool {
+) {
     use iceoryx2::service::Service;
     use iceoryx2::service::service_hash::ServiceHash;
     use iceoryx2_cal::named_concept::{NamedConceptConfiguration, NamedConceptMgmt};
@@ -348,24 +348,23 @@ fn remove_abandoned_creation(
     type Static = <IpcService as Service>::StaticStorage;
     let g = &config.global;
     let hash = ServiceHash::new::<<IpcService as Service>::ServiceNameHasher>(name, pattern);
-    let Ok(file) = FileName::new(hash.as_str().as_bytes()) else { return false };
+    let Ok(file) = FileName::new(hash.as_str().as_bytes()) else { return };
     let mut dir = *g.root_path();
     if dir.add_path_entry(&g.service.directory).is_err() {
-        return false;
+        return;
     }
-    let path = format!("{dir}/{}{}{}", g.prefix, file, g.service.static_config_storage_suffix);
-    let unwritten = std::fs::metadata(&path).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o600);
-    if !unwritten {
-        return false;
-    }
+    // The configuration iceoryx2 gives its static storage (`config_scheme`).
     let cfg = <Static as NamedConceptMgmt>::Configuration::default()
         .prefix(&g.prefix)
         .suffix(&g.service.static_config_storage_suffix)
         .path_hint(&dir);
-    // SAFETY: the configuration has stayed unwritten for several creation timeouts, so its
-    // creator is gone; no process can have opened a service whose configuration it cannot
-    // read.
-    unsafe { <Static as NamedConceptMgmt>::remove_cfg(&file, &cfg) }.unwrap_or(false)
+    let path = cfg.path_for(&file).to_string();
+    if std::fs::metadata(&path).is_ok_and(|m| m.permissions().mode() & 0o777 == 0o600) {
+        // SAFETY: the configuration has stayed unwritten for several creation timeouts, so
+        // its creator is gone; no process can have opened a service whose configuration it
+        // cannot read.
+        let _ = unsafe { <Static as NamedConceptMgmt>::remove_cfg(&file, &cfg) };
+    }
 }
 
 /// Opens or creates a belief slice service (`BELIEF` or `PREDICTED_BELIEF`).

@@ -241,9 +241,10 @@ impl<'a> Parser<'a> {
     }
 }
 
-/// Writes a version 1.0 `.npy` file of a C-ordered array with dtype `descr`, shape `shape`
-/// and `data`, its bytes in that dtype: the bytes `numpy.save` writes for the same array.
-pub(crate) fn write(out: &mut impl Write, descr: &str, shape: &[u64], data: &[u8]) -> std::io::Result<()> {
+/// Writes the preamble and header of a version 1.0 `.npy` file of a C-ordered array with
+/// dtype `descr` and shape `shape`: what `numpy.save` writes before the array's bytes, which
+/// the caller writes next.
+pub(crate) fn write_header(out: &mut impl Write, descr: &str, shape: &[u64]) -> std::io::Result<()> {
     let dims: Vec<String> = shape.iter().map(u64::to_string).collect();
     let shape_text = match dims.as_slice() {
         [one] => format!("({one},)"),
@@ -260,8 +261,7 @@ pub(crate) fn write(out: &mut impl Write, descr: &str, shape: &[u64], data: &[u8
     })?;
     out.write_all(b"\x93NUMPY\x01\x00")?;
     out.write_all(&len.to_le_bytes())?;
-    out.write_all(header.as_bytes())?;
-    out.write_all(data)
+    out.write_all(header.as_bytes())
 }
 
 #[cfg(test)]
@@ -326,7 +326,8 @@ mod tests {
     #[test]
     fn written_headers_read_back() {
         let mut file = Vec::new();
-        write(&mut file, "<f4", &[3, 4], &[0; 48]).expect("write");
+        write_header(&mut file, "<f4", &[3, 4]).expect("write");
+        file.extend_from_slice(&[0; 48]);
         assert_eq!((file.len() - 48) % 64, 0);
         let mut reader = &file[..];
         let h = read_header(&mut reader).expect("read");

@@ -202,34 +202,22 @@ fn open_npy(path: &Path, reader: &mut impl Read, grid: &Grid, dtypes: &[&str], h
     Ok(header.descr)
 }
 
-/// Reads the grid's `width x height` values of `SIZE` bytes each, decoded by `decode`: as
-/// many bytes as the grid needs, whatever the file holds.
-fn read_values<T, const SIZE: usize>(
-    path: &Path,
-    reader: &mut impl Read,
-    grid: &Grid,
-    decode: impl Fn([u8; SIZE]) -> T,
-) -> Result<Vec<T>> {
+/// Reads the grid's `width x height` values of `size` bytes each: as many bytes as the grid
+/// needs, whatever the file holds.
+fn read_data(path: &Path, reader: &mut impl Read, grid: &Grid, size: usize) -> Result<Vec<u8>> {
     let n = grid.cells();
-    let mut bytes = Vec::with_capacity(n * SIZE);
+    let mut bytes = Vec::with_capacity(n * size);
     reader
-        .take((n * SIZE) as u64)
+        .take((n * size) as u64)
         .read_to_end(&mut bytes)
         .map_err(|e| ScenarioError::format(path, format!("cannot read data: {e}")))?;
-    if bytes.len() != n * SIZE {
+    if bytes.len() != n * size {
         return Err(ScenarioError::format(
             path,
-            format!("data ends after {} of {n} values", bytes.len() / SIZE),
+            format!("data ends after {} of {n} values", bytes.len() / size),
         ));
     }
-    Ok(bytes
-        .chunks_exact(SIZE)
-        .map(|c| {
-            let mut value = [0u8; SIZE];
-            value.copy_from_slice(c);
-            decode(value)
-        })
-        .collect())
+    Ok(bytes)
 }
 
 fn open_file(path: &Path) -> Result<BufReader<File>> {
@@ -245,10 +233,9 @@ pub fn read_npy_f32(path: &Path, grid: &Grid) -> Result<Vec<f32>> {
 /// [`read_npy_f32`] of a file's bytes from `reader`; `path` names it in errors.
 pub fn read_npy_f32_from(reader: &mut impl Read, path: &Path, grid: &Grid) -> Result<Vec<f32>> {
     let descr = open_npy(path, reader, grid, &["<f4", ">f4"], "float32: save with arr.astype(np.float32)")?;
-    let big_endian = descr.starts_with('>');
-    let data = read_values(path, reader, grid, |b| {
-        if big_endian { f32::from_be_bytes(b) } else { f32::from_le_bytes(b) }
-    })?;
+    let decode = if descr.starts_with('>') { f32::from_be_bytes } else { f32::from_le_bytes };
+    let data: Vec<f32> =
+        read_data(path, reader, grid, 4)?.chunks_exact(4).map(|b| decode([b[0], b[1], b[2], b[3]])).collect();
     check_values(path, grid, &data, |v| (!v.is_finite()).then_some("is not finite"))?;
     Ok(data)
 }
@@ -261,7 +248,7 @@ pub fn read_npy_u8(path: &Path, grid: &Grid) -> Result<Vec<u8>> {
 /// [`read_npy_u8`] of a file's bytes from `reader`; `path` names it in errors.
 pub fn read_npy_u8_from(reader: &mut impl Read, path: &Path, grid: &Grid) -> Result<Vec<u8>> {
     open_npy(path, reader, grid, &["|u1", "<u1", ">u1"], "uint8: save with arr.astype(np.uint8)")?;
-    read_values(path, reader, grid, |[b]| b)
+    read_data(path, reader, grid, 1)
 }
 
 /// Returns the first value `problem` objects to, as a [`ScenarioError::RasterValue`].
@@ -287,30 +274,39 @@ pub(crate) fn check_values<T: Copy + std::fmt::Display>(
     Ok(())
 }
 
-/// Writes `bytes`, the grid's values in dtype `descr`, as a `(height, width)` `.npy` file.
-fn write_npy(path: &Path, grid: &Grid, values: usize, descr: &str, bytes: &[u8]) -> Result<()> {
-    if values != grid.cells() {
+/// Writes the grid's `values`, each as `encode` gives its bytes in dtype `descr`, as a
+/// `(height, width)` `.npy` file.
+fn write_npy<T: Copy, const SIZE: usize>(
+    path: &Path,
+    grid: &Grid,
+    values: &[T],
+    descr: &str,
+    encode: impl Fn(T) -> [u8; SIZE],
+) -> Result<()> {
+    if values.len() != grid.cells() {
         return Err(ScenarioError::WrongLength {
             path: path.to_path_buf(),
-            got: values,
+            got: values.len(),
             expected: grid.cells(),
         });
     }
     let io = |e| ScenarioError::io(path, e);
     let mut out = BufWriter::new(File::create(path).map_err(io)?);
-    npy::write(&mut out, descr, &[grid.height as u64, grid.width as u64], bytes).map_err(io)?;
+    npy::write_header(&mut out, descr, &[grid.height as u64, grid.width as u64]).map_err(io)?;
+    for &v in values {
+        out.write_all(&encode(v)).map_err(io)?;
+    }
     out.flush().map_err(io)
 }
 
 /// Writes an `f32` raster as `.npy`: dtype `<f4`, shape `(height, width)`, C order,
 /// row = `iy` (row 0 south; `np.flipud` shows it north-up).
 pub fn write_npy_f32(path: &Path, grid: &Grid, data: &[f32]) -> Result<()> {
-    let bytes: Vec<u8> = data.iter().flat_map(|v| v.to_le_bytes()).collect();
-    write_npy(path, grid, data.len(), "<f4", &bytes)
+    write_npy(path, grid, data, "<f4", f32::to_le_bytes)
 }
 
 /// Writes a `u8` raster as `.npy`: dtype `|u1`, shape `(height, width)`, C order,
 /// row = `iy` (row 0 south).
 pub fn write_npy_u8(path: &Path, grid: &Grid, data: &[u8]) -> Result<()> {
-    write_npy(path, grid, data.len(), "|u1", data)
+    write_npy(path, grid, data, "|u1", |b| [b])
 }
